@@ -1,0 +1,5 @@
+import sys
+
+from coopac.cli import main
+
+sys.exit(main())

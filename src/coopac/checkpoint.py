@@ -1,0 +1,137 @@
+"""Checkpoints without pickle: arrays in ``.npz`` (loaded with ``allow_pickle=False``), the rest in JSON.
+
+Layout inside ``<seed dir>/checkpoint/``::
+
+    step-<N>/state.npz   learner state of this seed (parameters, optimiser states, PRNG key, counters)
+    step-<N>/host.npz    host arrays (current observation, pending action, staged N-step episode, ...)
+    step-<N>/meta.json   step, iteration, RNG states, buffer and env state, config key, coopac version
+    latest               the name of the newest complete step directory
+
+A step directory is written under a temporary name, fsynced and renamed; only then is ``latest`` replaced
+(atomic rename). A crash at any moment leaves ``latest`` pointing at a complete checkpoint. The two newest
+are kept, so a multi-seed run can always find a step that every seed has.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import tempfile
+import zipfile
+
+import jax
+import numpy as np
+
+from coopac.errors import UserError
+
+FORMAT = 1
+STEP_DIR = re.compile(r"^step-(\d+)$")
+
+
+def flatten(tree) -> dict[str, np.ndarray]:
+    leaves, _ = jax.tree_util.tree_flatten_with_path(tree)
+    return {jax.tree_util.keystr(path): np.asarray(leaf) for path, leaf in leaves}
+
+
+def unflatten_like(template, arrays: dict[str, np.ndarray], what: str):
+    """Fill ``template``'s structure from ``arrays``, checking names, shapes and dtypes."""
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
+    out = []
+    for path, leaf in leaves:
+        name = jax.tree_util.keystr(path)
+        if name not in arrays:
+            raise UserError(f"{what}: checkpoint lacks {name}; it was written by a different config or version")
+        value = arrays[name]
+        if value.shape != np.shape(leaf) or value.dtype != np.asarray(leaf).dtype:
+            raise UserError(f"{what}: {name} has shape {value.shape} {value.dtype}, expected "
+                            f"{np.shape(leaf)} {np.asarray(leaf).dtype}; different config or version")
+        out.append(value)
+    extra = set(arrays) - {jax.tree_util.keystr(p) for p, _ in leaves}
+    if extra:
+        raise UserError(f"{what}: checkpoint has unexpected arrays {sorted(extra)[:3]}; different config")
+    return jax.tree_util.tree_unflatten(treedef, out)
+
+
+def _fsync_dir(path: str) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _save_npz(path: str, arrays: dict) -> None:
+    with open(path, "wb") as f:
+        np.savez(f, **arrays)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def save(root: str, step: int, state: dict, host: dict, meta: dict, keep: int = 2) -> str:
+    os.makedirs(root, exist_ok=True)
+    tmp = tempfile.mkdtemp(dir=root, prefix=".tmp-step-")
+    _save_npz(os.path.join(tmp, "state.npz"), state)
+    _save_npz(os.path.join(tmp, "host.npz"), host)
+    meta = dict(meta, format=FORMAT, step=step)
+    with open(os.path.join(tmp, "meta.json"), "w") as f:
+        json.dump(meta, f, sort_keys=True)
+        f.flush()
+        os.fsync(f.fileno())
+    name = f"step-{step}"
+    final = os.path.join(root, name)
+    if os.path.exists(final):
+        shutil.rmtree(final)
+    os.rename(tmp, final)
+    _fsync_dir(root)
+    latest_tmp = os.path.join(root, ".latest.tmp")
+    with open(latest_tmp, "w") as f:
+        f.write(name + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(latest_tmp, os.path.join(root, "latest"))
+    _fsync_dir(root)
+    for old in steps(root)[:-keep]:
+        shutil.rmtree(os.path.join(root, f"step-{old}"), ignore_errors=True)
+    return final
+
+
+def steps(root: str) -> list[int]:
+    """Complete checkpoint steps in ``root``, oldest first (temporary directories are ignored)."""
+    if not os.path.isdir(root):
+        return []
+    found = []
+    for name in os.listdir(root):
+        match = STEP_DIR.match(name)
+        if match and os.path.exists(os.path.join(root, name, "meta.json")):
+            found.append(int(match.group(1)))
+    return sorted(found)
+
+
+def clean_temporaries(root: str) -> None:
+    if os.path.isdir(root):
+        for name in os.listdir(root):
+            if name.startswith(".tmp-") or name == ".latest.tmp":
+                path = os.path.join(root, name)
+                shutil.rmtree(path, ignore_errors=True) if os.path.isdir(path) else os.unlink(path)
+
+
+def load(root: str, step: int) -> tuple[dict, dict, dict]:
+    """(state arrays, host arrays, meta) of ``step``; any damage becomes a one-line :class:`UserError`."""
+    directory = os.path.join(root, f"step-{step}")
+    try:
+        with open(os.path.join(directory, "meta.json")) as f:
+            meta = json.load(f)
+        state = _load_npz(os.path.join(directory, "state.npz"))
+        host = _load_npz(os.path.join(directory, "host.npz"))
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, json.JSONDecodeError) as exc:
+        raise UserError(f"checkpoint {directory} is corrupted or truncated ({type(exc).__name__}: {exc})") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("step") != step:
+        raise UserError(f"checkpoint {directory} has an unknown format")
+    return state, host, meta
+
+
+def _load_npz(path: str) -> dict[str, np.ndarray]:
+    # allow_pickle=False: an object array (the only way an .npz can carry a pickle) raises ValueError.
+    with np.load(path, allow_pickle=False) as data:
+        return {name: data[name] for name in data.files}

@@ -1,0 +1,172 @@
+"""Command line: ``coopac train | sweep | report`` (also ``python -m coopac``).
+
+Every :class:`coopac.config.Config` field is a flag of ``train`` (``hidden`` -> ``--hidden 256,256``).
+Bad input prints one line ``coopac: error: ...`` and exits with status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import os
+import sys
+import typing
+
+from coopac.config import Config, parse_seeds
+from coopac.errors import NumericalError, UserError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, status 2 (argparse's own default prints the usage too)
+        raise UserError(message)
+
+
+def _int_list(text: str) -> list[int]:
+    try:
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+
+
+def _finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def _strict_int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        try:
+            value = float(text)  # accept 1e6 / 1000000.0, not 1.5
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if not value.is_integer():
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}")
+        return int(value)
+
+
+def _key_value(text: str) -> tuple[str, str]:
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    name, value = text.split("=", 1)
+    return name.strip(), value.strip()
+
+
+def add_config_flags(parser: argparse.ArgumentParser, skip: tuple = ()) -> None:
+    hints = typing.get_type_hints(Config)
+    defaults = Config()
+    for f in dataclasses.fields(Config):
+        if f.name in skip:
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        help_text = f.metadata.get("help", "")
+        default = getattr(defaults, f.name)
+        kind = hints[f.name]
+        if f.name == "seeds":
+            parser.add_argument(flag, type=parse_seeds, default=None, help=f"{help_text} (default: 0)")
+        elif f.name == "method_args":
+            parser.add_argument("--method-arg", dest="method_args", type=_key_value, action="append",
+                                default=None, metavar="NAME=VALUE", help=help_text)
+        elif kind is bool:
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None,
+                                help=f"{help_text} (default: {default})")
+        elif f.name in ("hidden", "value_hidden"):
+            parser.add_argument(flag, type=_int_list, default=None,
+                                help=f"{help_text} (default: {','.join(map(str, default))})")
+        else:
+            base = kind if kind in (int, float, str) else typing.get_args(kind)[0]
+            conv = {int: _strict_int, float: _finite_float, str: str}[base]
+            parser.add_argument(flag, type=conv, default=None, help=f"{help_text} (default: {default})")
+
+
+def config_from_args(args: argparse.Namespace, base: Config | None = None) -> Config:
+    cfg = base or Config()
+    for f in dataclasses.fields(Config):
+        value = getattr(args, f.name, None)
+        if value is None:
+            continue
+        if f.name == "method_args":
+            value = dict(value)
+        setattr(cfg, f.name, value)
+    return cfg
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="coopac", description="Competitive-cooperative actor-critic reinforcement learning "
+                     "(double-actor and multi-critic off-policy methods in JAX).")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    train = sub.add_parser("train", help="train one configuration (all its seeds in one process)",
+                           description="Train one configuration; every seed of --seeds runs in this process, "
+                           "vmapped. Defaults are the paper's protocol (spec section 1.3).")
+    add_config_flags(train)
+    train.add_argument("--resume", metavar="RUN_DIR", default=None,
+                       help="continue the run in RUN_DIR (a seed directory) from its last checkpoint; its "
+                       "config.json supplies the configuration")
+    train.add_argument("--overwrite", action="store_true", help="replace existing run directories")
+    train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard events")
+
+    return parser
+
+
+def cmd_train(args) -> int:
+    from coopac.train import Trainer
+
+    if args.resume is not None:
+        cfg = resume_config(args.resume)
+        if any(getattr(args, f.name, None) is not None for f in dataclasses.fields(Config)):
+            raise UserError("--resume takes the configuration from RUN_DIR/config.json; drop the other flags")
+        trainer = Trainer(cfg, resume=True, progress=not args.no_progress, tensorboard=not args.no_tensorboard)
+    else:
+        cfg = config_from_args(args)
+        trainer = Trainer(cfg, overwrite=args.overwrite, progress=not args.no_progress,
+                          tensorboard=not args.no_tensorboard)
+    records = trainer.run()
+    for rec in records:
+        print(f"seed {rec['seed']}: final return {rec['final_return']:.2f} (mean of evaluations in the last "
+              f"{rec['final_window']} steps); last evaluation {rec['last_return']:.2f}")
+    print(f"run directories: {', '.join(trainer.dirs)}")
+    return 0
+
+
+def resume_config(run_dir: str) -> Config:
+    from coopac import rundir
+
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.isfile(path):
+        raise UserError(f"--resume {run_dir!r}: no config.json there (expected a seed directory)")
+    record = rundir.read_json(path)
+    try:
+        cfg = Config.from_dict(record["config"])
+    except (KeyError, TypeError) as exc:
+        raise UserError(f"{path} is not a coopac config ({exc})") from None
+    # The run lives where config.json is: <out>/<env>/<method>/seed<k>.
+    cfg.out = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(run_dir))))
+    return cfg
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        handler = {"train": cmd_train}.get(args.command) or args.handler
+        return handler(args)
+    except UserError as exc:
+        print(f"coopac: error: {exc}", file=sys.stderr)
+        return 2
+    except NumericalError as exc:
+        print(f"coopac: numerical error: {exc}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print("coopac: interrupted; resume with coopac train --resume RUN_DIR", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

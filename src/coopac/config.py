@@ -1,0 +1,145 @@
+"""Run configuration: every protocol value of the paper (spec 1.3), each documented, each overridable.
+
+The CLI is generated from this dataclass, so the help text of a flag is the ``help`` of its field.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+from coopac.errors import UserError
+
+
+def _f(default, help: str, **kw):
+    if isinstance(default, (list, dict, tuple)):
+        return field(default_factory=lambda: type(default)(default), metadata={"help": help, **kw})
+    return field(default=default, metadata={"help": help, **kw})
+
+
+@dataclass
+class Config:
+    algo: str = _f("td3", "base method: td3, cal, darc, sd3, gd3, sw, mc, nstep, osq or pc")
+    env: str = _f("HalfCheetah-v5", "Gymnasium environment id with a bounded Box action space")
+    coop: str = _f("none", "collaborative loss: none (the base method), I (Eq. 7), II (Eqs. 8-10), "
+                   "actor or critic (the Table 2 ablations)")
+    pairs: int | None = _f(None, "number of actor-critic pairs n; default: the method's own layout with "
+                           "--coop none, the framework's n (spec 4.1) otherwise")
+    seeds: list = _f([0], "seeds trained together in one process (vmapped), e.g. 0,1,2 or 0-4")
+    steps: int = _f(1_000_000, "environment steps per seed, warm-up included")
+    warmup: int = _f(10_000, "uniform-random steps before learning starts (no updates)")
+    batch_size: int = _f(256, "minibatch size")
+    buffer_size: int = _f(1_000_000, "replay capacity per seed (transitions)")
+    hidden: list = _f([256, 256], "hidden widths of actors and critics")
+    value_hidden: list = _f([256, 256, 256, 256], "hidden widths of Implementation II's value network")
+    lr_actor: float = _f(1e-3, "Adam learning rate of the actors")
+    lr_critic: float = _f(1e-3, "Adam learning rate of the critics")
+    lr_value: float = _f(1e-3, "Adam learning rate of value networks (Implementation II's V, N-Step's V_N)")
+    gamma: float = _f(0.99, "discount factor")
+    tau: float = _f(0.005, "soft target-update rate")
+    target_period: int = _f(2, "target networks are updated every this many training iterations")
+    actor_delay: int | None = _f(None, "actors are updated every this many iterations; default: the "
+                                 "method's native value (spec A18)")
+    target_noise: float = _f(0.2, "std of target-policy smoothing noise, in units of the action bound")
+    noise_clip: float = _f(0.5, "clip of the target-policy smoothing noise, in units of the action bound")
+    explore_noise: float = _f(0.1, "std of Gaussian exploration noise, in units of the action bound")
+    noise_before_select: bool = _f(False, "add exploration noise to every actor before selection "
+                                   "(Algorithm 1 literally) instead of after (spec A19)")
+    eval_every: int = _f(10_000, "evaluate every this many environment steps")
+    eval_episodes: int = _f(10, "episodes per evaluation (no noise, separate env seeded seed+100)")
+    checkpoint_every: int | None = _f(None, "checkpoint every this many steps; default: every evaluation; "
+                                      "0 disables checkpoints")
+    method_args: dict = _f({}, "method constants, NAME=VALUE, repeatable (e.g. lambda=0.2 for darc)")
+    out: str = _f("runs", "root of the run directories")
+
+    # ---------------------------------------------------------------------------------------------
+    def validate(self) -> "Config":
+        """Raise :class:`UserError` naming the first bad value."""
+        from coopac import methods
+        from coopac.coop import VARIANTS
+
+        if self.algo not in methods.available():
+            raise UserError(f"unknown --algo {self.algo!r}; choose one of {', '.join(methods.available())}")
+        if self.coop not in VARIANTS:
+            raise UserError(f"unknown --coop {self.coop!r}; choose one of {', '.join(VARIANTS)}")
+        for name in ("steps", "batch_size", "buffer_size", "target_period", "eval_every", "eval_episodes"):
+            _positive_int(name, getattr(self, name))
+        if self.warmup < 0:
+            raise UserError(f"--warmup must be >= 0, got {self.warmup}")
+        if self.warmup >= self.steps:
+            raise UserError(f"--warmup ({self.warmup}) must be shorter than --steps ({self.steps})")
+        for name in ("lr_actor", "lr_critic", "lr_value", "tau", "gamma"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise UserError(f"--{name.replace('_', '-')} must be a positive finite number, got {value}")
+        if self.gamma >= 1 or self.tau > 1:
+            raise UserError("--gamma must be < 1 and --tau <= 1")
+        for name in ("target_noise", "noise_clip", "explore_noise"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise UserError(f"--{name.replace('_', '-')} must be a finite number >= 0, got {value}")
+        if self.pairs is not None:
+            _positive_int("pairs", self.pairs)
+            if self.coop != "none" and self.pairs < 2:
+                raise UserError(f"--coop {self.coop} needs at least 2 pairs, got --pairs {self.pairs}")
+        if self.actor_delay is not None:
+            _positive_int("actor_delay", self.actor_delay)
+        if self.checkpoint_every is not None and (self.checkpoint_every < 0):
+            raise UserError(f"--checkpoint-every must be >= 0, got {self.checkpoint_every}")
+        if not self.seeds:
+            raise UserError("--seeds is empty")
+        if len(set(self.seeds)) != len(self.seeds):
+            raise UserError(f"--seeds lists a seed twice: {self.seeds}")
+        if any(s < 0 for s in self.seeds):
+            raise UserError(f"--seeds must be >= 0, got {self.seeds}")
+        if self.batch_size > self.buffer_size:
+            raise UserError(f"--batch-size ({self.batch_size}) is larger than --buffer-size ({self.buffer_size})")
+        if self.batch_size > max(self.warmup, 1) and self.warmup > 0 and self.algo != "nstep":
+            raise UserError(f"--batch-size ({self.batch_size}) is larger than the warm-up ({self.warmup}): "
+                            "the first minibatch would repeat transitions")
+        if not self.hidden or any(h <= 0 for h in self.hidden):
+            raise UserError(f"--hidden must be positive widths, got {self.hidden}")
+        return self
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Config":
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - names
+        if unknown:
+            raise UserError(f"unknown config keys: {', '.join(sorted(unknown))}")
+        return cls(**data)
+
+    def run_key(self) -> dict:
+        """The fields that define what a run computes (everything but where it is written)."""
+        data = self.to_dict()
+        data.pop("out")
+        return data
+
+
+def _positive_int(name: str, value) -> None:
+    if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+        raise UserError(f"--{name.replace('_', '-')} must be a positive integer, got {value}")
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0,1,2"``, ``"0-4"`` or a mix (``"0-2,7"``)."""
+    seeds: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        try:
+            if "-" in part[1:]:
+                lo, hi = part.split("-", 1)
+                lo_i, hi_i = int(lo), int(hi)
+                if hi_i < lo_i:
+                    raise ValueError
+                seeds.extend(range(lo_i, hi_i + 1))
+            else:
+                seeds.append(int(part))
+        except ValueError:
+            raise UserError(f"bad --seeds {text!r}: use e.g. 0,1,2 or 0-4") from None
+    return seeds

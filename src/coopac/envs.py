@@ -1,0 +1,120 @@
+"""Gymnasium environments: validation, seeding, action scaling, and a snapshot of the env state.
+
+Policies act in the normalised box [-1, 1]^m; ``to_env`` maps an action to the env's bounds. Time-limit
+truncation is *not* termination: the buffer stores ``terminated`` only, so targets bootstrap on truncation.
+"""
+from __future__ import annotations
+
+import difflib
+import warnings
+
+import gymnasium as gym
+import numpy as np
+
+from coopac.errors import UserError
+
+
+def _registered_ids() -> list[str]:
+    return sorted(gym.envs.registry.keys())
+
+
+def make_env(env_id: str, **kwargs) -> gym.Env:
+    """``gym.make`` with a one-line :class:`UserError` for unknown ids and unsupported action spaces."""
+    if env_id not in gym.envs.registry:
+        close = difflib.get_close_matches(env_id, _registered_ids(), n=3, cutoff=0.6)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise UserError(f"unknown environment id {env_id!r}{hint}")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            env = gym.make(env_id, **kwargs)
+    except gym.error.DependencyNotInstalled as exc:
+        raise UserError(f"environment {env_id!r} needs a missing dependency: {exc}") from None
+    check_spaces(env_id, env)
+    return env
+
+
+def check_spaces(env_id: str, env: gym.Env) -> None:
+    space = env.action_space
+    if not isinstance(space, gym.spaces.Box):
+        env.close()
+        raise UserError(f"{env_id} has a {type(space).__name__} action space; coopac needs a continuous Box")
+    if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
+        env.close()
+        raise UserError(f"{env_id} has an unbounded action space; coopac needs finite bounds")
+    if not isinstance(env.observation_space, gym.spaces.Box) or len(env.observation_space.shape) != 1:
+        env.close()
+        raise UserError(f"{env_id} needs a flat Box observation space, got {env.observation_space}")
+
+
+class ActionScaler:
+    """Maps [-1, 1]^m to the env's [low, high]^m (TD3's max_action scaling for symmetric boxes)."""
+
+    def __init__(self, space: gym.spaces.Box):
+        self.low = space.low.astype(np.float64)
+        self.high = space.high.astype(np.float64)
+
+    def to_env(self, action: np.ndarray) -> np.ndarray:
+        action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
+        return (self.low + 0.5 * (action + 1.0) * (self.high - self.low)).astype(np.float32)
+
+
+def dims(env: gym.Env) -> tuple[int, int]:
+    return int(env.observation_space.shape[0]), int(env.action_space.shape[0])
+
+
+# -- env state snapshot (for bit-exact resume) ----------------------------------------------------------
+def get_env_state(env: gym.Env) -> dict:
+    """Everything needed to continue an episode: MuJoCo qpos/qvel (or a classic-control ``state``), the
+    time-limit counter and the env's RNG. Arrays and JSON-able values only."""
+    inner = env.unwrapped
+    snap: dict = {"np_random": _rng_state(inner.np_random)}
+    if hasattr(inner, "data") and hasattr(inner.data, "qpos"):
+        data = inner.data
+        snap["mujoco"] = {name: np.array(getattr(data, name)) for name in ("qpos", "qvel", "act", "time")
+                          if hasattr(data, name)}
+        snap["mujoco"]["time"] = np.array(data.time)
+    elif hasattr(inner, "state"):
+        snap["state"] = np.array(inner.state)
+    snap["wrappers"] = _wrapper_counters(env)
+    return snap
+
+
+def set_env_state(env: gym.Env, snap: dict) -> None:
+    inner = env.unwrapped
+    inner.np_random.bit_generator.state = snap["np_random"]
+    if "mujoco" in snap:
+        import mujoco
+
+        data = inner.data
+        data.qpos[:] = snap["mujoco"]["qpos"]
+        data.qvel[:] = snap["mujoco"]["qvel"]
+        if "act" in snap["mujoco"] and data.act.size:
+            data.act[:] = snap["mujoco"]["act"]
+        data.time = float(snap["mujoco"]["time"])
+        mujoco.mj_forward(inner.model, data)
+    elif "state" in snap:
+        inner.state = np.array(snap["state"])
+    _set_wrapper_counters(env, snap["wrappers"])
+
+
+def _rng_state(rng: np.random.Generator) -> dict:
+    return rng.bit_generator.state
+
+
+_COUNTERS = ("_elapsed_steps", "_has_reset", "_disable_render_order_enforcing")
+
+
+def _wrapper_counters(env) -> list:
+    out = []
+    while isinstance(env, gym.Wrapper):
+        out.append({name: getattr(env, name) for name in _COUNTERS if hasattr(env, name)})
+        env = env.env
+    return out
+
+
+def _set_wrapper_counters(env, counters: list) -> None:
+    for values in counters:
+        for name, value in values.items():
+            setattr(env, name, value)
+        env = env.env

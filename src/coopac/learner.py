@@ -1,0 +1,321 @@
+"""The learner: builds the jitted ``update``/``act`` for (method, coop variant, config).
+
+This is the one place that knows the update order (spec 4.3). Per training iteration:
+
+1. the method's extra networks (N-Step's V_N), then Implementation II's value net V (Eq. 10), on the first
+   minibatch;
+2. the pairs. *Simultaneous* methods (CAL) and one-actor methods step every critic at once on its target,
+   then every actor at once. The others go pair by pair, p = 1..n, as a ``lax.scan`` over the stacked
+   parameters (Gauss-Seidel, no Python loop at run time): critic p on its target, then (on actor iterations)
+   actor p on ``base actor loss + collaborative loss``, then (on target iterations) pair p's targets;
+3. the iteration counter.
+
+The actor step differentiates with respect to actor parameters only, so no critic weight gradient is
+computed (XLA drops the unused branch). ``update`` and ``act`` are pure functions of one seed's state;
+``Learner`` vmaps them over a leading seed axis and fuses "update, then act on the next observation" into
+one compiled call per environment step.
+"""
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from coopac import nets
+from coopac.coop import coop_loss
+from coopac.methods.base import Ctx, Method
+
+sg = jax.lax.stop_gradient
+STAT_KEYS = ("critic_loss", "actor_loss", "coop_loss", "value_loss", "q", "critic_updates", "actor_updates")
+
+
+def _copy(tree):
+    """Distinct buffers for a target network (the jitted step donates its input state)."""
+    return jax.tree.map(lambda x: jnp.array(x, copy=True), tree)
+
+
+class Learner:
+    """n actors x m critics as stacked parameter trees, for one method and one coop variant.
+
+    ``n_actors``/``n_critics``: the method's own layout when ``coop == "none"`` and ``pairs`` is unset,
+    else ``pairs`` (or the method's ``wrapped_pairs``) of each. One Adam state per network (vmapped), so a
+    pair-by-pair update advances only its own optimiser's step count.
+    """
+
+    def __init__(self, method: Method, coop: str, cfg, obs_dim: int, act_dim: int, consts: dict):
+        self.method = method.resolved(consts)
+        self.coop, self.cfg, self.consts = coop, cfg, consts
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        m = self.method
+        if coop == "none" and cfg.pairs is None:
+            self.n_actors, self.n_critics = m.actors, m.critics
+        else:
+            n = cfg.pairs or m.wrapped_pairs
+            self.n_actors = self.n_critics = n
+        if self.n_actors > 1 and self.n_actors != self.n_critics:
+            raise ValueError(f"{m.name}: {self.n_actors} actors need one critic each, got {self.n_critics}")
+        self.joint = m.simultaneous or self.n_actors == 1
+        self.actor_delay = cfg.actor_delay or m.actor_delay
+        self.n_batches = self.n_actors if (m.fresh_batch_per_pair and not self.joint) else 1
+        self.actor_opt = optax.adam(cfg.lr_actor)
+        self.critic_opt = optax.adam(cfg.lr_critic)
+        self.value_opt = optax.adam(cfg.lr_value)
+        self._steps: dict = {}
+        self._act = jax.jit(jax.vmap(partial(self.act, explore=True)), donate_argnums=0)
+        self._act_eval = jax.jit(jax.vmap(partial(self.act, explore=False)))
+
+    # ------------------------------------------------------------------------------------------------
+    def init(self, key: jax.Array) -> dict:
+        """Initial state of one seed."""
+        k_actor, k_critic, k_value, k_extra, key = jax.random.split(key, 5)
+        hid = list(self.cfg.hidden)
+        actor = nets.stacked_init(k_actor, self.n_actors, nets.actor_sizes(self.obs_dim, self.act_dim, hid))
+        critic = nets.stacked_init(k_critic, self.n_critics, nets.critic_sizes(self.obs_dim, self.act_dim, hid))
+        state = {
+            "actor": actor,
+            "critic": critic,
+            "critic_target": _copy(critic),
+            "actor_opt": jax.vmap(self.actor_opt.init)(actor),
+            "critic_opt": jax.vmap(self.critic_opt.init)(critic),
+            "extra": self.method.init_extra(k_extra, self.obs_dim, self.act_dim, self.cfg),
+            "key": key,
+            "it": jnp.zeros((), jnp.int32),
+            "stats": {k: jnp.zeros((), jnp.float32) for k in STAT_KEYS},
+        }
+        if self.method.target_actors:
+            state["actor_target"] = _copy(actor)
+        if self.coop == "II":
+            value = nets.mlp_init(k_value, nets.value_sizes(self.obs_dim, list(self.cfg.value_hidden)))
+            state["value"], state["value_opt"] = value, self.value_opt.init(value)
+        return state
+
+    def ctx(self, state: dict, batch: dict) -> Ctx:
+        batch = dict(batch, discount=self.cfg.gamma * (1.0 - batch["terminated"]))
+        return Ctx(batch=batch, actor=state["actor"], actor_target=state.get("actor_target"),
+                   critic=state["critic"], critic_target=state["critic_target"], extra=state["extra"],
+                   consts=self.consts, cfg=self.cfg, it=state["it"])
+
+    def _pair_targets(self, ctx: Ctx, key) -> jax.Array:
+        """Every pair's critic target with one key (one shared noise draw): [n_actors, B]."""
+        return jax.vmap(lambda p: self.method.target(ctx, p, key))(jnp.arange(self.n_actors))
+
+    # ------------------------------------------------------------------------------------------------
+    def update(self, state: dict, batch: dict, do_actor: bool, do_target: bool):
+        """One training iteration of one seed. ``batch`` arrays are [n_batches, B, ...]."""
+        key, k_extra, k_value, k_pairs = jax.random.split(state["key"], 4)
+        st = dict(state, key=key)
+        first = nets.index(batch, 0)
+        metrics = {}
+        if self.method.update_extra is not None:
+            st["extra"], extra_metrics = self.method.update_extra(self.ctx(st, first), st["extra"], k_extra)
+            metrics.update(extra_metrics)
+        if self.coop == "II":
+            st, metrics["value_loss"] = self._value_step(st, first, k_value)
+        if self.joint:
+            st, pair_metrics = self._joint_step(st, first, k_pairs, do_actor, do_target)
+        else:
+            st, pair_metrics = self._sequential_step(st, batch, k_pairs, do_actor, do_target)
+        metrics.update(pair_metrics)
+        if do_target and self.method.target_update_extra is not None:
+            st["extra"] = self.method.target_update_extra(st["extra"], self.cfg.tau)
+        st["it"] = st["it"] + 1
+        return st, metrics
+
+    def _value_step(self, st, b, key):
+        """Eq. 10: V(s) regresses on min(Q~, Q^), Q^ the targets with target critics, Q~ with current ones."""
+        ctx = self.ctx(st, b)
+        q_hat = self._pair_targets(ctx, key).min(axis=0)
+        q_tilde = self._pair_targets(ctx.replace(critic_target=st["critic"]), key).min(axis=0)
+        v_hat = sg(jnp.minimum(q_hat, q_tilde))
+
+        def loss_fn(vp):
+            return jnp.mean((nets.value_apply(vp, b["obs"]) - v_hat) ** 2)
+
+        loss, grads = jax.value_and_grad(loss_fn)(st["value"])
+        updates, st["value_opt"] = self.value_opt.update(grads, st["value_opt"], st["value"])
+        st["value"] = optax.apply_updates(st["value"], updates)
+        return st, loss
+
+    def _coop_inputs(self, st, obs, critic_i=None):
+        """Detached inputs of the collaborative loss: every actor's action and self-value (and, for II,
+        critic i on every action: [n, B], or [n, n, B] for all i when ``critic_i`` is None, plus V(s))."""
+        actions = nets.actors_apply(st["actor"], obs)
+        self_q = nets.critics_apply_paired(st["critic"], obs, actions)
+        cross = value = None
+        if self.coop == "II":
+            on_all = lambda cp: jax.vmap(lambda a: nets.critic_apply(cp, obs, a))(actions)  # noqa: E731
+            cross = on_all(critic_i) if critic_i is not None else jax.vmap(on_all)(st["critic"])
+            value = nets.value_apply(st["value"], obs)
+        return sg(actions), sg(self_q), cross, value
+
+    def _joint_step(self, st, b, key, do_actor, do_target):
+        m, n = self.method, self.n_actors
+        ctx = self.ctx(st, b)
+        ys = sg(self._pair_targets(ctx, key))
+        pairs = jnp.arange(n)
+
+        def critic_loss_fn(cparams):
+            pred = nets.critics_apply(cparams, b["obs"], b["action"])  # [C, B]
+            if n == 1:  # one actor: every critic regresses on its target
+                return m.critic_loss(ctx, 0, pred, ys[0])
+            return jax.vmap(lambda p, pr, y: m.critic_loss(ctx, p, pr[None], y))(pairs, pred, ys).sum()
+
+        c_loss, grads = jax.value_and_grad(critic_loss_fn)(st["critic"])
+        updates, st["critic_opt"] = jax.vmap(self.critic_opt.update)(grads, st["critic_opt"], st["critic"])
+        st["critic"] = optax.apply_updates(st["critic"], updates)
+        metrics = {"critic_loss": c_loss / self.n_critics, "q": ys.mean()}
+        if do_actor:
+            ctx_now = ctx.replace(critic=st["critic"])
+            weights = jax.vmap(lambda p: m.actor_weight(ctx_now, p))(pairs)
+            own_critics = nets.index(st["critic"], pairs)
+            if self.coop != "none":
+                actions, self_q, cross, value = self._coop_inputs(st, b["obs"])
+
+            def actor_loss_fn(aparams):
+                a = nets.actors_apply(aparams, b["obs"])  # [n, B, m]: live
+                q = nets.critics_apply_paired(own_critics, b["obs"], a)  # [n, B]
+                base = -jnp.sum(weights * q.mean(axis=1))
+                if self.coop == "none":
+                    return base, (base, jnp.zeros(()))
+                coop = jax.vmap(lambda i: coop_loss(
+                    self.coop, i, a[i], actions, self_q,
+                    None if cross is None else cross[i], value, q[i]))(pairs).sum()
+                return base + coop, (base, coop)
+
+            (_, (a_loss, co_loss)), grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(st["actor"])
+            updates, st["actor_opt"] = jax.vmap(self.actor_opt.update)(grads, st["actor_opt"], st["actor"])
+            st["actor"] = optax.apply_updates(st["actor"], updates)
+            metrics.update(actor_loss=a_loss / n, coop_loss=co_loss / n)
+        if do_target:
+            st["critic_target"] = nets.soft_update(st["critic_target"], st["critic"], self.cfg.tau)
+            if m.target_actors:
+                st["actor_target"] = nets.soft_update(st["actor_target"], st["actor"], self.cfg.tau)
+        return st, metrics
+
+    def _sequential_step(self, st, batch, key, do_actor, do_target):
+        m, tau = self.method, self.cfg.tau
+
+        def pair_step(st, xs):
+            p, k = xs
+            b = nets.index(batch, p if self.n_batches > 1 else 0)
+            ctx = self.ctx(st, b)
+            y = sg(m.target(ctx, p, k))
+            cp, copt = nets.index(st["critic"], p), nets.index(st["critic_opt"], p)
+
+            def critic_loss_fn(cparams):
+                return m.critic_loss(ctx, p, nets.critic_apply(cparams, b["obs"], b["action"])[None], y)
+
+            c_loss, grads = jax.value_and_grad(critic_loss_fn)(cp)
+            updates, copt = self.critic_opt.update(grads, copt, cp)
+            cp = optax.apply_updates(cp, updates)
+            st = dict(st, critic=nets.set_index(st["critic"], p, cp),
+                      critic_opt=nets.set_index(st["critic_opt"], p, copt))
+            out = {"critic_loss": c_loss, "q": y.mean()}
+            if do_actor:
+                weight = m.actor_weight(ctx.replace(critic=st["critic"]), p)
+                if self.coop != "none":
+                    actions, self_q, cross, value = self._coop_inputs(st, b["obs"], critic_i=cp)
+                ap, aopt = nets.index(st["actor"], p), nets.index(st["actor_opt"], p)
+
+                def actor_loss_fn(aparams):
+                    a = nets.actor_apply(aparams, b["obs"])
+                    q = nets.critic_apply(cp, b["obs"], a)
+                    base = -weight * q.mean()
+                    if self.coop == "none":
+                        return base, (base, jnp.zeros(()))
+                    coop = coop_loss(self.coop, p, a, actions, self_q, cross, value, q)
+                    return base + coop, (base, coop)
+
+                (_, (a_loss, co_loss)), grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(ap)
+                updates, aopt = self.actor_opt.update(grads, aopt, ap)
+                ap = optax.apply_updates(ap, updates)
+                st["actor"] = nets.set_index(st["actor"], p, ap)
+                st["actor_opt"] = nets.set_index(st["actor_opt"], p, aopt)
+                out.update(actor_loss=a_loss, coop_loss=co_loss)
+            if do_target:
+                st["critic_target"] = nets.set_index(
+                    st["critic_target"], p, nets.soft_update(nets.index(st["critic_target"], p), cp, tau))
+                if m.target_actors:
+                    st["actor_target"] = nets.set_index(
+                        st["actor_target"], p,
+                        nets.soft_update(nets.index(st["actor_target"], p), nets.index(st["actor"], p), tau))
+            return st, out
+
+        keys = jax.random.split(key, self.n_actors)
+        st, per_pair = jax.lax.scan(pair_step, st, (jnp.arange(self.n_actors), keys))
+        return st, jax.tree.map(jnp.mean, per_pair)
+
+    # ------------------------------------------------------------------------------------------------
+    def act(self, state: dict, obs: jax.Array, explore: bool):
+        """Competitive action selection (spec 3.5) for states ``obs [N, o]``.
+
+        Returns ``(state, action [N, m], pick [N])``; ``pick`` is the index of the acting pair. With
+        ``explore`` Gaussian noise is added after selection (before it with ``noise_before_select``), and
+        the state's key advances.
+        """
+        a = nets.actors_apply(state["actor"], obs)  # [n, N, m]
+        if explore:
+            key, k_noise = jax.random.split(state["key"])
+            state = dict(state, key=key)
+            noise = self.cfg.explore_noise * jax.random.normal(k_noise, a.shape[1:])
+            if self.cfg.noise_before_select:
+                a = jnp.clip(a + noise[None], -1.0, 1.0)
+        n = self.n_actors
+        if n == 1:
+            pick = jnp.zeros(obs.shape[0], jnp.int32)
+        elif self.method.selection == "critic_sum":  # CAL: sum of every critic, ties to the last actor
+            score = jax.vmap(lambda ai: nets.critics_apply(state["critic"], obs, ai).sum(axis=0))(a)
+            pick = (n - 1 - jnp.argmax(score[::-1], axis=0)).astype(jnp.int32)
+        else:  # own critic, ties to the lowest index
+            score = nets.critics_apply_paired(nets.index(state["critic"], jnp.arange(n)), obs, a)
+            pick = jnp.argmax(score, axis=0).astype(jnp.int32)
+        action = jnp.take_along_axis(a, pick[None, :, None], axis=0)[0]
+        if explore and not self.cfg.noise_before_select:
+            action = jnp.clip(action + noise, -1.0, 1.0)
+        return state, action, pick
+
+    def train_step(self, state, batch, obs, do_actor: bool, do_target: bool):
+        """update(state, batch), then act (with exploration) on the next observation ``obs [o]``."""
+        state, metrics = self.update(state, batch, do_actor, do_target)
+        stats = dict(state["stats"])
+        for name in ("critic_loss", "q", "value_loss"):
+            if name in metrics:
+                stats[name] = stats[name] + metrics[name]
+        stats["critic_updates"] = stats["critic_updates"] + 1.0
+        if do_actor:
+            stats["actor_loss"] = stats["actor_loss"] + metrics["actor_loss"]
+            stats["coop_loss"] = stats["coop_loss"] + metrics["coop_loss"]
+            stats["actor_updates"] = stats["actor_updates"] + 1.0
+        state = dict(state, stats=stats)
+        state, action, pick = self.act(state, obs[None], explore=True)
+        return state, action[0], pick[0]
+
+    # -- seed-batched entry points (leading axis S on state, batch and obs) -----------------------------
+    def flags(self, iteration: int) -> tuple[bool, bool]:
+        """(actor update?, target update?) of 1-based training iteration ``iteration``."""
+        return iteration % self.actor_delay == 0, iteration % self.cfg.target_period == 0
+
+    def step_seeds(self, states, batch, obs, iteration: int):
+        flags = self.flags(iteration)
+        fn = self._steps.get(flags)
+        if fn is None:
+            fn = jax.jit(jax.vmap(partial(self.train_step, do_actor=flags[0], do_target=flags[1])),
+                         donate_argnums=0)
+            self._steps[flags] = fn
+        return fn(states, batch, obs)
+
+    def act_seeds(self, states, obs):
+        """Exploratory action for one observation per seed: obs [S, o] -> (states, action [S, m], pick [S])."""
+        states, action, pick = self._act(states, obs[:, None])
+        return states, action[:, 0], pick[:, 0]
+
+    def act_eval_seeds(self, states, obs):
+        """Greedy actions for obs [S, N, o] -> (action [S, N, m], pick [S, N]); the states are unchanged."""
+        _, action, pick = self._act_eval(states, obs)
+        return action, pick
+
+    def init_seeds(self, seeds) -> dict:
+        keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
+        return jax.vmap(self.init)(keys)

@@ -1,0 +1,149 @@
+"""The run directory contract (see README): one directory per (env, method, coop, seed).
+
+    <out>/<env>/<method>[-<coop>][-p<n>]/seed<k>/
+      config.json   resolved config, seed, coopac/jax/gymnasium/mujoco versions, git revision
+      metrics.csv   one row per evaluation (deterministic: same seed, same file)
+      timing.csv    steps/s and wall-clock time per evaluation (not deterministic, so kept apart)
+      tb/           TensorBoard events
+      checkpoint/   written atomically (temp dir + rename), loadable without pickle
+      done.json     written last, with the final return
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import subprocess
+import tempfile
+
+from coopac.errors import UserError
+
+
+def method_label(algo: str, coop: str, pairs: int | None) -> str:
+    label = algo if coop == "none" else f"{algo}-{coop}"
+    return label if pairs is None else f"{label}-p{pairs}"
+
+
+def run_path(out: str, env: str, algo: str, coop: str, pairs: int | None, seed: int) -> str:
+    return os.path.join(out, env, method_label(algo, coop, pairs), f"seed{seed}")
+
+
+def versions() -> dict:
+    import gymnasium
+    import jax
+    import mujoco
+    import numpy
+
+    import coopac
+
+    return {"coopac": coopac.__version__, "git": git_revision(), "jax": jax.__version__,
+            "gymnasium": gymnasium.__version__, "mujoco": mujoco.__version__, "numpy": numpy.__version__}
+
+
+def git_revision() -> str | None:
+    here = os.path.dirname(os.path.abspath(__file__))
+    try:
+        out = subprocess.run(["git", "-C", here, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
+def atomic_write_text(path: str, text: str) -> None:
+    """Write to a temp file in the same directory, fsync, rename: readers see the old or the new file."""
+    directory = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=os.path.basename(path))
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_json(path: str, data: dict) -> None:
+    atomic_write_text(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
+def read_json(path: str) -> dict:
+    try:
+        with open(path) as f:
+            data = json.load(f)
+    except (OSError, json.JSONDecodeError) as exc:
+        raise UserError(f"cannot read {path}: {exc}") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{path} does not hold a JSON object")
+    return data
+
+
+class CsvLog:
+    """Append-only CSV with a fixed header, flushed and fsynced after every row."""
+
+    def __init__(self, path: str, columns: list[str]):
+        self.path, self.columns = path, list(columns)
+        new = not os.path.exists(path) or os.path.getsize(path) == 0
+        self.file = open(path, "a", newline="")
+        if new:
+            self._write(self.columns)
+
+    def _write(self, values) -> None:
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow(values)
+        self.file.write(buf.getvalue())
+        self.file.flush()
+        os.fsync(self.file.fileno())
+
+    def append(self, row: dict) -> None:
+        self._write([_fmt(row.get(c, "")) for c in self.columns])
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def _fmt(value) -> str:
+    if isinstance(value, float):
+        return repr(value)  # shortest exact round trip: rows compare bit for bit
+    return str(value)
+
+
+def read_csv(path: str) -> list[dict]:
+    if not os.path.exists(path):
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def truncate_csv(path: str, max_step: int) -> None:
+    """Keep the header and the rows with ``step <= max_step`` (resume after a crash)."""
+    if not os.path.exists(path):
+        return
+    with open(path, newline="") as f:
+        lines = f.read().splitlines(keepends=True)
+    if not lines:
+        return
+    keep = [lines[0]]
+    for line in lines[1:]:
+        first = line.split(",", 1)[0]
+        try:
+            if int(first) <= max_step and line.endswith("\n"):
+                keep.append(line)
+        except ValueError:
+            continue
+    atomic_write_text(path, "".join(keep))
+
+
+def check_out_dir(out: str) -> None:
+    """The output root must be a writable directory (created if missing)."""
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise UserError(f"--out {out!r} is a file, not a directory")
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"cannot create --out {out!r}: {exc.strerror}") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise UserError(f"--out {out!r} is not writable")

@@ -1,0 +1,394 @@
+"""The trainer: warm-up, act, step, store, update, evaluate, log, checkpoint, resume (spec 1.4).
+
+One process trains every seed of a configuration in lockstep: the learner state has a leading seed axis
+and each environment step makes one compiled call (update every seed, then act for every seed). Each seed
+has its own env, eval envs, replay buffer, NumPy generator and PRNG stream, so its numbers do not depend on
+which seeds share the process.
+"""
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import sys
+import time
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from coopac import checkpoint as ckpt
+from coopac import envs as envs_mod
+from coopac import methods, rundir
+from coopac.buffer import ReplayBuffer
+from coopac.config import Config
+from coopac.errors import NumericalError, UserError
+from coopac.learner import STAT_KEYS, Learner
+from coopac.methods.constants import resolve as resolve_constants
+
+
+def final_window(steps: int, eval_every: int) -> int:
+    """Final return = mean of the evaluations in the last 10% of training (the last 100k of 1M, spec A23)."""
+    return max(steps // 10, eval_every)
+
+
+class Trainer:
+    """Train ``cfg.seeds`` of one configuration. ``resume=True`` continues from the seed dirs' checkpoints;
+    ``overwrite=True`` replaces existing run directories."""
+
+    def __init__(self, cfg: Config, resume: bool = False, overwrite: bool = False, progress: bool = True,
+                 tensorboard: bool = True):
+        cfg.validate()
+        self.cfg, self.progress, self.tensorboard = cfg, progress, tensorboard
+        self.method = methods.get(cfg.algo)
+        try:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                self.consts = resolve_constants(cfg.algo, cfg.env, cfg.method_args)
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
+        for w in caught:
+            print(f"coopac: warning: {w.message}", file=sys.stderr)
+        probe = envs_mod.make_env(cfg.env)
+        self.obs_dim, self.act_dim = envs_mod.dims(probe)
+        self.scaler = envs_mod.ActionScaler(probe.action_space)
+        probe.close()
+        self.learner = Learner(self.method, cfg.coop, cfg, self.obs_dim, self.act_dim, self.consts)
+        self.S = len(cfg.seeds)
+        self.dirs = [rundir.run_path(cfg.out, cfg.env, cfg.algo, cfg.coop, cfg.pairs, s) for s in cfg.seeds]
+        self.ckpt_every = cfg.eval_every if cfg.checkpoint_every is None else cfg.checkpoint_every
+        self._prepare_dirs(resume, overwrite)
+
+    # -- run directories ----------------------------------------------------------------------------
+    def _config_record(self, seed: int) -> dict:
+        return {"config": self.cfg.to_dict(), "seed": seed, "versions": rundir.versions(),
+                "method": {"name": self.method.name, "title": self.method.title, "constants": self.consts,
+                           "actors": self.learner.n_actors, "critics": self.learner.n_critics,
+                           "actor_delay": self.learner.actor_delay, "confidence": self.method.confidence}}
+
+    def _prepare_dirs(self, resume: bool, overwrite: bool) -> None:
+        rundir.check_out_dir(self.cfg.out)
+        key = self.cfg.run_key()
+        existing = [d for d in self.dirs if os.path.exists(os.path.join(d, "config.json"))]
+        if existing and not (resume or overwrite):
+            raise UserError(f"{existing[0]} already holds a run; pass --resume to continue it or --overwrite "
+                            "to replace it")
+        if resume:
+            for d in existing:
+                old = rundir.read_json(os.path.join(d, "config.json")).get("config", {})
+                old.pop("out", None)
+                if old != key:
+                    diff = sorted(k for k in set(old) | set(key) if old.get(k) != key.get(k))
+                    raise UserError(f"{d} holds a different run (differs in {', '.join(diff)}); "
+                                    "use --overwrite to replace it")
+        self.resuming = resume and len(existing) == len(self.dirs)
+        if overwrite:
+            for d in existing:
+                shutil.rmtree(d)
+        for d, seed in zip(self.dirs, self.cfg.seeds):
+            os.makedirs(d, exist_ok=True)
+            if not os.path.exists(os.path.join(d, "config.json")):
+                rundir.write_json(os.path.join(d, "config.json"), self._config_record(seed))
+
+    # -- setup --------------------------------------------------------------------------------------
+    def _setup(self) -> None:
+        cfg = self.cfg
+        self.envs = [envs_mod.make_env(cfg.env) for _ in cfg.seeds]
+        self.eval_envs = [[envs_mod.make_env(cfg.env) for _ in range(cfg.eval_episodes)] for _ in cfg.seeds]
+        keep = self.ckpt_every > 0
+        cap = min(cfg.buffer_size, cfg.steps)
+        self.buffers = [ReplayBuffer(cap, self.obs_dim, self.act_dim,
+                                     os.path.join(d, "replay") if keep else None) for d in self.dirs]
+        self.rngs = [np.random.default_rng(s) for s in cfg.seeds]
+        self.states = self.learner.init_seeds(cfg.seeds)
+        self.obs = np.stack([env.reset(seed=s)[0] for env, s in zip(self.envs, cfg.seeds)]).astype(np.float32)
+        for env, s in zip(self.envs, cfg.seeds):
+            env.action_space.seed(s)
+        self.t = 0
+        self.iteration = 0
+        self.eval_index = 0
+        self.pending = np.zeros((self.S, self.act_dim), np.float32)
+        self.pending_pick = np.zeros(self.S, np.int64)
+        self.ep_return = np.zeros(self.S)
+        self.ep_length = np.zeros(self.S, np.int64)
+        self.window_returns: list[list[float]] = [[] for _ in cfg.seeds]
+        self.picks = np.zeros((self.S, self.learner.n_actors), np.int64)
+        self.staged: list[list[tuple]] = [[] for _ in cfg.seeds]  # N-Step: the current episode
+        if self.resuming:
+            self._restore()
+        else:
+            for d in self.dirs:
+                for name in ("metrics.csv", "timing.csv"):
+                    if os.path.exists(os.path.join(d, name)):
+                        os.unlink(os.path.join(d, name))
+        n = self.learner.n_actors
+        self.metric_columns = (["step", "return_mean", "return_std", "return_min", "return_max", "length_mean",
+                                "train_episodes", "train_return"]
+                               + [f"pick_train_{i}" for i in range(n)] + [f"pick_eval_{i}" for i in range(n)]
+                               + ["critic_loss", "actor_loss", "coop_loss", "value_loss", "q"])
+        self.metrics = [rundir.CsvLog(os.path.join(d, "metrics.csv"), self.metric_columns) for d in self.dirs]
+        self.timing = [rundir.CsvLog(os.path.join(d, "timing.csv"), ["step", "sps", "wall_time"]) for d in self.dirs]
+        self.writers = None
+        if self.tensorboard:
+            from tensorboardX import SummaryWriter
+
+            self.writers = [SummaryWriter(os.path.join(d, "tb"), purge_step=self.t + 1 if self.t else None)
+                            for d in self.dirs]
+
+    # -- main loop ------------------------------------------------------------------------------------
+    def run(self) -> list[dict]:
+        """Train to ``cfg.steps``; returns the ``done.json`` record of every seed."""
+        cfg = self.cfg
+        self._setup()
+        bar = None
+        if self.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=cfg.steps, initial=self.t, unit="step", dynamic_ncols=True, file=sys.stderr,
+                       desc=f"{cfg.env} {rundir.method_label(cfg.algo, cfg.coop, cfg.pairs)} x{self.S}")
+        self.wall0 = time.time()
+        self.mark = (self.t, time.time())
+        smooth = self.method.episode_rewards
+        try:
+            for t in range(self.t + 1, cfg.steps + 1):
+                if t <= cfg.warmup:
+                    actions = np.stack([rng.uniform(-1.0, 1.0, self.act_dim) for rng in self.rngs]).astype(np.float32)
+                else:
+                    actions = self.pending
+                    self.picks[np.arange(self.S), self.pending_pick] += 1
+                for s, env in enumerate(self.envs):
+                    next_obs, reward, term, trunc, _ = env.step(self.scaler.to_env(actions[s]))
+                    transition = (self.obs[s], actions[s], float(reward), next_obs, bool(term))
+                    if smooth is None:
+                        self.buffers[s].add(*transition)
+                    else:
+                        self.staged[s].append(transition)
+                    self.ep_return[s] += reward
+                    self.ep_length[s] += 1
+                    if term or trunc:
+                        if smooth is not None:
+                            self._flush_episode(s)
+                        self.window_returns[s].append(float(self.ep_return[s]))
+                        self.ep_return[s], self.ep_length[s] = 0.0, 0
+                        next_obs, _ = env.reset()
+                    self.obs[s] = next_obs
+                self.t = t
+                if t >= cfg.warmup:
+                    self._learn_and_act(t)
+                if t % cfg.eval_every == 0 or t == cfg.steps:
+                    self._evaluate_and_log(bar)
+                if self.ckpt_every and t % self.ckpt_every == 0 and t < cfg.steps:
+                    self.save_checkpoint()
+                if bar is not None:
+                    bar.update(1)
+        finally:
+            if bar is not None:
+                bar.close()
+            self._close()
+        return self._finish()
+
+    def _flush_episode(self, s: int) -> None:
+        episode = self.staged[s]
+        rewards = self.method.episode_rewards(np.array([tr[2] for tr in episode]), self.consts)
+        for tr, r in zip(episode, rewards):
+            self.buffers[s].add(tr[0], tr[1], float(r), tr[3], tr[4])
+        self.staged[s] = []
+
+    def _learn_and_act(self, t: int) -> None:
+        cfg = self.cfg
+        obs = jnp.asarray(self.obs)
+        if t > cfg.warmup and all(len(b) > 0 for b in self.buffers):
+            self.iteration += 1
+            nb = self.learner.n_batches
+            samples = [b.sample(rng, nb, cfg.batch_size) for b, rng in zip(self.buffers, self.rngs)]
+            batch = {k: np.stack([smp[k] for smp in samples]) for k in samples[0]}
+            self.states, action, pick = self.learner.step_seeds(self.states, batch, obs, self.iteration)
+        else:
+            self.states, action, pick = self.learner.act_seeds(self.states, obs)
+        self.pending = np.asarray(action)
+        self.pending_pick = np.asarray(pick)
+
+    # -- evaluation and logging -------------------------------------------------------------------------
+    def evaluate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``eval_episodes`` noiseless episodes per seed, stepped together: returns, lengths [S, E] and
+        pick counts [S, n]. Episode j of evaluation k resets with a seed drawn from (seed + 100, k, j)."""
+        cfg, S, E = self.cfg, self.S, self.cfg.eval_episodes
+        obs = np.zeros((S, E, self.obs_dim), np.float32)
+        for s, seed in enumerate(cfg.seeds):
+            for j, env in enumerate(self.eval_envs[s]):
+                reset_seed = int(np.random.SeedSequence([seed + 100, self.eval_index, j]).generate_state(1)[0])
+                obs[s, j] = env.reset(seed=reset_seed)[0]
+        returns, lengths = np.zeros((S, E)), np.zeros((S, E), np.int64)
+        active = np.ones((S, E), bool)
+        picks = np.zeros((S, self.learner.n_actors), np.int64)
+        while active.any():
+            action, pick = self.learner.act_eval_seeds(self.states, jnp.asarray(obs))
+            action, pick = np.asarray(action), np.asarray(pick)
+            for s in range(S):
+                for j in np.flatnonzero(active[s]):
+                    picks[s, pick[s, j]] += 1
+                    o, r, term, trunc, _ = self.eval_envs[s][j].step(self.scaler.to_env(action[s, j]))
+                    returns[s, j] += r
+                    lengths[s, j] += 1
+                    obs[s, j] = o
+                    if term or trunc:
+                        active[s, j] = False
+        self.eval_index += 1
+        return returns, lengths, picks
+
+    def _evaluate_and_log(self, bar) -> None:
+        returns, lengths, eval_picks = self.evaluate()
+        stats = jax.device_get(self.states["stats"])
+        now = time.time()
+        sps = (self.t - self.mark[0]) / max(now - self.mark[1], 1e-9)
+        self.mark = (self.t, now)
+        for s in range(self.S):
+            row = {"step": self.t, "return_mean": float(returns[s].mean()), "return_std": float(returns[s].std()),
+                   "return_min": float(returns[s].min()), "return_max": float(returns[s].max()),
+                   "length_mean": float(lengths[s].mean()), "train_episodes": len(self.window_returns[s]),
+                   "train_return": float(np.mean(self.window_returns[s])) if self.window_returns[s] else ""}
+            total_train, total_eval = self.picks[s].sum(), eval_picks[s].sum()
+            for i in range(self.learner.n_actors):
+                row[f"pick_train_{i}"] = float(self.picks[s, i] / total_train) if total_train else ""
+                row[f"pick_eval_{i}"] = float(eval_picks[s, i] / total_eval) if total_eval else ""
+            critic_n, actor_n = float(stats["critic_updates"][s]), float(stats["actor_updates"][s])
+            for name in ("critic_loss", "q", "value_loss"):
+                row[name] = float(stats[name][s] / critic_n) if critic_n else ""
+            for name in ("actor_loss", "coop_loss"):
+                row[name] = float(stats[name][s] / actor_n) if actor_n else ""
+            if self.cfg.coop != "II":
+                row["value_loss"] = ""
+            for name in ("critic_loss", "actor_loss", "coop_loss", "value_loss", "q"):
+                if row[name] != "" and not math.isfinite(row[name]):
+                    raise NumericalError(f"seed {self.cfg.seeds[s]}: {name} is {row[name]} in the "
+                                         f"{int(critic_n)} updates before step {self.t}; the last good "
+                                         "checkpoint is kept")
+            self.metrics[s].append(row)
+            self.timing[s].append({"step": self.t, "sps": sps, "wall_time": now - self.wall0})
+            if self.writers is not None:
+                w = self.writers[s]
+                for name, value in row.items():
+                    if name != "step" and value != "":
+                        w.add_scalar(name if name.startswith("pick") else f"charts/{name}", value, self.t)
+                w.add_scalar("charts/sps", sps, self.t)
+                w.flush()
+        self.window_returns = [[] for _ in self.cfg.seeds]
+        self.picks[:] = 0
+        self.states = dict(self.states, stats=jax.tree.map(jnp.zeros_like, self.states["stats"]))
+        if bar is not None:
+            bar.set_postfix(eval=f"{returns.mean():.1f}", sps=f"{sps:.0f}")
+
+    # -- checkpoints ----------------------------------------------------------------------------------
+    def _check_finite_params(self) -> None:
+        for name in ("actor", "critic"):
+            for leaf in jax.tree.leaves(self.states[name]):
+                if not bool(jnp.all(jnp.isfinite(leaf))):
+                    raise NumericalError(f"non-finite {name} parameters at step {self.t}; the last good "
+                                         "checkpoint is kept")
+
+    def save_checkpoint(self) -> None:
+        self._check_finite_params()
+        host_states = jax.device_get(self.states)
+        for s, d in enumerate(self.dirs):
+            self.buffers[s].flush()
+            state = ckpt.flatten(jax.tree.map(lambda x: x[s], host_states))
+            staged = self.staged[s]
+            host = {"obs": self.obs[s], "pending": self.pending[s], "pending_pick": self.pending_pick[s],
+                    "picks": self.picks[s], "ep_return": self.ep_return[s], "ep_length": self.ep_length[s],
+                    "window_returns": np.array(self.window_returns[s], np.float64),
+                    **{f"staged_{i}": np.array([tr[i] for tr in staged], np.float32).reshape(len(staged), width)
+                       for i, width in enumerate((self.obs_dim, self.act_dim, 1, self.obs_dim, 1))}}
+            meta = {"t": self.t, "iteration": self.iteration, "eval_index": self.eval_index,
+                    "rng": self.rngs[s].bit_generator.state, "buffer": self.buffers[s].state(),
+                    "env": _jsonable(envs_mod.get_env_state(self.envs[s])),
+                    "config": self.cfg.run_key(), "version": rundir.versions()["coopac"]}
+            ckpt.save(os.path.join(d, "checkpoint"), self.t, state, host, meta)
+
+    def _restore(self) -> None:
+        roots = [os.path.join(d, "checkpoint") for d in self.dirs]
+        for r in roots:
+            ckpt.clean_temporaries(r)
+        common = set(ckpt.steps(roots[0]))
+        for r in roots[1:]:
+            common &= set(ckpt.steps(r))
+        if not common:
+            return  # nothing saved yet: start from scratch in the same directories
+        step = max(common)
+        template = jax.tree.map(lambda x: x[0], jax.device_get(self.states))
+        per_seed = []
+        import coopac
+
+        for s, r in enumerate(roots):
+            arrays, host, meta = ckpt.load(r, step)
+            if meta.get("config") != self.cfg.run_key():
+                raise UserError(f"checkpoint in {r} was written by a different config; use --overwrite")
+            if meta.get("version") != coopac.__version__:
+                raise UserError(f"checkpoint in {r} was written by coopac {meta.get('version')}, this is "
+                                f"{coopac.__version__}; use --overwrite to start again")
+            per_seed.append(ckpt.unflatten_like(template, arrays, r))
+            self.obs[s] = host["obs"]
+            self.pending[s], self.pending_pick[s] = host["pending"], int(host["pending_pick"])
+            self.picks[s], self.ep_return[s], self.ep_length[s] = host["picks"], host["ep_return"], host["ep_length"]
+            self.window_returns[s] = [float(x) for x in host["window_returns"]]
+            n_staged = host["staged_0"].shape[0]
+            self.staged[s] = [(host["staged_0"][i], host["staged_1"][i], float(host["staged_2"][i, 0]),
+                               host["staged_3"][i], bool(host["staged_4"][i, 0])) for i in range(n_staged)]
+            self.rngs[s].bit_generator.state = meta["rng"]
+            self.buffers[s].restore(meta["buffer"])
+            envs_mod.set_env_state(self.envs[s], _from_jsonable(meta["env"]))
+            self.t, self.iteration, self.eval_index = meta["t"], meta["iteration"], meta["eval_index"]
+        self.states = jax.tree.map(lambda *xs: jnp.stack(xs), *per_seed)
+        for d in self.dirs:
+            for name in ("metrics.csv", "timing.csv"):
+                rundir.truncate_csv(os.path.join(d, name), step)
+            done = os.path.join(d, "done.json")
+            if os.path.exists(done):
+                os.unlink(done)
+
+    # -- end ----------------------------------------------------------------------------------------
+    def _close(self) -> None:
+        for log in getattr(self, "metrics", []) + getattr(self, "timing", []):
+            log.close()
+        for w in self.writers or []:
+            w.close()
+        for env in getattr(self, "envs", []):
+            env.close()
+        for group in getattr(self, "eval_envs", []):
+            for env in group:
+                env.close()
+
+    def _finish(self) -> list[dict]:
+        window = final_window(self.cfg.steps, self.cfg.eval_every)
+        records = []
+        for s, d in enumerate(self.dirs):
+            rows = rundir.read_csv(os.path.join(d, "metrics.csv"))
+            last = [float(r["return_mean"]) for r in rows if int(r["step"]) > self.cfg.steps - window]
+            record = {"seed": self.cfg.seeds[s], "steps": self.cfg.steps, "final_return": float(np.mean(last)),
+                      "final_window": window, "evaluations": len(rows),
+                      "last_return": float(rows[-1]["return_mean"])}
+            rundir.write_json(os.path.join(d, "done.json"), record)
+            records.append(record)
+        return records
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return {"__array__": obj.tolist(), "dtype": str(obj.dtype), "shape": list(obj.shape)}
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def _from_jsonable(obj):
+    if isinstance(obj, dict):
+        if "__array__" in obj:
+            return np.array(obj["__array__"], dtype=obj["dtype"]).reshape(obj["shape"])
+        return {k: _from_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_from_jsonable(v) for v in obj]
+    return obj
