@@ -25,11 +25,7 @@ def _load(name: str) -> Method | None:
         return _REGISTRY[name]
     if name not in ALGOS:
         return None
-    try:
-        module = importlib.import_module(f"coopac.methods.{name}")
-    except ModuleNotFoundError:
-        return None
-    return register(module.METHOD)
+    return register(importlib.import_module(f"coopac.methods.{name}").METHOD)
 
 
 def get(name: str) -> Method:

@@ -138,3 +138,32 @@ def weighted_mean_over_samples(q: jax.Array, weights: jax.Array, eps: float = 1e
     """sum_k w_k q_k / sum_k w_k over axis 0, safe when every weight is 0 (falls back to the plain mean)."""
     weights = weights + eps
     return jnp.sum(weights * q, axis=0) / jnp.sum(weights, axis=0)
+
+
+def all_smoothed_next_actions(ctx: Ctx, key) -> jax.Array:
+    """Every target actor's smoothed next action with *one* shared noise draw (DARC): [n, B, m]."""
+    params = ctx.actor if ctx.actor_target is None else ctx.actor_target
+    a = nets.actors_apply(params, ctx.batch["next_obs"])
+    return jnp.clip(a + ctx.smoothing_noise(key, a.shape[1:])[None], -1.0, 1.0)
+
+
+def sampled_min_q(ctx: Ctx, p, key, samples: int):
+    """K smoothed target actions of pair p per transition and min_j Q'_j at each: q [K, B], and the
+    unclipped noise [K, B, m] (for SD3's optional importance weights). One batched critic call."""
+    a = ctx.target_policy(p, ctx.batch["next_obs"])
+    raw = ctx.cfg.target_noise * jax.random.normal(key, (samples, *a.shape))
+    noise = jnp.clip(raw, -ctx.cfg.noise_clip, ctx.cfg.noise_clip)
+    actions = jnp.clip(a[None] + noise, -1.0, 1.0)
+    return ctx.target_q(actions).min(axis=0), raw
+
+
+def softmax_operator(q: jax.Array, beta: float, log_prior: jax.Array | None = None) -> jax.Array:
+    """SD3's softmax over samples (axis 0): sum_k w_k q_k / sum_k w_k, w_k = exp(beta (q_k - max q)).
+
+    Shifting by the max keeps every exponent <= 0, so it cannot overflow; ``log_prior`` (added to the log
+    weights) carries optional importance weights."""
+    logits = beta * (q - q.max(axis=0, keepdims=True))
+    if log_prior is not None:
+        logits = logits + log_prior
+        logits = logits - logits.max(axis=0, keepdims=True)
+    return weighted_mean_over_samples(q, jnp.exp(logits))

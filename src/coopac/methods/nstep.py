@@ -1,0 +1,81 @@
+"""N-Step = N-TD3 (Zhang et al., IEEE T-Cybernetics 2024; spec 2.8): TD3 on N-step *smoothed* rewards plus
+a state-value network V_N whose bootstrapped estimate regularises the critics.
+
+Host side, an episode's transitions are held until it ends, then stored with
+r~_t = (1 - lambda) / (1 - lambda^N_t) * sum_{m < N_t} lambda^m r_{t+m}, N_t = min(N, T - t) (weights sum to
+1), so the replay buffer lags one episode. Device side, every iteration first fits V_N(s) to
+r~ + gamma (1-d) V'_N(s'), then each critic minimises MSE(Q, y) + alpha MSE(Q, sg[r~ + gamma (1-d) V_N(s')]).
+V'_N follows V_N with the other target networks."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from coopac import nets
+from coopac.methods.base import Ctx, Method, min_over_critics_target
+
+
+def smooth_rewards(rewards: np.ndarray, consts: dict) -> np.ndarray:
+    """The N-step smoothed rewards of one whole episode."""
+    n, lam = int(consts["n"]), float(consts["lambda"])
+    rewards = np.asarray(rewards, np.float64)
+    T = len(rewards)
+    weights = lam ** np.arange(n)
+    sums = np.correlate(np.concatenate([rewards, np.zeros(n - 1)]), weights, mode="valid")[:T]
+    horizon = np.minimum(n, T - np.arange(T))
+    norm = horizon.astype(np.float64) if lam == 1.0 else (1.0 - lam**horizon) / (1.0 - lam)
+    return sums / norm
+
+
+def _value_opt(cfg):
+    return optax.adam(cfg.lr_value)
+
+
+def init_extra(key, obs_dim, act_dim, cfg):
+    params = nets.mlp_init(key, nets.value_sizes(obs_dim, list(cfg.hidden)))
+    return {"v": params, "v_target": jax.tree.map(lambda x: jnp.array(x, copy=True), params),
+            "v_opt": _value_opt(cfg).init(params)}
+
+
+def update_value(ctx: Ctx, extra, key):
+    b = ctx.batch
+    target = jax.lax.stop_gradient(ctx.bootstrap(nets.value_apply(extra["v_target"], b["next_obs"])))
+
+    def loss_fn(vp):
+        return jnp.mean((nets.value_apply(vp, b["obs"]) - target) ** 2)
+
+    loss, grads = jax.value_and_grad(loss_fn)(extra["v"])
+    updates, opt = _value_opt(ctx.cfg).update(grads, extra["v_opt"], extra["v"])
+    return dict(extra, v=optax.apply_updates(extra["v"], updates), v_opt=opt), {"vn_loss": loss}
+
+
+def nstep_critic_loss(ctx: Ctx, p, pred, y):
+    b = ctx.batch
+    v_boot = jax.lax.stop_gradient(ctx.bootstrap(nets.value_apply(ctx.extra["v"], b["next_obs"])))
+    td = jnp.mean((pred - y[None]) ** 2, axis=-1)
+    reg = jnp.mean((pred - v_boot[None]) ** 2, axis=-1)
+    return jnp.sum(td + ctx.consts["alpha"] * reg)
+
+
+def update_value_target(extra, tau):
+    return dict(extra, v_target=nets.soft_update(extra["v_target"], extra["v"], tau))
+
+
+METHOD = Method(
+    name="nstep",
+    title="N-Step",
+    actors=1,
+    critics=2,
+    wrapped_pairs=2,
+    target=min_over_critics_target,
+    critic_loss=nstep_critic_loss,
+    actor_delay=2,
+    init_extra=init_extra,
+    update_extra=update_value,
+    target_update_extra=update_value_target,
+    episode_rewards=smooth_rewards,
+    confidence="medium-high",
+    source="Zhang et al. 2024 (N-TD3), official code MiaomiaoZhang97/Multi-steps (per-env README settings)",
+    options={"n": "smoothing horizon N (per env)", "alpha": "weight of the V_N regulariser (per env)",
+             "lambda": "smoothing decay (per env)"},
+)

@@ -1,0 +1,46 @@
+"""SW = SWTD3 (Saglam et al., Neural Processing Letters 2024; spec 2.6): TD3 whose target mixes the clipped
+double-Q value with the actor's own critic by a stochastic weight beta ~ U[beta_lo, beta_high], where
+beta_lo falls linearly from beta_high to alpha over training. The source has 2 critics; the seed calls it
+triple-critic, so ``num_critics=3`` is offered (spec A27)."""
+import dataclasses
+
+import jax
+
+from coopac.methods.base import Ctx, Method
+
+
+def beta_low(it, total_steps: int, beta_high: float, alpha: float):
+    """beta_lo after ``it`` updates: beta_high - (beta_high - alpha) it / T_max (beta_high at it = 0)."""
+    return beta_high - (beta_high - alpha) * it / total_steps
+
+
+def sw_target(ctx: Ctx, p, key):
+    """y = r + gamma (1-d) [beta min_j Q'_j(s', a~_p) + (1 - beta) Q'_p(s', a~_p)], one beta per update."""
+    k_noise, k_beta = jax.random.split(key)
+    hi = ctx.consts["beta_high"]
+    lo = beta_low(ctx.it, ctx.cfg.steps, hi, ctx.consts["alpha"])
+    beta = jax.random.uniform(k_beta, (), minval=lo, maxval=hi)
+    q = ctx.target_q(ctx.smoothed_next_action(p, k_noise))  # [C, B]
+    return ctx.bootstrap(beta * q.min(axis=0) + (1.0 - beta) * q[p])
+
+
+def configure(method: Method, consts: dict) -> Method:
+    n = int(consts["num_critics"])
+    if n < 2:
+        raise ValueError(f"sw: num_critics must be >= 2, got {n}")
+    return dataclasses.replace(method, critics=n, wrapped_pairs=n)
+
+
+METHOD = Method(
+    name="sw",
+    title="SW",
+    actors=1,
+    critics=2,
+    wrapped_pairs=2,
+    target=sw_target,
+    actor_delay=2,
+    configure=configure,
+    source="Saglam et al. 2024b (SWTD3), official code baturaysaglam/SWTD3",
+    options={"beta_high": "upper end of the beta range (0.5)", "alpha": "final lower end (0.05)",
+             "num_critics": "2 (source) or 3 (the seed's triple-critic reading)"},
+)
