@@ -45,6 +45,18 @@ class Ctx:
         return dataclasses.replace(self, **changes)
 
     # -- building blocks shared by the target rules -------------------------------------------------
+    @property
+    def n_actors(self) -> int:
+        return jax.tree.leaves(self.actor)[0].shape[0]
+
+    def policy(self, p, obs):
+        """mu_p(s), the current online actor p."""
+        return nets.actor_apply(nets.index(self.actor, p), obs)
+
+    def online_q(self, obs, action):
+        """Every current critic on (s, a): [C, B]."""
+        return nets.critics_apply(self.critic, obs, action)
+
     def target_policy(self, p, obs):
         """mu'_p(s): target actor p, or the online actor for methods without target actors (CAL)."""
         params = self.actor if self.actor_target is None else self.actor_target
@@ -142,8 +154,7 @@ def weighted_mean_over_samples(q: jax.Array, weights: jax.Array, eps: float = 1e
 
 def all_smoothed_next_actions(ctx: Ctx, key) -> jax.Array:
     """Every target actor's smoothed next action with *one* shared noise draw (DARC): [n, B, m]."""
-    params = ctx.actor if ctx.actor_target is None else ctx.actor_target
-    a = nets.actors_apply(params, ctx.batch["next_obs"])
+    a = jax.vmap(lambda p: ctx.target_policy(p, ctx.batch["next_obs"]))(jnp.arange(ctx.n_actors))
     return jnp.clip(a + ctx.smoothing_noise(key, a.shape[1:])[None], -1.0, 1.0)
 
 

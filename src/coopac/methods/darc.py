@@ -4,7 +4,6 @@ clipped values as the shared target, a critic regulariser toward the other criti
 import jax
 import jax.numpy as jnp
 
-from coopac import nets
 from coopac.methods.base import Ctx, Method, all_smoothed_next_actions
 
 
@@ -20,7 +19,7 @@ def darc_target(ctx: Ctx, p, key):
 def darc_critic_loss(ctx: Ctx, p, pred, y):
     """MSE(Q_p, y) + nu * MSE(Q_p, sg[Q_k(s, a)]) averaged over the other critics k (one for n = 2)."""
     b = ctx.batch
-    others = jax.lax.stop_gradient(nets.critics_apply(ctx.critic, b["obs"], b["action"]))  # [C, B]
+    others = jax.lax.stop_gradient(ctx.online_q(b["obs"], b["action"]))  # [C, B]
     td = jnp.mean((pred[0] - y) ** 2)
     gaps = jnp.mean((pred[0][None] - others) ** 2, axis=-1)  # [C]
     mask = jnp.arange(others.shape[0]) != p

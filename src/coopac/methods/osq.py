@@ -7,7 +7,6 @@ code, where w cancels and the method equals TD3 exactly (w = 1 here)."""
 import jax
 import jax.numpy as jnp
 
-from coopac import nets
 from coopac.methods.base import Ctx, Method, min_over_critics_target, mse_critic_loss
 
 
@@ -31,7 +30,7 @@ def batch_weight(ctx: Ctx, p):
     if ctx.consts["normalize"]:
         return jnp.ones(())
     b = ctx.batch
-    gaps = b["action"] - nets.actor_apply(nets.index(ctx.actor, p), b["obs"])
+    gaps = b["action"] - ctx.policy(p, b["obs"])
     return gaussian_similarity(gaps, ctx.consts["ref_variance"])
 
 

@@ -10,7 +10,6 @@ Both switches off is TD3. Treat PC numbers as those of this reconstruction."""
 import jax
 import jax.numpy as jnp
 
-from coopac import nets
 from coopac.methods.base import Ctx, Method, min_over_critics_target, sampled_min_q, softmax_operator
 
 
@@ -31,7 +30,7 @@ def proximity_weights(actions, policy_actions, sigma: float):
 def pc_critic_loss(ctx: Ctx, p, pred, y):
     b = ctx.batch
     if ctx.consts["discrepancy_weight"]:
-        policy = nets.actor_apply(nets.index(ctx.actor, p), b["obs"])
+        policy = ctx.policy(p, b["obs"])
         w = proximity_weights(b["action"], policy, ctx.cfg.explore_noise)
     else:
         w = jnp.ones_like(y)

@@ -1,0 +1,57 @@
+import os
+
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from coopac.config import Config
+
+
+class ConstantRewardEnv(gym.Env):
+    """One unobserved clock: the observation never changes, every step pays 1, nothing terminates; a
+    TimeLimit truncates. Bootstrapping through truncation gives Q = 1 / (1 - gamma)."""
+
+    def __init__(self):
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.array([0.5, -0.5], np.float32), {}
+
+    def step(self, action):
+        return np.array([0.5, -0.5], np.float32), 1.0, False, False, {}
+
+
+class DiscreteEnv(gym.Env):
+    def __init__(self):
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.action_space = gym.spaces.Discrete(3)
+
+
+class UnboundedEnv(ConstantRewardEnv):
+    def __init__(self):
+        super().__init__()
+        self.action_space = gym.spaces.Box(-np.inf, np.inf, (1,), np.float32)
+
+
+def pytest_configure(config):
+    if "coopac-test/ConstantReward-v0" not in gym.envs.registry:
+        gym.register("coopac-test/ConstantReward-v0", entry_point=ConstantRewardEnv, max_episode_steps=20)
+        gym.register("coopac-test/Discrete-v0", entry_point=DiscreteEnv, max_episode_steps=20)
+        gym.register("coopac-test/Unbounded-v0", entry_point=UnboundedEnv, max_episode_steps=20)
+
+
+def small_config(tmp_path, **kw) -> Config:
+    """A short, cheap run: tiny networks and few steps (learning tests override what they need)."""
+    base = dict(algo="td3", env="Pendulum-v1", steps=600, warmup=200, eval_every=200, eval_episodes=2,
+                batch_size=32, buffer_size=10_000, hidden=[32, 32], value_hidden=[32, 32], out=str(tmp_path / "runs"))
+    base.update(kw)
+    return Config(**base)
+
+
+@pytest.fixture
+def make_config(tmp_path):
+    return lambda **kw: small_config(tmp_path, **kw)
