@@ -17,6 +17,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import tempfile
 import zipfile
 
@@ -72,6 +73,8 @@ def save(root: str, step: int, state: dict, host: dict, meta: dict, keep: int = 
     os.makedirs(root, exist_ok=True)
     tmp = tempfile.mkdtemp(dir=root, prefix=".tmp-step-")
     _save_npz(os.path.join(tmp, "state.npz"), state)
+    if os.environ.get("COOPAC_FAULT_KILL_IN_CHECKPOINT") == str(step):  # fault injection for the tests
+        os.kill(os.getpid(), signal.SIGKILL)
     _save_npz(os.path.join(tmp, "host.npz"), host)
     meta = dict(meta, format=FORMAT, step=step)
     with open(os.path.join(tmp, "meta.json"), "w") as f:

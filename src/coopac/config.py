@@ -49,6 +49,9 @@ class Config:
     eval_episodes: int = _f(10, "episodes per evaluation (no noise, separate env seeded seed+100)")
     checkpoint_every: int | None = _f(None, "checkpoint every this many steps; default: every evaluation; "
                                       "0 disables checkpoints")
+    seed_batching: str = _f("auto", "how the seeds of a run are stepped: vmap (one batched call; best on "
+                             "a GPU), loop (one call per seed; bit-identical to running each seed alone) or "
+                             "auto (loop on the CPU, vmap elsewhere)")
     method_args: dict = _f({}, "method constants, NAME=VALUE, repeatable (e.g. lambda=0.2 for darc)")
     out: str = _f("runs", "root of the run directories")
 
@@ -86,6 +89,8 @@ class Config:
             _positive_int("actor_delay", self.actor_delay)
         if self.checkpoint_every is not None and (self.checkpoint_every < 0):
             raise UserError(f"--checkpoint-every must be >= 0, got {self.checkpoint_every}")
+        if self.seed_batching not in ("auto", "loop", "vmap"):
+            raise UserError(f"unknown --seed-batching {self.seed_batching!r}; choose auto, loop or vmap")
         if not self.seeds:
             raise UserError("--seeds is empty")
         if len(set(self.seeds)) != len(self.seeds):
@@ -94,9 +99,6 @@ class Config:
             raise UserError(f"--seeds must be >= 0, got {self.seeds}")
         if self.batch_size > self.buffer_size:
             raise UserError(f"--batch-size ({self.batch_size}) is larger than --buffer-size ({self.buffer_size})")
-        if self.batch_size > max(self.warmup, 1) and self.warmup > 0 and self.algo != "nstep":
-            raise UserError(f"--batch-size ({self.batch_size}) is larger than the warm-up ({self.warmup}): "
-                            "the first minibatch would repeat transitions")
         if not self.hidden or any(h <= 0 for h in self.hidden):
             raise UserError(f"--hidden must be positive widths, got {self.hidden}")
         return self

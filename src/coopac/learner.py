@@ -21,6 +21,7 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 
 from coopac import nets
@@ -29,6 +30,14 @@ from coopac.methods.base import Ctx, Method
 
 sg = jax.lax.stop_gradient
 STAT_KEYS = ("critic_loss", "actor_loss", "coop_loss", "value_loss", "q", "critic_updates", "actor_updates")
+
+
+def _seed_batching(choice: str) -> str:
+    if choice == "auto":
+        return "loop" if jax.default_backend() == "cpu" else "vmap"
+    if choice not in ("loop", "vmap"):
+        raise ValueError(f"seed_batching must be auto, loop or vmap, got {choice!r}")
+    return choice
 
 
 def _copy(tree):
@@ -63,8 +72,13 @@ class Learner:
         self.critic_opt = optax.adam(cfg.lr_critic)
         self.value_opt = optax.adam(cfg.lr_value)
         self._steps: dict = {}
-        self._act = jax.jit(jax.vmap(partial(self.act, explore=True)), donate_argnums=0)
-        self._act_eval = jax.jit(jax.vmap(partial(self.act, explore=False)))
+        self.seed_batching = _seed_batching(getattr(cfg, "seed_batching", "auto"))
+        if self.seed_batching == "vmap":
+            self._act = jax.jit(jax.vmap(partial(self.act, explore=True)), donate_argnums=0)
+            self._act_eval = jax.jit(jax.vmap(partial(self.act, explore=False)))
+        else:
+            self._act = jax.jit(partial(self.act, explore=True), donate_argnums=0)
+            self._act_eval = jax.jit(partial(self.act, explore=False))
 
     # ------------------------------------------------------------------------------------------------
     def init(self, key: jax.Array) -> dict:
@@ -292,30 +306,74 @@ class Learner:
         state, action, pick = self.act(state, obs[None], explore=True)
         return state, action[0], pick[0]
 
-    # -- seed-batched entry points (leading axis S on state, batch and obs) -----------------------------
+    # -- seed-batched entry points ------------------------------------------------------------------------
+    # The per-seed states live in a *seed container*: with ``vmap`` one tree whose leaves have a leading
+    # seed axis (one batched call per env step, the fast choice on a GPU); with ``loop`` a list of per-seed
+    # trees, each stepped by the same single-seed executable (S dispatches per env step). On the CPU a
+    # batched matmul or reduction rounds differently from an unbatched one, so only ``loop`` keeps a seed's
+    # numbers bit-identical whatever other seeds share the process; it is the CPU default.
     def flags(self, iteration: int) -> tuple[bool, bool]:
         """(actor update?, target update?) of 1-based training iteration ``iteration``."""
         return iteration % self.actor_delay == 0, iteration % self.cfg.target_period == 0
 
-    def step_seeds(self, states, batch, obs, iteration: int):
-        flags = self.flags(iteration)
+    def _step_fn(self, flags):
         fn = self._steps.get(flags)
         if fn is None:
-            fn = jax.jit(jax.vmap(partial(self.train_step, do_actor=flags[0], do_target=flags[1])),
-                         donate_argnums=0)
+            step = partial(self.train_step, do_actor=flags[0], do_target=flags[1])
+            fn = jax.jit(jax.vmap(step) if self.seed_batching == "vmap" else step, donate_argnums=0)
             self._steps[flags] = fn
-        return fn(states, batch, obs)
+        return fn
+
+    def step_seeds(self, states, batch: dict, obs, iteration: int):
+        """Update every seed on its batch (arrays [S, n_batches, B, ...]), then act on ``obs [S, o]``.
+        Returns (states, action [S, m], pick [S]) with NumPy outputs."""
+        fn = self._step_fn(self.flags(iteration))
+        if self.seed_batching == "vmap":
+            states, action, pick = fn(states, batch, obs)
+            return states, np.asarray(action), np.asarray(pick)
+        outs = [fn(st, {k: v[s] for k, v in batch.items()}, obs[s]) for s, st in enumerate(states)]
+        return ([o[0] for o in outs], np.stack([np.asarray(o[1]) for o in outs]),
+                np.array([int(o[2]) for o in outs]))
 
     def act_seeds(self, states, obs):
         """Exploratory action for one observation per seed: obs [S, o] -> (states, action [S, m], pick [S])."""
-        states, action, pick = self._act(states, obs[:, None])
-        return states, action[:, 0], pick[:, 0]
+        if self.seed_batching == "vmap":
+            states, action, pick = self._act(states, obs[:, None])
+            return states, np.asarray(action[:, 0]), np.asarray(pick[:, 0])
+        outs = [self._act(st, obs[s][None]) for s, st in enumerate(states)]
+        return ([o[0] for o in outs], np.stack([np.asarray(o[1][0]) for o in outs]),
+                np.array([int(o[2][0]) for o in outs]))
 
     def act_eval_seeds(self, states, obs):
         """Greedy actions for obs [S, N, o] -> (action [S, N, m], pick [S, N]); the states are unchanged."""
-        _, action, pick = self._act_eval(states, obs)
-        return action, pick
+        if self.seed_batching == "vmap":
+            _, action, pick = self._act_eval(states, obs)
+            return np.asarray(action), np.asarray(pick)
+        outs = [self._act_eval(st, obs[s]) for s, st in enumerate(states)]
+        return np.stack([np.asarray(o[1]) for o in outs]), np.stack([np.asarray(o[2]) for o in outs])
 
-    def init_seeds(self, seeds) -> dict:
-        keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
-        return jax.vmap(self.init)(keys)
+    def init_seeds(self, seeds):
+        return self.from_seed_trees([self.init(jax.random.PRNGKey(s)) for s in seeds])
+
+    def seed_trees(self, states) -> list:
+        """The container as a list of per-seed trees."""
+        if self.seed_batching == "vmap":
+            n = jax.tree.leaves(states)[0].shape[0]
+            return [jax.tree.map(lambda x: x[s], states) for s in range(n)]
+        return list(states)
+
+    def from_seed_trees(self, trees: list):
+        if self.seed_batching == "vmap":
+            return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
+        return [jax.tree.map(jnp.asarray, t) for t in trees]
+
+    def stats(self, states) -> dict:
+        """Running sums of the update metrics, per seed: {name: array [S]}."""
+        if self.seed_batching == "vmap":
+            return {k: np.asarray(v) for k, v in jax.device_get(states["stats"]).items()}
+        per = [jax.device_get(st["stats"]) for st in states]
+        return {k: np.array([p[k] for p in per]) for k in STAT_KEYS}
+
+    def reset_stats(self, states):
+        zero = lambda st: dict(st, stats=jax.tree.map(jnp.zeros_like, st["stats"]))  # noqa: E731
+        return zero(states) if self.seed_batching == "vmap" else [zero(st) for st in states]

@@ -85,7 +85,7 @@ def critics_apply_paired(params: Params, obs: jax.Array, actions: jax.Array) -> 
 
 def index(tree, i):
     """Network ``i`` of a stacked tree (``i`` may be traced)."""
-    return jax.tree.map(lambda x: x[i], tree)
+    return jax.tree.map(lambda x: jnp.asarray(x)[i], tree)
 
 
 def set_index(tree, i, value):

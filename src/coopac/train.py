@@ -178,7 +178,7 @@ class Trainer:
                     self._learn_and_act(t)
                 if t % cfg.eval_every == 0 or t == cfg.steps:
                     self._evaluate_and_log(bar)
-                if self.ckpt_every and t % self.ckpt_every == 0 and t < cfg.steps:
+                if self.ckpt_every and (t % self.ckpt_every == 0 or t == cfg.steps):
                     self.save_checkpoint()
                 if bar is not None:
                     bar.update(1)
@@ -197,7 +197,7 @@ class Trainer:
 
     def _learn_and_act(self, t: int) -> None:
         cfg = self.cfg
-        obs = jnp.asarray(self.obs)
+        obs = self.obs.copy()
         if t > cfg.warmup and all(len(b) > 0 for b in self.buffers):
             self.iteration += 1
             nb = self.learner.n_batches
@@ -206,8 +206,7 @@ class Trainer:
             self.states, action, pick = self.learner.step_seeds(self.states, batch, obs, self.iteration)
         else:
             self.states, action, pick = self.learner.act_seeds(self.states, obs)
-        self.pending = np.asarray(action)
-        self.pending_pick = np.asarray(pick)
+        self.pending, self.pending_pick = action, pick
 
     # -- evaluation and logging -------------------------------------------------------------------------
     def evaluate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -223,8 +222,7 @@ class Trainer:
         active = np.ones((S, E), bool)
         picks = np.zeros((S, self.learner.n_actors), np.int64)
         while active.any():
-            action, pick = self.learner.act_eval_seeds(self.states, jnp.asarray(obs))
-            action, pick = np.asarray(action), np.asarray(pick)
+            action, pick = self.learner.act_eval_seeds(self.states, obs)
             for s in range(S):
                 for j in np.flatnonzero(active[s]):
                     picks[s, pick[s, j]] += 1
@@ -239,7 +237,7 @@ class Trainer:
 
     def _evaluate_and_log(self, bar) -> None:
         returns, lengths, eval_picks = self.evaluate()
-        stats = jax.device_get(self.states["stats"])
+        stats = self.learner.stats(self.states)
         now = time.time()
         sps = (self.t - self.mark[0]) / max(now - self.mark[1], 1e-9)
         self.mark = (self.t, now)
@@ -275,24 +273,24 @@ class Trainer:
                 w.flush()
         self.window_returns = [[] for _ in self.cfg.seeds]
         self.picks[:] = 0
-        self.states = dict(self.states, stats=jax.tree.map(jnp.zeros_like, self.states["stats"]))
+        self.states = self.learner.reset_stats(self.states)
         if bar is not None:
             bar.set_postfix(eval=f"{returns.mean():.1f}", sps=f"{sps:.0f}")
 
     # -- checkpoints ----------------------------------------------------------------------------------
-    def _check_finite_params(self) -> None:
+    def _check_finite_params(self, trees) -> None:
         for name in ("actor", "critic"):
-            for leaf in jax.tree.leaves(self.states[name]):
-                if not bool(jnp.all(jnp.isfinite(leaf))):
+            for leaf in jax.tree.leaves([t[name] for t in trees]):
+                if not np.all(np.isfinite(leaf)):
                     raise NumericalError(f"non-finite {name} parameters at step {self.t}; the last good "
                                          "checkpoint is kept")
 
     def save_checkpoint(self) -> None:
-        self._check_finite_params()
-        host_states = jax.device_get(self.states)
+        trees = jax.device_get(self.learner.seed_trees(self.states))
+        self._check_finite_params(trees)
         for s, d in enumerate(self.dirs):
             self.buffers[s].flush()
-            state = ckpt.flatten(jax.tree.map(lambda x: x[s], host_states))
+            state = ckpt.flatten(trees[s])
             staged = self.staged[s]
             host = {"obs": self.obs[s], "pending": self.pending[s], "pending_pick": self.pending_pick[s],
                     "picks": self.picks[s], "ep_return": self.ep_return[s], "ep_length": self.ep_length[s],
@@ -315,7 +313,7 @@ class Trainer:
         if not common:
             return  # nothing saved yet: start from scratch in the same directories
         step = max(common)
-        template = jax.tree.map(lambda x: x[0], jax.device_get(self.states))
+        template = jax.device_get(self.learner.seed_trees(self.states)[0])
         per_seed = []
         import coopac
 
@@ -338,7 +336,7 @@ class Trainer:
             self.buffers[s].restore(meta["buffer"])
             envs_mod.set_env_state(self.envs[s], _from_jsonable(meta["env"]))
             self.t, self.iteration, self.eval_index = meta["t"], meta["iteration"], meta["eval_index"]
-        self.states = jax.tree.map(lambda *xs: jnp.stack(xs), *per_seed)
+        self.states = self.learner.from_seed_trees(per_seed)
         for d in self.dirs:
             for name in ("metrics.csv", "timing.csv"):
                 rundir.truncate_csv(os.path.join(d, name), step)

@@ -1,0 +1,209 @@
+"""The learner's update order, schedules and selection rules."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from coopac import coop as coop_mod
+from coopac import learner as learner_mod
+from coopac import methods, nets
+from coopac.config import Config
+from coopac.learner import Learner
+from coopac.methods.constants import resolve
+
+OBS, ACT, B = 3, 2, 16
+
+
+def make(algo="td3", coop="none", pairs=None, **kw):
+    cfg = Config(algo=algo, env="Pendulum-v1", coop=coop, pairs=pairs, hidden=[16, 16], value_hidden=[16, 16], **kw)
+    consts = resolve(algo, "HalfCheetah-v5")
+    return Learner(methods.get(algo), coop, cfg, OBS, ACT, consts)
+
+
+def batch_for(learner, seed=0):
+    rng = np.random.default_rng(seed)
+    nb = learner.n_batches
+    return {"obs": rng.normal(size=(nb, B, OBS)).astype(np.float32),
+            "action": rng.uniform(-1, 1, (nb, B, ACT)).astype(np.float32),
+            "reward": rng.normal(size=(nb, B)).astype(np.float32),
+            "next_obs": rng.normal(size=(nb, B, OBS)).astype(np.float32),
+            "terminated": (rng.uniform(size=(nb, B)) < 0.2).astype(np.float32)}
+
+
+def tree_equal(a, b):
+    return all(bool(jnp.array_equal(x, y)) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+
+
+def test_td3_update_matches_a_literal_td3_step():
+    """One iteration of the learner == TD3 written out (spec 2.1), with the learner's own noise draw."""
+    lrn = make()
+    state = lrn.init(jax.random.PRNGKey(3))
+    batch = batch_for(lrn)
+    new, _ = jax.jit(lambda s, b: lrn.update(s, b, True, True))(state, batch)
+
+    b = {k: v[0] for k, v in batch.items()}
+    _, _, _, k_pairs = jax.random.split(state["key"], 4)
+    a_next = nets.actor_apply(nets.index(state["actor_target"], 0), b["next_obs"])
+    noise = jnp.clip(0.2 * jax.random.normal(k_pairs, a_next.shape), -0.5, 0.5)
+    a_next = jnp.clip(a_next + noise, -1, 1)
+    q1t = nets.critic_apply(nets.index(state["critic_target"], 0), b["next_obs"], a_next)
+    q2t = nets.critic_apply(nets.index(state["critic_target"], 1), b["next_obs"], a_next)
+    y = b["reward"] + 0.99 * (1 - b["terminated"]) * jnp.minimum(q1t, q2t)
+    adam = optax.adam(1e-3)
+    critics = []
+    for j in range(2):
+        params = nets.index(state["critic"], j)
+        g = jax.grad(lambda cp: jnp.mean((nets.critic_apply(cp, b["obs"], b["action"]) - y) ** 2))(params)
+        upd, _ = adam.update(g, adam.init(params), params)
+        critics.append(optax.apply_updates(params, upd))
+    actor = nets.index(state["actor"], 0)
+    g = jax.grad(lambda ap: -jnp.mean(nets.critic_apply(critics[0], b["obs"], nets.actor_apply(ap, b["obs"]))))(actor)
+    upd, _ = adam.update(g, adam.init(actor), actor)
+    actor = optax.apply_updates(actor, upd)
+    for j in range(2):
+        for k in critics[j]:
+            np.testing.assert_allclose(new["critic"][k][j], critics[j][k], rtol=1e-5, atol=1e-6)
+            expected_target = 0.005 * critics[j][k] + 0.995 * state["critic_target"][k][j]
+            np.testing.assert_allclose(new["critic_target"][k][j], expected_target, rtol=1e-5, atol=1e-6)
+    for k in actor:
+        np.testing.assert_allclose(new["actor"][k][0], actor[k], rtol=1e-5, atol=1e-6)
+    assert int(new["it"]) == 1
+
+
+def test_actor_delay_and_target_period_flags():
+    lrn = make()
+    assert [lrn.flags(i) for i in (1, 2, 3, 4)] == [(False, False), (True, True), (False, False), (True, True)]
+    darc = make("darc")
+    assert [darc.flags(i) for i in (1, 2)] == [(True, False), (True, True)]
+
+
+def test_actor_step_leaves_critics_alone():
+    lrn = make("td3", "I", pairs=2)
+    state = lrn.init(jax.random.PRNGKey(0))
+    batch = batch_for(lrn)
+    with_actor, _ = lrn.update(state, batch, True, False)
+    without, _ = lrn.update(state, batch, False, False)
+    assert tree_equal(with_actor["critic"], without["critic"])
+    assert not tree_equal(with_actor["actor"], without["actor"])
+    assert tree_equal(without["actor"], state["actor"])
+
+
+def test_sequential_pairs_each_advance_their_own_optimiser():
+    lrn = make("darc", "I")
+    assert not lrn.joint and lrn.n_batches == 2
+    state = lrn.init(jax.random.PRNGKey(0))
+    new, _ = lrn.update(state, batch_for(lrn), True, True)
+    np.testing.assert_array_equal(new["critic_opt"][0].count, [1, 1])
+    np.testing.assert_array_equal(new["actor_opt"][0].count, [1, 1])
+
+
+@pytest.mark.parametrize("algo", ["darc", "cal", "td3"])
+def test_coop_none_is_the_base_method_bit_for_bit(algo, monkeypatch):
+    """The framework's only change is the added loss: with it forced to 0 the update is the base method's."""
+    pairs = 2 if algo == "td3" else None
+    base = make(algo, "none", pairs=pairs)
+    state = base.init(jax.random.PRNGKey(1))
+    batch = batch_for(base)
+    expected, _ = base.update(state, batch, True, True)
+    real = coop_mod.coop_loss
+    monkeypatch.setattr(learner_mod, "coop_loss", lambda *a, **k: 0.0 * real(*a, **k))
+    wrapped = make(algo, "I", pairs=pairs)
+    got, _ = wrapped.update(state, batch, True, True)
+    assert tree_equal(expected, got)
+    monkeypatch.setattr(learner_mod, "coop_loss", real)
+    differs, _ = make(algo, "I", pairs=pairs).update(state, batch, True, True)
+    assert not tree_equal(expected["actor"], differs["actor"])
+
+
+def test_value_network_is_trained():
+    lrn = make("td3", "II", pairs=2)
+    state = lrn.init(jax.random.PRNGKey(0))
+    b = {k: v[0] for k, v in batch_for(lrn).items()}
+    step = jax.jit(lambda st: lrn._value_step(dict(st), b, jax.random.PRNGKey(5)))
+    losses = []
+    for _ in range(300):
+        state, loss = step(state)
+        losses.append(float(loss))
+    assert losses[-1] < 0.5 * losses[0]
+
+
+@pytest.mark.parametrize("algo", ["td3", "cal"])
+def test_implementation_two_with_zero_value_gives_the_same_update(algo):
+    lrn = make(algo, "II", pairs=2 if algo == "td3" else None)
+    state = lrn.init(jax.random.PRNGKey(0))
+    batch = batch_for(lrn)
+    trained = state
+    for _ in range(20):  # give V non-trivial weights
+        trained, _ = lrn._value_step(dict(trained), {k: v[0] for k, v in batch.items()}, jax.random.PRNGKey(1))
+    state = dict(state, value=trained["value"])
+    zero = dict(state, value=jax.tree.map(jnp.zeros_like, state["value"]))
+    assert float(jnp.abs(nets.value_apply(state["value"], batch["obs"][0])).mean()) > 0.1
+    a, _ = lrn.update(state, batch, True, True)
+    z, _ = lrn.update(zero, batch, True, True)
+    assert tree_equal(a["actor"], z["actor"]) and tree_equal(a["critic"], z["critic"])
+
+
+def _fixed_actor(value, act_dim):
+    """Actor params whose output is ``value`` everywhere (zero weights, atanh bias)."""
+    p = nets.mlp_init(jax.random.PRNGKey(0), nets.actor_sizes(OBS, act_dim, [16, 16]))
+    p = jax.tree.map(jnp.zeros_like, p)
+    p["b2"] = jnp.full((act_dim,), jnp.arctanh(value))
+    return p
+
+
+def _linear_critic(scale):
+    """Q(s, a) = scale * (a_0 + 1): one ReLU path carries the first action component."""
+    p = jax.tree.map(jnp.zeros_like, nets.mlp_init(jax.random.PRNGKey(0), nets.critic_sizes(OBS, ACT, [16, 16])))
+    p["w0"] = p["w0"].at[OBS, 0].set(1.0)
+    p["b0"] = p["b0"].at[0].set(1.0)
+    p["w1"] = p["w1"].at[0, 0].set(1.0)
+    p["w2"] = p["w2"].at[0, 0].set(scale)
+    return p
+
+
+@pytest.mark.parametrize("algo,expected", [("darc", 0), ("cal", 1)])
+def test_selection_rules(algo, expected):
+    """Actors output 0.5 and -0.5; critics are 1 * (a + 1) and -3 * (a + 1).
+    Own critic: pair 0 rates 1.5, pair 1 rates -1.5 -> pair 0. CAL's sum: -2 * 1.5 vs -2 * 0.5 -> actor 1."""
+    lrn = make(algo)
+    state = lrn.init(jax.random.PRNGKey(0))
+    actors = [_fixed_actor(0.5, ACT), _fixed_actor(-0.5, ACT)]
+    critics = [_linear_critic(1.0), _linear_critic(-3.0)]
+    state["actor"] = jax.tree.map(lambda *x: jnp.stack(x), *actors)
+    state["critic"] = jax.tree.map(lambda *x: jnp.stack(x), *critics)
+    _, action, pick = lrn.act(state, jnp.zeros((4, OBS)), explore=False)
+    np.testing.assert_array_equal(pick, [expected] * 4)
+    np.testing.assert_allclose(action[:, 0], [0.5 if expected == 0 else -0.5] * 4, rtol=1e-6)
+
+
+@pytest.mark.parametrize("algo,expected", [("darc", 0), ("cal", 1)])
+def test_selection_ties(algo, expected):
+    """Equal critics everywhere: DARC-style ties go to the lowest index, CAL's strict '>' to the last."""
+    lrn = make(algo)
+    state = lrn.init(jax.random.PRNGKey(0))
+    state["critic"] = jax.tree.map(jnp.zeros_like, state["critic"])
+    _, _, pick = lrn.act(state, jnp.zeros((3, OBS)), explore=False)
+    np.testing.assert_array_equal(pick, [expected] * 3)
+
+
+def test_exploration_noise_after_selection():
+    lrn = make("darc", explore_noise=0.1)
+    state = lrn.init(jax.random.PRNGKey(0))
+    _, greedy, _ = lrn.act(state, jnp.zeros((256, OBS)), explore=False)
+    _, noisy, _ = lrn.act(state, jnp.zeros((256, OBS)), explore=True)
+    diff = np.asarray(noisy - greedy)
+    assert 0.07 < diff.std() < 0.13 and np.all(np.abs(noisy) <= 1)
+
+
+def test_cost_of_one_iteration_grows_with_pairs_not_with_python_loops():
+    """The pairs are a lax.scan: the traced program is the same size whatever n is (no unrolled loop)."""
+    sizes, loops = [], []
+    for n in (2, 4):
+        lrn = make("td3", "II", pairs=n)
+        state = lrn.init(jax.random.PRNGKey(0))
+        text = jax.jit(lambda s, b: lrn.update(s, b, True, True)).lower(state, batch_for(lrn)).as_text()
+        loops.append(text.count("stablehlo.while"))
+        sizes.append(text.count("stablehlo.dot_general"))
+    assert min(loops) >= 1
+    assert sizes[0] == sizes[1], sizes
