@@ -71,9 +71,7 @@ def get_env_state(env: gym.Env) -> dict:
     snap: dict = {"np_random": _rng_state(inner.np_random)}
     if hasattr(inner, "data") and hasattr(inner.data, "qpos"):
         data = inner.data
-        snap["mujoco"] = {name: np.array(getattr(data, name)) for name in ("qpos", "qvel", "act", "time")
-                          if hasattr(data, name)}
-        snap["mujoco"]["time"] = np.array(data.time)
+        snap["mujoco"] = {name: np.array(getattr(data, name)) for name in MUJOCO_FIELDS if hasattr(data, name)}
     elif hasattr(inner, "state"):
         snap["state"] = np.array(inner.state)
     snap["wrappers"] = _wrapper_counters(env)
@@ -84,18 +82,29 @@ def set_env_state(env: gym.Env, snap: dict) -> None:
     inner = env.unwrapped
     inner.np_random.bit_generator.state = snap["np_random"]
     if "mujoco" in snap:
-        import mujoco
-
         data = inner.data
-        data.qpos[:] = snap["mujoco"]["qpos"]
-        data.qvel[:] = snap["mujoco"]["qvel"]
-        if "act" in snap["mujoco"] and data.act.size:
-            data.act[:] = snap["mujoco"]["act"]
-        data.time = float(snap["mujoco"]["time"])
-        mujoco.mj_forward(inner.model, data)
+        for name, value in snap["mujoco"].items():
+            if name == "time":
+                data.time = float(value)
+            else:
+                getattr(data, name)[...] = value
     elif "state" in snap:
         inner.state = np.array(snap["state"])
     _set_wrapper_counters(env, snap["wrappers"])
+
+
+# The integration state (what mj_step reads: positions, velocities, activations, controls, applied forces,
+# the solver's warm start, time) plus the fixed-size derived quantities that envs read *before* stepping
+# (Ant's torso xpos, Humanoid's xipos, contact forces...). Restoring them without an mj_forward leaves mjData
+# as the uninterrupted run had it, so the next step is the same to the last bit.
+MUJOCO_FIELDS = (
+    "time", "qpos", "qvel", "act", "qacc_warmstart", "ctrl", "qfrc_applied", "xfrc_applied", "mocap_pos",
+    "mocap_quat", "userdata", "plugin_state", "qacc", "act_dot", "sensordata", "xpos", "xquat", "xmat", "xipos",
+    "ximat", "xanchor", "xaxis", "geom_xpos", "geom_xmat", "site_xpos", "site_xmat", "cinert", "cdof", "cvel",
+    "cacc", "cfrc_int", "cfrc_ext", "subtree_com", "subtree_linvel", "subtree_angmom", "qfrc_actuator",
+    "qfrc_bias", "qfrc_passive", "qfrc_constraint", "qfrc_smooth", "qacc_smooth", "actuator_force",
+    "actuator_length", "actuator_velocity", "ten_length", "ten_velocity", "energy",
+)
 
 
 def _rng_state(rng: np.random.Generator) -> dict:

@@ -159,7 +159,7 @@ class Trainer:
                     self.picks[np.arange(self.S), self.pending_pick] += 1
                 for s, env in enumerate(self.envs):
                     next_obs, reward, term, trunc, _ = env.step(self.scaler.to_env(actions[s]))
-                    transition = (self.obs[s], actions[s], float(reward), next_obs, bool(term))
+                    transition = (self.obs[s].copy(), actions[s].copy(), float(reward), next_obs, bool(term))
                     if smooth is None:
                         self.buffers[s].add(*transition)
                     else:
@@ -295,7 +295,8 @@ class Trainer:
             host = {"obs": self.obs[s], "pending": self.pending[s], "pending_pick": self.pending_pick[s],
                     "picks": self.picks[s], "ep_return": self.ep_return[s], "ep_length": self.ep_length[s],
                     "window_returns": np.array(self.window_returns[s], np.float64),
-                    **{f"staged_{i}": np.array([tr[i] for tr in staged], np.float32).reshape(len(staged), width)
+                    # float64 holds the env's float64 observations and rewards exactly
+                    **{f"staged_{i}": np.array([tr[i] for tr in staged], np.float64).reshape(len(staged), width)
                        for i, width in enumerate((self.obs_dim, self.act_dim, 1, self.obs_dim, 1))}}
             meta = {"t": self.t, "iteration": self.iteration, "eval_index": self.eval_index,
                     "rng": self.rngs[s].bit_generator.state, "buffer": self.buffers[s].state(),
@@ -310,8 +311,11 @@ class Trainer:
         common = set(ckpt.steps(roots[0]))
         for r in roots[1:]:
             common &= set(ckpt.steps(r))
-        if not common:
-            return  # nothing saved yet: start from scratch in the same directories
+        if not common:  # killed before the first checkpoint: start again in the same directories
+            for d in self.dirs:
+                for name in ("metrics.csv", "timing.csv"):
+                    rundir.truncate_csv(os.path.join(d, name), 0)
+            return
         step = max(common)
         template = jax.device_get(self.learner.seed_trees(self.states)[0])
         per_seed = []

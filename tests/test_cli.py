@@ -1,0 +1,112 @@
+"""Bad input: one line on stderr, exit status 2, no traceback, nothing written or damaged."""
+import hashlib
+import os
+import subprocess
+import sys
+
+import pytest
+
+from coopac.cli import main
+
+SMALL = ["--steps", "400", "--warmup", "200", "--eval-every", "200", "--eval-episodes", "1", "--batch-size", "32",
+         "--hidden", "32,32", "--no-progress", "--no-tensorboard"]
+
+
+def run_cli(capsys, args):
+    rc = main(args)
+    captured = capsys.readouterr()
+    return rc, captured.err.strip()
+
+
+def tree_digest(root):
+    h = hashlib.sha256()
+    for dirpath, _, files in sorted(os.walk(root)):
+        for name in sorted(files):
+            path = os.path.join(dirpath, name)
+            h.update(path.encode())
+            h.update(open(path, "rb").read())
+    return h.hexdigest()
+
+
+BAD = [
+    (["--env", "HalfCheeta-v5"], "did you mean HalfCheetah-v5"),
+    (["--env", "NoSuchThing-v0"], "unknown environment id"),
+    (["--env", "coopac-test/Discrete-v0"], "Discrete action space"),
+    (["--env", "coopac-test/Unbounded-v0"], "unbounded action space"),
+    (["--algo", "td4"], "unknown --algo 'td4'"),
+    (["--coop", "III"], "unknown --coop 'III'"),
+    (["--steps", "0"], "--steps must be a positive integer"),
+    (["--steps=-5"], "--steps must be a positive integer"),
+    (["--lr-actor", "nan"], "expected a finite number"),
+    (["--lr-critic=-1e-3"], "--lr-critic must be a positive finite number"),
+    (["--tau", "0"], "--tau must be a positive finite number"),
+    (["--gamma", "inf"], "expected a finite number"),
+    (["--batch-size", "512", "--buffer-size", "256"], "larger than --buffer-size"),
+    (["--warmup", "500"], "must be shorter than --steps"),
+    (["--seeds", "0,1,0"], "lists a seed twice"),
+    (["--seeds", "a-b"], "bad --seeds"),
+    (["--pairs", "1", "--coop", "I"], "needs at least 2 pairs"),
+    (["--method-arg", "lamda=0.3", "--algo", "darc"], "has no constant 'lamda'"),
+    (["--method-arg", "lambda", "--algo", "darc"], "expected NAME=VALUE"),
+    (["--hidden", "256,x"], "expected comma-separated integers"),
+    (["--steps", "1.5"], "expected an integer"),
+]
+
+
+@pytest.mark.parametrize("extra,message", BAD, ids=[m for _, m in BAD])
+def test_bad_input_one_line_exit_2_nothing_written(capsys, tmp_path, extra, message):
+    out = tmp_path / "runs"
+    args = ["train", "--env", "Pendulum-v1", *SMALL, "--out", str(out)]
+    rc, err = run_cli(capsys, args + extra)
+    assert rc == 2
+    assert message in err
+    assert err.startswith("coopac: error: ") and "\n" not in err and "Traceback" not in err
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_out_is_a_file(capsys, tmp_path):
+    path = tmp_path / "file"
+    path.write_text("x")
+    rc, err = run_cli(capsys, ["train", "--env", "Pendulum-v1", *SMALL, "--out", str(path)])
+    assert rc == 2 and "is a file" in err and path.read_text() == "x"
+
+
+def test_out_not_creatable(capsys):
+    rc, err = run_cli(capsys, ["train", "--env", "Pendulum-v1", *SMALL, "--out", "/proc/coopac-runs"])
+    assert rc == 2 and "cannot create --out" in err
+
+
+def test_existing_run_is_refused_and_undamaged(capsys, tmp_path):
+    out = str(tmp_path / "runs")
+    assert main(["train", "--env", "Pendulum-v1", *SMALL, "--out", out]) == 0
+    capsys.readouterr()
+    before = tree_digest(out)
+    rc, err = run_cli(capsys, ["train", "--env", "Pendulum-v1", *SMALL, "--gamma", "0.9", "--out", out])
+    assert rc == 2 and "already holds a run" in err and "--resume" in err
+    assert tree_digest(out) == before
+    seed_dir = os.path.join(out, "Pendulum-v1", "td3", "seed0")
+    rc, err = run_cli(capsys, ["train", "--resume", seed_dir, "--gamma", "0.9"])
+    assert rc == 2 and "drop the other flags" in err
+    assert tree_digest(out) == before
+    rc, err = run_cli(capsys, ["train", "--resume", str(tmp_path / "nowhere")])
+    assert rc == 2 and "no config.json" in err
+    # --overwrite replaces it
+    assert main(["train", "--env", "Pendulum-v1", *SMALL, "--gamma", "0.9", "--out", out, "--overwrite"]) == 0
+
+
+def test_python_m_coopac_help_and_error_line():
+    res = subprocess.run([sys.executable, "-m", "coopac", "train", "--help"], capture_output=True, text=True)
+    assert res.returncode == 0
+    for flag in ("--algo", "--env", "--seeds", "--steps", "--out", "--coop", "--pairs", "--resume"):
+        assert flag in res.stdout
+    assert "target networks are updated every" in res.stdout
+    res = subprocess.run([sys.executable, "-m", "coopac", "train", "--steps", "0"], capture_output=True, text=True)
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines() == ["coopac: error: --steps must be a positive integer, got 0"]
+
+
+def test_seed_ranges():
+    from coopac.config import parse_seeds
+
+    assert parse_seeds("0-4") == [0, 1, 2, 3, 4]
+    assert parse_seeds("0,2-3,7") == [0, 2, 3, 7]

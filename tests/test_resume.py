@@ -1,0 +1,151 @@
+"""Crash safety: SIGKILL at several points (one inside a checkpoint write), resume in a new process, and
+the final metrics and parameters equal an uninterrupted run bit for bit. Safe loading of checkpoints."""
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from coopac import checkpoint as ckpt
+from coopac.cli import main
+
+ARGS = ["train", "--algo", "td3", "--coop", "none", "--env", "Pendulum-v1", "--steps", "1400", "--warmup", "200",
+        "--eval-every", "200", "--eval-episodes", "2", "--batch-size", "32", "--hidden", "32,32",
+        "--buffer-size", "5000", "--no-progress", "--no-tensorboard"]
+
+
+def coopac(args, env=None, wait=True):
+    full_env = dict(os.environ, **(env or {}))
+    proc = subprocess.Popen([sys.executable, "-m", "coopac", *args], env=full_env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    if wait:
+        out, err = proc.communicate(timeout=600)
+        return proc.returncode, out, err
+    return proc
+
+
+def final_arrays(seed_dir):
+    root = os.path.join(seed_dir, "checkpoint")
+    state, _, _ = ckpt.load(root, max(ckpt.steps(root)))
+    return state
+
+
+def test_sigkill_and_resume_is_bit_exact(tmp_path):
+    ref_out, run_out = str(tmp_path / "ref"), str(tmp_path / "killed")
+    rc, _, err = coopac(ARGS + ["--out", ref_out])
+    assert rc == 0, err
+    seed_dir = os.path.join(run_out, "Pendulum-v1", "td3", "seed0")
+
+    # 1. killed inside the checkpoint write at step 600 (fault injection after state.npz is written)
+    rc, _, _ = coopac(ARGS + ["--out", run_out], env={"COOPAC_FAULT_KILL_IN_CHECKPOINT": "600"})
+    assert rc == -signal.SIGKILL
+    assert ckpt.steps(os.path.join(seed_dir, "checkpoint")) == [200, 400]
+    assert open(os.path.join(seed_dir, "checkpoint", "latest")).read().strip() == "step-400"
+
+    # 2. resumed, then killed from outside once the step-1000 checkpoint exists (mid-training)
+    proc = coopac(["train", "--resume", seed_dir, "--no-progress", "--no-tensorboard"], wait=False)
+    deadline = time.time() + 300
+    while 1000 not in ckpt.steps(os.path.join(seed_dir, "checkpoint")) and time.time() < deadline:
+        assert proc.poll() is None, proc.stderr.read()
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+
+    # 3. resumed to the end
+    rc, _, err = coopac(["train", "--resume", seed_dir, "--no-progress", "--no-tensorboard"])
+    assert rc == 0, err
+    ref_dir = os.path.join(ref_out, "Pendulum-v1", "td3", "seed0")
+    assert open(os.path.join(seed_dir, "metrics.csv")).read() == open(os.path.join(ref_dir, "metrics.csv")).read()
+    got, want = final_arrays(seed_dir), final_arrays(ref_dir)
+    assert got.keys() == want.keys()
+    for name in want:
+        assert np.array_equal(got[name], want[name]), name
+    assert os.path.exists(os.path.join(seed_dir, "done.json"))
+
+
+def test_resume_in_process_with_nstep_staging(make_config, tmp_path):
+    """N-Step keeps a half-finished episode outside the buffer: it must survive the checkpoint too."""
+    from coopac.train import Trainer
+
+    kw = dict(algo="nstep", coop="II", env="Hopper-v5", steps=800, warmup=200, eval_every=200, eval_episodes=1,
+              method_args={"n": 5})
+    ref = Trainer(make_config(out=str(tmp_path / "ref"), **kw), progress=False, tensorboard=False)
+    ref.run()
+    first = Trainer(make_config(out=str(tmp_path / "cut"), **dict(kw, steps=800)), progress=False, tensorboard=False)
+    first.cfg.steps = 400  # stop early, as if killed right after the step-400 checkpoint
+
+    class Stop(Exception):
+        pass
+
+    original = first.save_checkpoint
+
+    def save_then_stop():
+        original()
+        if first.t == 400:
+            raise Stop
+
+    first.save_checkpoint = save_then_stop
+    first.cfg.steps = 800
+    with pytest.raises(Stop):
+        first.run()
+    again = Trainer(make_config(out=str(tmp_path / "cut"), **kw), resume=True, progress=False, tensorboard=False)
+    again.run()
+    a = open(os.path.join(ref.dirs[0], "metrics.csv")).read()
+    b = open(os.path.join(again.dirs[0], "metrics.csv")).read()
+    assert a == b
+
+
+def _resume_error(capsys, seed_dir):
+    rc = main(["train", "--resume", seed_dir, "--no-progress", "--no-tensorboard"])
+    return rc, capsys.readouterr().err.strip()
+
+
+@pytest.fixture
+def finished_run(tmp_path):
+    out = str(tmp_path / "runs")
+    args = [("400" if a == "1400" else a) for a in ARGS]
+    assert main(args + ["--out", out]) == 0
+    return os.path.join(out, "Pendulum-v1", "td3", "seed0")
+
+
+def test_pickle_in_place_of_checkpoint_is_rejected_without_running(finished_run, capsys, tmp_path):
+    marker = tmp_path / "pwned"
+
+    class Exploit:
+        def __reduce__(self):
+            return (os.system, (f"touch {marker}",))
+
+    step_dir = os.path.join(finished_run, "checkpoint", "step-400")
+    for name in ("state.npz", "host.npz"):
+        with open(os.path.join(step_dir, name), "wb") as f:
+            pickle.dump(Exploit(), f)
+    rc, err = _resume_error(capsys, finished_run)
+    assert rc == 2 and "corrupted or truncated" in err and "\n" not in err
+    assert not marker.exists()
+    # an .npz holding an object array (a pickle inside the zip) is refused as well
+    np.savez(os.path.join(step_dir, "state.npz"), evil=np.array([Exploit()], dtype=object))
+    rc, err = _resume_error(capsys, finished_run)
+    assert rc == 2 and not marker.exists()
+
+
+def test_truncated_checkpoint_is_a_clear_error(finished_run, capsys):
+    path = os.path.join(finished_run, "checkpoint", "step-400", "state.npz")
+    data = open(path, "rb").read()
+    open(path, "wb").write(data[: len(data) // 2])
+    rc, err = _resume_error(capsys, finished_run)
+    assert rc == 2 and "corrupted or truncated" in err
+
+
+def test_checkpoint_of_another_config_is_refused(finished_run, capsys):
+    import json
+
+    meta_path = os.path.join(finished_run, "checkpoint", "step-400", "meta.json")
+    meta = json.load(open(meta_path))
+    meta["config"]["gamma"] = 0.5
+    json.dump(meta, open(meta_path, "w"))
+    rc, err = _resume_error(capsys, finished_run)
+    assert rc == 2 and "different config" in err
