@@ -109,11 +109,31 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--resume", metavar="RUN_DIR", default=None,
                        help="continue the run in RUN_DIR (a seed directory) from its last checkpoint; its "
                        "config.json supplies the configuration")
+    train.add_argument("--config", metavar="FILE", default=None,
+                       help="JSON file of config fields (flags given on the command line override it)")
     train.add_argument("--overwrite", action="store_true", help="replace existing run directories")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard events")
 
+    from coopac import report as report_mod
+    from coopac import sweep as sweep_mod
+
+    sweep_mod.add_parser(sub)
+    report_mod.add_parser(sub)
     return parser
+
+
+def load_config_file(path: str) -> Config:
+    """A JSON object of Config fields (parsed with json: no code runs)."""
+    from coopac import rundir
+
+    if not os.path.isfile(path):
+        raise UserError(f"--config {path!r} is not a file")
+    data = rundir.read_json(path)
+    try:
+        return Config.from_dict(data)
+    except TypeError as exc:
+        raise UserError(f"--config {path!r}: {exc}") from None
 
 
 def cmd_train(args) -> int:
@@ -125,7 +145,7 @@ def cmd_train(args) -> int:
             raise UserError("--resume takes the configuration from RUN_DIR/config.json; drop the other flags")
         trainer = Trainer(cfg, resume=True, progress=not args.no_progress, tensorboard=not args.no_tensorboard)
     else:
-        cfg = config_from_args(args)
+        cfg = config_from_args(args, load_config_file(args.config) if args.config else None)
         trainer = Trainer(cfg, overwrite=args.overwrite, progress=not args.no_progress,
                           tensorboard=not args.no_tensorboard)
     records = trainer.run()

@@ -1,0 +1,223 @@
+"""``coopac sweep``: the grid env x algo x coop (x seeds) as runs, locally or on a Ray cluster.
+
+One *job* is one configuration with all its seeds in one process (``--split-seeds``: one job per seed). A job
+whose seed directories all hold ``done.json`` is skipped; one with a run directory but no ``done.json`` is
+resumed from its checkpoint (``coopac train --resume``); the others start fresh. Jobs run as separate
+``python -m coopac train`` processes, so a crash of one never takes the grid down, and results land in the
+ordinary run directories whatever the backend.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import itertools
+import json
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
+
+from coopac import rundir
+from coopac.config import Config
+from coopac.errors import UserError
+
+SWEEP_DIR = ".sweep"
+
+
+@dataclasses.dataclass
+class Job:
+    cfg: Config
+
+    @property
+    def name(self) -> str:
+        c = self.cfg
+        seeds = "-".join(map(str, c.seeds))
+        return f"{c.env}__{rundir.method_label(c.algo, c.coop, c.pairs)}__s{seeds}"
+
+    @property
+    def dirs(self) -> list[str]:
+        c = self.cfg
+        return [rundir.run_path(c.out, c.env, c.algo, c.coop, c.pairs, s) for s in c.seeds]
+
+    def status(self) -> str:
+        if all(os.path.exists(os.path.join(d, "done.json")) for d in self.dirs):
+            return "done"
+        if all(os.path.exists(os.path.join(d, "config.json")) for d in self.dirs):
+            return "resume"
+        return "new"
+
+    def argv(self) -> list[str]:
+        """The train command for the job's current status (decided when it starts, so retries resume)."""
+        if self.status() == "resume":
+            return ["train", "--resume", self.dirs[0], "--no-progress"]
+        path = os.path.join(self.cfg.out, SWEEP_DIR, "configs", f"{self.name}.json")
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        rundir.write_json(path, self.cfg.to_dict())
+        return ["train", "--config", path, "--overwrite", "--no-progress"]
+
+
+def build_jobs(base: Config, envs: list[str], algos: list[str], coops: list[str], split_seeds: bool) -> list[Job]:
+    jobs = []
+    for env, algo, coop in itertools.product(envs, algos, coops):
+        groups = [[s] for s in base.seeds] if split_seeds else [list(base.seeds)]
+        for seeds in groups:
+            cfg = dataclasses.replace(base, env=env, algo=algo, coop=coop, seeds=seeds,
+                                      method_args=dict(base.method_args))
+            cfg.validate()
+            jobs.append(Job(cfg))
+    return jobs
+
+
+def thread_env(threads: int) -> dict:
+    """Environment of a job process limited to ``threads`` compute threads (XLA and BLAS)."""
+    env = dict(os.environ)
+    if threads == 1:
+        env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false "
+                            "intra_op_parallelism_threads=1").strip()
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env[var] = str(threads)
+    return env
+
+
+def run_job_process(job: Job, threads: int) -> tuple[int, str]:
+    """Run one job to completion in a child process; returns (exit code, log path)."""
+    log = os.path.join(job.cfg.out, SWEEP_DIR, "logs", f"{job.name}.log")
+    os.makedirs(os.path.dirname(log), exist_ok=True)
+    with open(log, "a") as f:
+        f.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(job.argv())}\n")
+        f.flush()
+        code = subprocess.call([sys.executable, "-m", "coopac", *job.argv()], stdout=f, stderr=subprocess.STDOUT,
+                               env=thread_env(threads))
+    return code, log
+
+
+def default_workers() -> tuple[int, int]:
+    """(workers, threads per worker) for this machine: one job per core, one thread each (measured faster
+    than one two-thread job on the 2-core machine, see the README)."""
+    cores = os.cpu_count() or 1
+    return cores, 1
+
+
+def run_local(jobs: list[Job], workers: int, threads: int, progress: bool = True) -> list[tuple[Job, int, str]]:
+    todo = [j for j in jobs if j.status() != "done"]
+    print(f"coopac sweep: {len(jobs)} jobs, {len(jobs) - len(todo)} already done, {len(todo)} to run "
+          f"({workers} workers x {threads} threads)", flush=True)
+    results = []
+    bar = None
+    if progress and todo:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo), unit="job", file=sys.stderr)
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(run_job_process, job, threads): job for job in todo}
+        for fut in as_completed(futures):
+            job = futures[fut]
+            code, log = fut.result()
+            results.append((job, code, log))
+            _report_job(job, code, log)
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
+    return results
+
+
+def run_ray(jobs: list[Job], address: str | None, threads: int, retries: int) -> list[tuple[Job, int, str]]:
+    try:
+        import ray
+    except ImportError:
+        raise UserError("--backend ray needs Ray: pip install 'coopac[ray]'") from None
+    if address:
+        ray.init(address=address, log_to_driver=False)
+    else:
+        ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False)
+
+    @ray.remote(num_cpus=threads, max_retries=retries, retry_exceptions=True)
+    def trial(job: Job) -> tuple[int, str]:
+        code, log = run_job_process(job, threads)
+        if code not in (0, 2):  # 2 = bad input: retrying cannot help
+            raise RuntimeError(f"{job.name} exited with {code}; see {log}")
+        return code, log
+
+    todo = [j for j in jobs if j.status() != "done"]
+    print(f"coopac sweep (ray): {len(jobs)} jobs, {len(jobs) - len(todo)} already done, {len(todo)} to run",
+          flush=True)
+    pending = {trial.remote(job): job for job in todo}
+    results = []
+    try:
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            job = pending.pop(ready[0])
+            try:
+                code, log = ray.get(ready[0])
+            except Exception as exc:  # retries exhausted
+                code, log = 1, str(exc).splitlines()[-1] if str(exc) else "ray task failed"
+            results.append((job, code, log))
+            _report_job(job, code, log)
+    finally:
+        ray.shutdown()
+    return results
+
+
+def _report_job(job: Job, code: int, log: str) -> None:
+    if code == 0:
+        finals = []
+        for d in job.dirs:
+            path = os.path.join(d, "done.json")
+            if os.path.exists(path):
+                finals.append(json.load(open(path))["final_return"])
+        text = ", ".join(f"{x:.1f}" for x in finals)
+        print(f"done   {job.name}: final return {text}", flush=True)
+    else:
+        print(f"FAILED {job.name} (exit {code}); log: {log}", flush=True)
+
+
+def parse_list(text: str) -> list[str]:
+    return [x.strip() for x in text.split(",") if x.strip()]
+
+
+def add_parser(sub) -> None:
+    from coopac.cli import add_config_flags
+
+    p = sub.add_parser("sweep", help="run a grid of envs x algos x coop variants x seeds",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--envs", required=True, type=parse_list, help="comma-separated Gymnasium ids")
+    p.add_argument("--algos", required=True, type=parse_list, help="comma-separated base methods")
+    p.add_argument("--coop", dest="coops", type=parse_list, default=["none"],
+                   help="comma-separated coop variants (default: none)")
+    p.add_argument("--split-seeds", action="store_true", help="one process per seed instead of per configuration")
+    p.add_argument("--backend", choices=("local", "ray"), default="local")
+    p.add_argument("--workers", type=int, default=None, help="local: parallel jobs (default: one per core)")
+    p.add_argument("--threads", type=int, default=None, help="compute threads per job (default: 1)")
+    p.add_argument("--ray-address", default=None, help="ray: address of a running cluster (default: start a "
+                   "local Ray instance)")
+    p.add_argument("--retries", type=int, default=3, help="ray: retries of a failed trial (it resumes)")
+    p.add_argument("--no-progress", action="store_true")
+    add_config_flags(p, skip=("algo", "env", "coop"))
+    p.set_defaults(handler=cmd_sweep)
+
+
+def cmd_sweep(args) -> int:
+    from coopac.cli import config_from_args
+
+    base = config_from_args(args)
+    for env in args.envs:
+        from coopac.envs import make_env
+
+        make_env(env).close()
+    jobs = build_jobs(base, args.envs, args.algos, args.coops, args.split_seeds)
+    rundir.check_out_dir(base.out)
+    workers, threads = default_workers()
+    workers = args.workers or workers
+    threads = args.threads or threads
+    if workers < 1 or threads < 1:
+        raise UserError("--workers and --threads must be >= 1")
+    if args.backend == "ray":
+        results = run_ray(jobs, args.ray_address, threads, args.retries)
+    else:
+        results = run_local(jobs, workers, threads, progress=not args.no_progress)
+    failed = [r for r in results if r[1] != 0]
+    done = sum(j.status() == "done" for j in jobs)
+    print(f"coopac sweep: {done}/{len(jobs)} jobs done, {len(failed)} failed", flush=True)
+    return 1 if failed else 0
