@@ -112,10 +112,14 @@ def _fmt(value) -> str:
 
 
 def read_csv(path: str) -> list[dict]:
+    """Rows of a CSV log; a last line without its newline (cut by a crash mid-write) is left out."""
     if not os.path.exists(path):
         return []
     with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+        text = f.read()
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+    return list(csv.DictReader(io.StringIO(text)))
 
 
 def truncate_csv(path: str, max_step: int) -> None:
