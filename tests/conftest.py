@@ -2,7 +2,10 @@ import os
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
 
+import tempfile
+
 import gymnasium as gym
+import jax
 import numpy as np
 import pytest
 
@@ -38,6 +41,9 @@ class UnboundedEnv(ConstantRewardEnv):
 
 
 def pytest_configure(config):
+    # Many tests compile the same small learners: share compiled executables within the session.
+    jax.config.update("jax_compilation_cache_dir", os.path.join(tempfile.gettempdir(), "coopac-test-jax-cache"))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     if "coopac-test/ConstantReward-v0" not in gym.envs.registry:
         gym.register("coopac-test/ConstantReward-v0", entry_point=ConstantRewardEnv, max_episode_steps=20)
         gym.register("coopac-test/Discrete-v0", entry_point=DiscreteEnv, max_episode_steps=20)

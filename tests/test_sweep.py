@@ -1,0 +1,83 @@
+"""Sweeps end to end: a small real grid, killed half-way and restarted, then reported; the Ray backend."""
+import glob
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from coopac.config import Config
+from coopac.sweep import build_jobs
+
+SMALL = ["--steps", "300", "--warmup", "100", "--eval-every", "100", "--eval-episodes", "1", "--batch-size", "32",
+         "--hidden", "32,32", "--buffer-size", "2000", "--seeds", "0-1"]
+GRID = ["--envs", "Pendulum-v1,InvertedPendulum-v5", "--algos", "td3,darc", "--coop", "none,I"]
+
+
+def sweep(out, extra=(), wait=True):
+    cmd = [sys.executable, "-m", "coopac", "sweep", *GRID, *SMALL, "--out", out, "--no-progress", *extra]
+    if not wait:
+        return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                start_new_session=True)
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+
+
+def done_files(out):
+    return sorted(glob.glob(os.path.join(out, "*", "*", "seed*", "done.json")))
+
+
+def test_grid_of_jobs():
+    jobs = build_jobs(Config(seeds=[0, 1, 2]), ["Hopper-v5", "Ant-v5"], ["darc", "sd3"], ["none", "I", "II"], False)
+    assert len(jobs) == 12 and all(j.cfg.seeds == [0, 1, 2] for j in jobs)
+    split = build_jobs(Config(seeds=[0, 1]), ["Hopper-v5"], ["td3"], ["none"], True)
+    assert [j.cfg.seeds for j in split] == [[0], [1]]
+
+
+def test_sweep_killed_half_way_restarts_without_redoing(tmp_path):
+    out = str(tmp_path / "runs")
+    proc = sweep(out, wait=False)
+    deadline = time.time() + 600
+    while len(done_files(out)) < 4 and time.time() < deadline:  # 2 of the 4 jobs
+        assert proc.poll() is None, proc.stdout.read()
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    finished = {p: os.stat(p).st_mtime_ns for p in done_files(out)}
+    assert 4 <= len(finished) < 16
+
+    res = sweep(out)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "already done" in res.stdout
+    assert len(done_files(out)) == 16  # 2 envs x 2 algos x 2 coop x 2 seeds
+    for path, mtime in finished.items():
+        assert os.stat(path).st_mtime_ns == mtime, f"{path} was redone"
+    for metrics in glob.glob(os.path.join(out, "*", "*", "seed*", "metrics.csv")):
+        steps = [line.split(",")[0] for line in open(metrics).read().splitlines()[1:]]
+        assert steps == ["100", "200", "300"], metrics
+
+    again = sweep(out)
+    assert again.returncode == 0 and "16" not in again.stdout.split("to run")[0][-4:]
+    assert "0 to run" in again.stdout
+
+    rep = subprocess.run([sys.executable, "-m", "coopac", "report", out, "--out", str(tmp_path / "rep"),
+                          "--reps", "200"], capture_output=True, text=True)
+    assert rep.returncode == 0, rep.stderr
+    table = open(tmp_path / "rep" / "table1.md").read()
+    for row in ("| TD3 |", "| Our TD3 (I) |", "| DARC |", "| Our DARC (I) |"):
+        assert row in table
+    assert os.path.exists(tmp_path / "rep" / "curves_darc.png")
+
+
+def test_ray_backend_on_a_local_instance(tmp_path):
+    pytest.importorskip("ray", reason="Ray is not installed (pip install 'coopac[ray]')")
+    out = str(tmp_path / "runs")
+    cmd = [sys.executable, "-m", "coopac", "sweep", "--envs", "Pendulum-v1", "--algos", "td3", "--coop", "none,II",
+           *SMALL, "--out", out, "--backend", "ray", "--threads", "1"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert len(done_files(out)) == 4
+    for path in done_files(out):
+        assert "final_return" in json.load(open(path))
