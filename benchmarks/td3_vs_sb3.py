@@ -1,68 +1,99 @@
-"""Learning-phase steps/s of TD3 on HalfCheetah-v5: coopac (1 seed and 5 seeds) vs Stable-Baselines3 TD3
-with the same settings, in this one script, on this machine.
+"""Learning-phase steps/s of TD3 on HalfCheetah-v5: coopac (1 seed, 5 seeds) vs Stable-Baselines3 TD3 with the
+same settings, run one after the other by this script on this machine.
 
     pip install -e '.[bench]'      # stable-baselines3 and the CPU torch wheel (torch==2.13.0)
-    python benchmarks/td3_vs_sb3.py [--repeats 3] [--n1 500] [--n2 2500]
+    python benchmarks/td3_vs_sb3.py [--repeats 3]
 
-Settings shared by both: 256-256 MLPs, Adam 1e-3, batch 256, buffer 1e6, gamma 0.99, tau 0.005, policy and
-target delay 2, target noise 0.2 clipped 0.5, Gaussian exploration 0.1, one gradient step per env step.
-See benchmarks/common.py for how steps/s is measured (differential, median of repeats).
+Shared settings: 256-256 MLPs, Adam 1e-3, batch 256, buffer 1e6, gamma 0.99, tau 0.005, policy and target
+delay 2, target noise 0.2 clipped 0.5, Gaussian exploration 0.1, one gradient step per env step, 1000
+uniform warm-up steps. Measurement: inside each run, steps/s over consecutive windows of ``--window`` learning
+steps (coopac: its own timing.csv, evaluation time excluded; SB3: a callback's clock); the first learning
+window (compilation, first updates) is dropped; a run's figure is the median of its windows and the reported
+figure the median over ``--repeats`` runs.
 """
 from __future__ import annotations
 
 import argparse
+import csv
+import os
+import statistics
+import tempfile
 import time
 
-from common import coopac_run_seconds, differential_sps, save
+from common import save
 
 ENV = "HalfCheetah-v5"
+WARMUP = 1000
 
 
-def sb3_run_seconds(warmup: int, learn: int) -> float:
+def coopac_sps(seeds: list[int], learn: int, window: int, seed_batching: str = "auto") -> float:
+    from coopac.config import Config
+    from coopac.train import Trainer
+
+    with tempfile.TemporaryDirectory() as out:
+        cfg = Config(algo="td3", env=ENV, seeds=seeds, steps=WARMUP + learn, warmup=WARMUP, eval_every=window,
+                     eval_episodes=1, checkpoint_every=0, out=out, seed_batching=seed_batching)
+        trainer = Trainer(cfg, progress=False, tensorboard=False)
+        trainer.run()
+        rows = list(csv.DictReader(open(os.path.join(trainer.dirs[0], "timing.csv"))))
+    return statistics.median(float(r["sps"]) for r in rows if int(r["step"]) > WARMUP + window)
+
+
+def sb3_sps(learn: int, window: int) -> float:
     import gymnasium as gym
     import numpy as np
     from stable_baselines3 import TD3
+    from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.noise import NormalActionNoise
+
+    class Clock(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.marks = {}
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= WARMUP and (self.num_timesteps - WARMUP) % window == 0:
+                self.marks[self.num_timesteps] = time.perf_counter()
+            return True
 
     env = gym.make(ENV)
     m = env.action_space.shape[0]
-    model = TD3("MlpPolicy", env, learning_rate=1e-3, buffer_size=1_000_000, learning_starts=warmup, batch_size=256,
+    model = TD3("MlpPolicy", env, learning_rate=1e-3, buffer_size=1_000_000, learning_starts=WARMUP, batch_size=256,
                 tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, policy_delay=2, target_policy_noise=0.2,
                 target_noise_clip=0.5, action_noise=NormalActionNoise(np.zeros(m), 0.1 * np.ones(m)),
                 policy_kwargs={"net_arch": [256, 256]}, seed=0, device="cpu", verbose=0)
-    start = time.perf_counter()
-    model.learn(total_timesteps=warmup + learn)
-    return time.perf_counter() - start
+    clock = Clock()
+    model.learn(total_timesteps=WARMUP + learn, callback=clock)
+    steps = sorted(clock.marks)
+    rates = [(b - a) / (clock.marks[b] - clock.marks[a]) for a, b in zip(steps, steps[1:])]
+    return statistics.median(rates[1:])
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--warmup", type=int, default=1000)
-    parser.add_argument("--n1", type=int, default=500)
-    parser.add_argument("--n2", type=int, default=2500)
+    parser.add_argument("--learn", type=int, default=2400)
+    parser.add_argument("--window", type=int, default=400)
     parser.add_argument("--skip-sb3", action="store_true")
     args = parser.parse_args()
-    results = {"env": ENV, "n1": args.n1, "n2": args.n2, "warmup": args.warmup, "repeats": args.repeats}
-    results["coopac_1seed"] = differential_sps(
-        lambda n: coopac_run_seconds(ENV, "td3", "none", [0], args.warmup, n), args.n1, args.n2, args.repeats)
-    print("coopac TD3, 1 seed:", results["coopac_1seed"], flush=True)
-    five = lambda n: coopac_run_seconds(ENV, "td3", "none", [0, 1, 2, 3, 4], args.warmup, n)  # noqa: E731
-    results["coopac_5seeds"] = differential_sps(five, args.n1 // 2, args.n2 // 2, args.repeats)
-    results["coopac_5seeds"]["env_steps_per_s_all_seeds"] = 5 * results["coopac_5seeds"]["median"]
-    print("coopac TD3, 5 seeds (per seed):", results["coopac_5seeds"], flush=True)
-    five_v = lambda n: coopac_run_seconds(ENV, "td3", "none", [0, 1, 2, 3, 4], args.warmup, n, seed_batching="vmap")  # noqa: E731
-    results["coopac_5seeds_vmap"] = differential_sps(five_v, args.n1 // 2, args.n2 // 2, args.repeats)
-    print("coopac TD3, 5 seeds vmap (per seed):", results["coopac_5seeds_vmap"], flush=True)
+    res = {"env": ENV, "learn": args.learn, "window": args.window, "repeats": args.repeats}
+
+    def record(name, fn):
+        runs = [fn() for _ in range(args.repeats)]
+        res[name] = {"median": statistics.median(runs), "runs": runs}
+        print(f"{name}: {res[name]['median']:.1f} steps/s (runs {', '.join(f'{x:.1f}' for x in runs)})", flush=True)
+
+    record("coopac_1seed", lambda: coopac_sps([0], args.learn, args.window))
+    record("coopac_5seeds_loop_per_seed", lambda: coopac_sps([0, 1, 2, 3, 4], args.learn // 3, args.window // 2))
+    record("coopac_5seeds_vmap_per_seed", lambda: coopac_sps([0, 1, 2, 3, 4], args.learn // 3, args.window // 2, "vmap"))
     if not args.skip_sb3:
         import torch
 
-        results["torch_threads"] = torch.get_num_threads()
-        results["sb3"] = differential_sps(lambda n: sb3_run_seconds(args.warmup, n), args.n1, args.n2, args.repeats)
-        print("SB3 TD3:", results["sb3"], flush=True)
-        results["ratio_1seed_vs_sb3"] = results["coopac_1seed"]["median"] / results["sb3"]["median"]
-        print(f"coopac / SB3 (1 seed): {results['ratio_1seed_vs_sb3']:.2f}x")
-    print("saved", save("td3_vs_sb3", results))
+        res["torch_threads"] = torch.get_num_threads()
+        record("sb3_1seed", lambda: sb3_sps(args.learn, args.window))
+        res["ratio_1seed"] = res["coopac_1seed"]["median"] / res["sb3_1seed"]["median"]
+        print(f"coopac / SB3, one seed: {res['ratio_1seed']:.2f}x")
+    print("saved", save("td3_vs_sb3", res))
 
 
 if __name__ == "__main__":

@@ -2,13 +2,7 @@
 # The main job on a sensible default, in a few minutes on a laptop: TD3 and "Our TD3 (II)" (2 competing,
 # cooperating pairs) on Pendulum-v1, 15k steps each, then the report (table + learning curves).
 set -euo pipefail
-cd "$(dirname "$0")/.."
-VENV="${COOPAC_VENV:-.venv}"
-if [ ! -x "$VENV/bin/python" ]; then
-  python3 -m venv "$VENV"
-fi
-"$VENV/bin/python" -m pip install -q --upgrade pip
-"$VENV/bin/python" -m pip install -q -e '.[report]'
+source "$(dirname "$0")/_venv.sh" report
 OUT="${1:-runs/quickstart}"
 for coop in none II; do
   "$VENV/bin/coopac" train --algo td3 --coop "$coop" --env Pendulum-v1 --seeds 0 --steps 15000 --warmup 1000 \

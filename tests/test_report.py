@@ -44,7 +44,7 @@ def runs(tmp_path):
 
 
 def test_table_cells_by_hand(runs):
-    rows, envs = report._table(report.scan(runs), ("none", "I", "II"), "none", with_paper=True)
+    rows, envs = report._table(report.scan(runs), ("none", "I", "II"), "none")
     assert envs == ["HalfCheetah-v5", "Hopper-v5"]
     cells = {(name, env): c for name, _, _, cs, _ in rows for env, c in cs.items()}
     base = cells[("DARC", "HalfCheetah-v5")]

@@ -6,12 +6,32 @@ truncation is *not* termination: the buffer stores ``terminated`` only, so targe
 from __future__ import annotations
 
 import difflib
+import sys
 import warnings
 
 import gymnasium as gym
 import numpy as np
 
 from coopac.errors import UserError
+
+
+_MUJOCO_SEEN: set[str] = set()
+
+
+def _mujoco_warning(message: str) -> None:
+    """MuJoCo prints a warning per model compile (one per env instance); show each distinct one once."""
+    if message not in _MUJOCO_SEEN:
+        _MUJOCO_SEEN.add(message)
+        print(f"coopac: MuJoCo warning: {message}", file=sys.stderr)
+
+
+def _route_mujoco_warnings() -> None:
+    try:
+        import mujoco
+    except ImportError:
+        return
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(_mujoco_warning)
 
 
 def _registered_ids() -> list[str]:
@@ -24,6 +44,7 @@ def make_env(env_id: str, **kwargs) -> gym.Env:
         close = difflib.get_close_matches(env_id, _registered_ids(), n=3, cutoff=0.6)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
         raise UserError(f"unknown environment id {env_id!r}{hint}")
+    _route_mujoco_warnings()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")

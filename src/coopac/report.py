@@ -130,7 +130,7 @@ def group(runs: list[Run]) -> dict:
     return out
 
 
-def _table(runs: list[Run], variants: tuple[str, ...], base_variant: str, with_paper: bool):
+def _table(runs: list[Run], variants: tuple[str, ...], base_variant: str):
     """Rows (title, algo, coop, {env: Cell}, {env: better-than-base}), env order."""
     groups = group(runs)
     envs = sorted({r.env for r in runs}, key=lambda e: (paper.ENVS.index(env_family(e)) if env_family(e) in paper.ENVS else 99, e))
@@ -141,19 +141,19 @@ def _table(runs: list[Run], variants: tuple[str, ...], base_variant: str, with_p
         if not present or (variants[0] != "none" and len(present) < 2):
             continue
         for v in variants:
-            cells = {}
-            for env in envs:
-                members = [r for k, rs in groups.items() if k[:3] == (env, algo, v) for r in rs]
-                c = cell(members)
-                if c is not None:
-                    cells[env] = c
-            if not cells:
-                continue
-            base = {env: cell([r for k, rs in groups.items() if k[:3] == (env, algo, base_variant) for r in rs])
-                    for env in envs}
-            better = {env: v != base_variant and base[env] is not None and c.mean > base[env].mean
-                      for env, c in cells.items()}
-            rows.append((VARIANT_NAMES[v].format(X=TITLES.get(algo, algo)), algo, v, cells, better))
+            for pairs in sorted({k[3] for k in groups if k[1:3] == (algo, v)}, key=lambda x: -1 if x is None else x):
+                cells = {}
+                for env in envs:
+                    c = cell(groups.get((env, algo, v, pairs), []))
+                    if c is not None:
+                        cells[env] = c
+                if not cells:
+                    continue
+                base = {env: cell(groups.get((env, algo, base_variant, None), [])) for env in envs}
+                better = {env: (v, pairs) != (base_variant, None) and base[env] is not None
+                          and c.mean > base[env].mean for env, c in cells.items()}
+                name = VARIANT_NAMES[v].format(X=TITLES.get(algo, algo)) + ("" if pairs is None else f" n={pairs}")
+                rows.append((name, algo, v, cells, better))
     return rows, envs
 
 
@@ -378,7 +378,7 @@ def make_report(root: str, out: str, reps: int = 2000) -> dict:
     parts = [f"# coopac report: {root}\n", __doc__.split("\n\n", 1)[1], ""]
     for name, variants, title in (("table1", ("none", "I", "II"), "Table 1 (final return)"),
                                   ("table2", ("I", "actor", "critic"), "Table 2 (ablations, Implementation I)")):
-        rows, envs = _table(runs, variants, variants[0], with_paper=True)
+        rows, envs = _table(runs, variants, variants[0])
         if not rows:
             continue
         md = render(rows, envs, title, runs, "md", with_paper=True)

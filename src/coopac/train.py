@@ -128,7 +128,7 @@ class Trainer:
                                + [f"pick_train_{i}" for i in range(n)] + [f"pick_eval_{i}" for i in range(n)]
                                + ["critic_loss", "actor_loss", "coop_loss", "value_loss", "q"])
         self.metrics = [rundir.CsvLog(os.path.join(d, "metrics.csv"), self.metric_columns) for d in self.dirs]
-        self.timing = [rundir.CsvLog(os.path.join(d, "timing.csv"), ["step", "sps", "wall_time"]) for d in self.dirs]
+        self.timing = [rundir.CsvLog(os.path.join(d, "timing.csv"), ["step", "sps", "eval_seconds", "wall_time"]) for d in self.dirs]
         self.writers = None
         if self.tensorboard:
             from tensorboardX import SummaryWriter
@@ -236,11 +236,12 @@ class Trainer:
         return returns, lengths, picks
 
     def _evaluate_and_log(self, bar) -> None:
-        returns, lengths, eval_picks = self.evaluate()
-        stats = self.learner.stats(self.states)
         now = time.time()
+        # steps/s of training alone: the window ends before this evaluation and began after the last one
         sps = (self.t - self.mark[0]) / max(now - self.mark[1], 1e-9)
-        self.mark = (self.t, now)
+        returns, lengths, eval_picks = self.evaluate()
+        eval_seconds = time.time() - now
+        stats = self.learner.stats(self.states)
         for s in range(self.S):
             row = {"step": self.t, "return_mean": float(returns[s].mean()), "return_std": float(returns[s].std()),
                    "return_min": float(returns[s].min()), "return_max": float(returns[s].max()),
@@ -263,7 +264,8 @@ class Trainer:
                                          f"{int(critic_n)} updates before step {self.t}; the last good "
                                          "checkpoint is kept")
             self.metrics[s].append(row)
-            self.timing[s].append({"step": self.t, "sps": sps, "wall_time": now - self.wall0})
+            self.timing[s].append({"step": self.t, "sps": sps, "eval_seconds": eval_seconds,
+                                   "wall_time": time.time() - self.wall0})
             if self.writers is not None:
                 w = self.writers[s]
                 for name, value in row.items():
@@ -276,6 +278,7 @@ class Trainer:
         self.states = self.learner.reset_stats(self.states)
         if bar is not None:
             bar.set_postfix(eval=f"{returns.mean():.1f}", sps=f"{sps:.0f}")
+        self.mark = (self.t, time.time())
 
     # -- checkpoints ----------------------------------------------------------------------------------
     def _check_finite_params(self, trees) -> None:

@@ -136,6 +136,14 @@ class Method:
         return self if self.configure is None else self.configure(self, consts)
 
 
+def with_critics(method: Method, count) -> Method:
+    """The method with ``count`` critics alone and ``count`` pairs when wrapped (one actor per critic)."""
+    n = int(count)
+    if n < 2:
+        raise ValueError(f"{method.name}: num_critics must be >= 2, got {n}")
+    return dataclasses.replace(method, critics=n, wrapped_pairs=n)
+
+
 def min_over_critics_target(ctx: Ctx, p, key):
     """TD3's clipped double-Q target at pair p's own smoothed action: r + gamma (1-d) min_j Q'_j(s', a~_p).
 

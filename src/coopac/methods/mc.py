@@ -8,12 +8,10 @@ r + gamma (1-d) C(Q'_1, ..., Q'_N) at the smoothed target action, with combiner 
   redq     min of a random pair of critics, drawn per update (REDQ-style, M = 2)
   triplet  beta min(Q'_1, Q'_2) + (1 - beta) Q'_3
 Treat MC numbers as those of this reconstruction, not of the paper's method."""
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 
-from coopac.methods.base import Ctx, Method
+from coopac.methods.base import Ctx, Method, with_critics
 
 COMBINERS = ("min", "mean", "redq", "triplet")
 
@@ -41,10 +39,9 @@ def mc_target(ctx: Ctx, p, key):
 
 
 def configure(method: Method, consts: dict) -> Method:
-    n = int(consts["num_critics"])
-    if n < 2 or (consts["combiner"] == "triplet" and n != 3):
-        raise ValueError(f"mc: num_critics must be >= 2 (exactly 3 for triplet), got {n}")
-    return dataclasses.replace(method, critics=n, wrapped_pairs=n)
+    if consts["combiner"] == "triplet" and int(consts["num_critics"]) != 3:
+        raise ValueError(f"mc: the triplet combiner needs num_critics=3, got {consts['num_critics']}")
+    return with_critics(method, consts["num_critics"])
 
 
 METHOD = Method(

@@ -2,11 +2,9 @@
 double-Q value with the actor's own critic by a stochastic weight beta ~ U[beta_lo, beta_high], where
 beta_lo falls linearly from beta_high to alpha over training. The source has 2 critics; the seed calls it
 triple-critic, so ``num_critics=3`` is offered (spec A27)."""
-import dataclasses
-
 import jax
 
-from coopac.methods.base import Ctx, Method
+from coopac.methods.base import Ctx, Method, with_critics
 
 
 def beta_low(it, total_steps: int, beta_high: float, alpha: float):
@@ -25,10 +23,7 @@ def sw_target(ctx: Ctx, p, key):
 
 
 def configure(method: Method, consts: dict) -> Method:
-    n = int(consts["num_critics"])
-    if n < 2:
-        raise ValueError(f"sw: num_critics must be >= 2, got {n}")
-    return dataclasses.replace(method, critics=n, wrapped_pairs=n)
+    return with_critics(method, consts["num_critics"])
 
 
 METHOD = Method(

@@ -1,0 +1,56 @@
+"""Learning-phase steps/s of many configurations on HalfCheetah-v5, one run each, from the trainer's own
+``timing.csv`` (each window's steps/s excludes evaluation time). A run: 1000 warm-up steps, then ``--learn``
+learning steps with a window every ``--window`` steps; the figure is the median over the windows after the
+first learning window (which holds the compilation).
+
+    python benchmarks/throughput.py pairs      # TD3 with n = 2, 3, 4 pairs x coop none, I, II   (issue 3)
+    python benchmarks/throughput.py methods    # every method alone and with --coop II            (issue 4)
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import statistics
+import tempfile
+
+from common import save
+
+from coopac import methods
+from coopac.config import Config
+from coopac.train import Trainer
+
+
+def learning_sps(algo: str, coop: str, pairs: int | None, learn: int, window: int, env: str = "HalfCheetah-v5") -> dict:
+    with tempfile.TemporaryDirectory() as out:
+        cfg = Config(algo=algo, coop=coop, pairs=pairs, env=env, steps=1000 + learn, warmup=1000, eval_every=window,
+                     eval_episodes=1, checkpoint_every=0, out=out)
+        trainer = Trainer(cfg, progress=False, tensorboard=False)
+        trainer.run()
+        rows = list(csv.DictReader(open(os.path.join(trainer.dirs[0], "timing.csv"))))
+    learning = [float(r["sps"]) for r in rows if int(r["step"]) > 1000 + window]
+    return {"median": statistics.median(learning), "windows": learning}
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("which", choices=("pairs", "methods"))
+    parser.add_argument("--learn", type=int, default=2000)
+    parser.add_argument("--window", type=int, default=400)
+    args = parser.parse_args()
+    results = {}
+    if args.which == "pairs":
+        for n in (2, 3, 4):
+            for coop in ("none", "I", "II"):
+                results[f"td3 n={n} coop={coop}"] = r = learning_sps("td3", coop, n, args.learn, args.window)
+                print(f"td3 n={n} coop={coop}: {r['median']:.1f} steps/s", flush=True)
+    else:
+        for algo in methods.ALGOS:
+            for coop in ("none", "II"):
+                results[f"{algo} coop={coop}"] = r = learning_sps(algo, coop, None, args.learn, args.window)
+                print(f"{algo} coop={coop}: {r['median']:.1f} steps/s", flush=True)
+    print("saved", save(f"throughput_{args.which}", {"learn": args.learn, "window": args.window, "results": results}))
+
+
+if __name__ == "__main__":
+    main()
