@@ -37,6 +37,7 @@ def main():
     parser.add_argument("which", choices=("pairs", "methods"))
     parser.add_argument("--learn", type=int, default=2000)
     parser.add_argument("--window", type=int, default=400)
+    parser.add_argument("--algos", default=",".join(methods.ALGOS), help="methods: which ones (comma-separated)")
     args = parser.parse_args()
     results = {}
     if args.which == "pairs":
@@ -45,11 +46,12 @@ def main():
                 results[f"td3 n={n} coop={coop}"] = r = learning_sps("td3", coop, n, args.learn, args.window)
                 print(f"td3 n={n} coop={coop}: {r['median']:.1f} steps/s", flush=True)
     else:
-        for algo in methods.ALGOS:
+        for algo in args.algos.split(","):
             for coop in ("none", "II"):
                 results[f"{algo} coop={coop}"] = r = learning_sps(algo, coop, None, args.learn, args.window)
                 print(f"{algo} coop={coop}: {r['median']:.1f} steps/s", flush=True)
-    print("saved", save(f"throughput_{args.which}", {"learn": args.learn, "window": args.window, "results": results}))
+    name = f"throughput_{args.which}" + ("" if args.which == "pairs" or args.algos == ",".join(methods.ALGOS) else f"_{args.algos.replace(',', '_')}")
+    print("saved", save(name, {"learn": args.learn, "window": args.window, "results": results}))
 
 
 if __name__ == "__main__":

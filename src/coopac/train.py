@@ -50,6 +50,15 @@ class Trainer:
             raise UserError(str(exc)) from None
         for w in caught:
             print(f"coopac: warning: {w.message}", file=sys.stderr)
+        # --pairs equal to the default layout is the default run: one name, one row in reports
+        try:
+            layout = self.method.resolved(self.consts)
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
+        if cfg.pairs is not None and (
+                (cfg.coop != "none" and cfg.pairs == layout.wrapped_pairs)
+                or (cfg.coop == "none" and cfg.pairs == layout.actors == layout.critics)):
+            cfg.pairs = None
         probe = envs_mod.make_env(cfg.env)
         self.obs_dim, self.act_dim = envs_mod.dims(probe)
         self.scaler = envs_mod.ActionScaler(probe.action_space)
