@@ -388,7 +388,9 @@ def make_report(root: str, out: str, reps: int = 2000) -> dict:
             written[f"{name}.{ext}"] = path
         parts += [md, ""]
     try:
-        agg = aggregates(runs, reps=reps)
+        with warnings.catch_warnings():  # rliable hands arch a RandomState, which arch now deprecates
+            warnings.simplefilter("ignore", FutureWarning)
+            agg = aggregates(runs, reps=reps)
     except ImportError:
         agg = None
         parts.append("(aggregates need rliable: pip install 'coopac[report]')\n")
