@@ -15,16 +15,16 @@ import time
 import warnings
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
+import coopac
 from coopac import checkpoint as ckpt
 from coopac import envs as envs_mod
 from coopac import methods, rundir
 from coopac.buffer import ReplayBuffer
 from coopac.config import Config
 from coopac.errors import NumericalError, UserError
-from coopac.learner import STAT_KEYS, Learner
+from coopac.learner import Learner
 from coopac.methods.constants import resolve as resolve_constants
 
 
@@ -313,7 +313,7 @@ class Trainer:
             meta = {"t": self.t, "iteration": self.iteration, "eval_index": self.eval_index,
                     "rng": self.rngs[s].bit_generator.state, "buffer": self.buffers[s].state(),
                     "env": _jsonable(envs_mod.get_env_state(self.envs[s])),
-                    "config": self.cfg.run_key(), "version": rundir.versions()["coopac"]}
+                    "config": self.cfg.run_key(), "version": coopac.__version__}
             ckpt.save(os.path.join(d, "checkpoint"), self.t, state, host, meta)
 
     def _restore(self) -> None:
@@ -331,8 +331,6 @@ class Trainer:
         step = max(common)
         template = jax.device_get(self.learner.seed_trees(self.states)[0])
         per_seed = []
-        import coopac
-
         for s, r in enumerate(roots):
             arrays, host, meta = ckpt.load(r, step)
             if meta.get("config") != self.cfg.run_key():
