@@ -81,3 +81,20 @@ def test_ray_backend_on_a_local_instance(tmp_path):
     assert len(done_files(out)) == 4
     for path in done_files(out):
         assert "final_return" in json.load(open(path))
+
+
+def test_one_thread_job_environment_is_accepted_by_xla():
+    """A 1-thread job's XLA_FLAGS holds only real flags (XLA aborts on an unknown one) and pins the BLAS pools;
+    more threads leave the caller's XLA_FLAGS alone."""
+    from coopac.sweep import thread_env
+
+    env = thread_env(1)
+    tokens = env["XLA_FLAGS"].split()
+    assert tokens[-1] == "--xla_cpu_multi_thread_eigen=false"
+    assert all(t.startswith("--") for t in tokens)
+    assert env["OMP_NUM_THREADS"] == "1"
+    out = subprocess.run([sys.executable, "-c", "import jax.numpy as jnp; print(float((jnp.ones(4) @ jnp.ones(4))))"],
+                         env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "4.0"
+    assert thread_env(2).get("XLA_FLAGS") == os.environ.get("XLA_FLAGS")

@@ -72,9 +72,8 @@ def build_jobs(base: Config, envs: list[str], algos: list[str], coops: list[str]
 def thread_env(threads: int) -> dict:
     """Environment of a job process limited to ``threads`` compute threads (XLA and BLAS)."""
     env = dict(os.environ)
-    if threads == 1:
-        env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false "
-                            "intra_op_parallelism_threads=1").strip()
+    if threads == 1:  # XLA's CPU dots (Eigen and YNNPACK) then run on the calling thread only
+        env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env[var] = str(threads)
     return env
