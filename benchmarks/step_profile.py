@@ -1,0 +1,135 @@
+"""Where a training step's time goes: the fused update+act call of one method, without the environment.
+
+    python benchmarks/step_profile.py                       # TD3, HalfCheetah-v5 sizes (obs 17, act 6)
+    python benchmarks/step_profile.py --algo darc --coop II
+    python benchmarks/step_profile.py --flags "" "--xla_cpu_multi_thread_eigen=false"   # compare XLA_FLAGS
+
+For the compiled step it reports
+* FLOPs per call from XLA's own cost analysis, for a critic-only iteration and an actor (+ target) iteration;
+* dispatch time (the Python call returning) and compute wait (until the action is on the host), medians over
+  ``--calls`` calls that follow the method's delay schedule, after ``--skip`` warm-up calls;
+* the effective GFLOP/s of the step, beside the rate XLA reaches on a chain of dependent 256x256 matmuls in
+  one call (the machine's practical ceiling for these layer sizes: no dispatch, no small ops).
+
+With ``--flags`` each XLA_FLAGS setting runs in its own process, ``--repeats`` times, interleaved (so slow
+drift of the machine hits every setting alike); the figure per setting is the median of its runs' mean
+call times. The batch is random data of the right shapes: the step's cost does not depend on its values.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+
+from common import save
+
+
+def measure(algo: str, coop: str, obs_dim: int, act_dim: int, calls: int, skip: int) -> dict:
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from coopac import methods
+    from coopac.config import Config
+    from coopac.learner import Learner
+    from coopac.methods.constants import resolve
+
+    env = "HalfCheetah-v5"
+    cfg = Config(algo=algo, env=env, seeds=[0], coop=coop, seed_batching="loop")
+    learner = Learner(methods.get(algo), coop, cfg, obs_dim, act_dim, resolve(algo, env, {}))
+    state = learner.init(jax.random.PRNGKey(0))
+    rng = np.random.default_rng(0)
+    nb, b = learner.n_batches, cfg.batch_size
+    batch = {"obs": rng.normal(size=(nb, b, obs_dim)), "action": rng.uniform(-1, 1, (nb, b, act_dim)),
+             "reward": rng.normal(size=(nb, b)), "next_obs": rng.normal(size=(nb, b, obs_dim)),
+             "terminated": np.zeros((nb, b))}
+    batch = {k: v.astype(np.float32) for k, v in batch.items()}
+    obs = rng.normal(size=obs_dim).astype(np.float32)
+
+    flops = {}
+    for actor, target in {learner.flags(i) for i in range(1, 7)}:
+        fn = jax.jit(lambda st, bt, o, a=actor, t=target: learner.train_step(st, bt, o, a, t))
+        cost = fn.lower(state, batch, obs).compile().cost_analysis()
+        cost = cost[0] if isinstance(cost, list) else cost
+        flops[f"actor={actor},target={target}"] = float(cost.get("flops", 0.0))
+
+    dispatch, wait, total, gflop = [], [], [], []
+    for i in range(1, skip + calls + 1):
+        flags = learner.flags(i)
+        fn = learner._step_fn(flags)
+        t0 = time.perf_counter()
+        state, action, _ = fn(state, batch, obs)
+        t1 = time.perf_counter()
+        np.asarray(action)
+        t2 = time.perf_counter()
+        if i > skip:
+            dispatch.append(t1 - t0)
+            wait.append(t2 - t1)
+            total.append(t2 - t0)
+            gflop.append(flops[f"actor={flags[0]},target={flags[1]}"] / 1e9)
+
+    x = jnp.ones((256, 256))
+    w = jnp.full((256, 256), 1.0 / 256)
+    chain = jax.jit(lambda x, w: jax.lax.fori_loop(0, 100, lambda _, y: jnp.tanh(y @ w), x))
+    chain(x, w).block_until_ready()
+    runs = []
+    for _ in range(20):
+        t0 = time.perf_counter()
+        chain(x, w).block_until_ready()
+        runs.append(time.perf_counter() - t0)
+    ceiling = 100 * 2 * 256**3 / statistics.median(runs) / 1e9
+    mean_total = statistics.fmean(total)
+    return {
+        "algo": algo, "coop": coop, "obs_dim": obs_dim, "act_dim": act_dim, "calls": calls,
+        "xla_flags": os.environ.get("XLA_FLAGS", ""), "gflop_per_call": flops,
+        "dispatch_ms_median": 1e3 * statistics.median(dispatch), "wait_ms_median": 1e3 * statistics.median(wait),
+        "call_ms_mean": 1e3 * mean_total, "effective_gflops": statistics.fmean(gflop) / mean_total,
+        "chained_256_matmul_gflops": ceiling,
+    }
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--algo", default="td3")
+    parser.add_argument("--coop", default="none")
+    parser.add_argument("--obs-dim", type=int, default=17)
+    parser.add_argument("--act-dim", type=int, default=6)
+    parser.add_argument("--calls", type=int, default=400)
+    parser.add_argument("--skip", type=int, default=40)
+    parser.add_argument("--flags", nargs="*", default=None, help="XLA_FLAGS settings to compare, one process each")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--json", action="store_true", help="print one JSON line (used by --flags)")
+    args = parser.parse_args()
+    common = ["--algo", args.algo, "--coop", args.coop, "--obs-dim", str(args.obs_dim), "--act-dim",
+              str(args.act_dim), "--calls", str(args.calls), "--skip", str(args.skip)]
+    if args.flags is None:
+        res = measure(args.algo, args.coop, args.obs_dim, args.act_dim, args.calls, args.skip)
+        if args.json:
+            print(json.dumps(res))
+            return
+        for key, value in res.items():
+            print(f"{key}: {value:.3f}" if isinstance(value, float) else f"{key}: {value}")
+        print("saved", save(f"step_profile_{args.algo}_{args.coop}", res))
+        return
+    runs = {fl: [] for fl in args.flags}
+    for _ in range(args.repeats):
+        for fl in args.flags:
+            out = subprocess.run([sys.executable, __file__, *common, "--json"], capture_output=True, text=True,
+                                 env=dict(os.environ, XLA_FLAGS=fl), check=True).stdout
+            runs[fl].append(json.loads(out.strip().splitlines()[-1]))
+    summary = {}
+    for fl, rs in runs.items():
+        summary[fl or "(default)"] = {"call_ms_median": statistics.median(r["call_ms_mean"] for r in rs),
+                                      "call_ms_runs": [r["call_ms_mean"] for r in rs]}
+        each = ", ".join(f"{r['call_ms_mean']:.3f}" for r in rs)
+        print(f"[{fl or 'default'}] {summary[fl or '(default)']['call_ms_median']:.3f} ms per call (runs {each})",
+              flush=True)
+    print("saved", save(f"step_profile_flags_{args.algo}_{args.coop}", {"repeats": args.repeats, "results": summary}))
+
+
+if __name__ == "__main__":
+    main()
