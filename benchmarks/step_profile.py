@@ -2,7 +2,7 @@
 
     python benchmarks/step_profile.py                       # TD3, HalfCheetah-v5 sizes (obs 17, act 6)
     python benchmarks/step_profile.py --algo darc --coop II
-    python benchmarks/step_profile.py --flags "" "--xla_cpu_multi_thread_eigen=false"   # compare XLA_FLAGS
+    python benchmarks/step_profile.py --flags=";--xla_cpu_multi_thread_eigen=false"   # compare XLA_FLAGS
 
 For the compiled step it reports
 * FLOPs per call from XLA's own cost analysis, for a critic-only iteration and an actor (+ target) iteration;
@@ -11,9 +11,9 @@ For the compiled step it reports
 * the effective GFLOP/s of the step, beside the rate XLA reaches on a chain of dependent 256x256 matmuls in
   one call (the machine's practical ceiling for these layer sizes: no dispatch, no small ops).
 
-With ``--flags`` each XLA_FLAGS setting runs in its own process, ``--repeats`` times, interleaved (so slow
-drift of the machine hits every setting alike); the figure per setting is the median of its runs' mean
-call times. The batch is random data of the right shapes: the step's cost does not depend on its values.
+With ``--flags`` (settings separated by ``;``, an empty one = the default) each XLA_FLAGS setting runs in
+its own process, ``--repeats`` times, interleaved (so slow drift of the machine hits every setting alike);
+the figure per setting is the median of its runs' mean call times. The batch is random data of the right shapes: the step's cost does not depend on its values.
 """
 from __future__ import annotations
 
@@ -100,7 +100,8 @@ def main():
     parser.add_argument("--act-dim", type=int, default=6)
     parser.add_argument("--calls", type=int, default=400)
     parser.add_argument("--skip", type=int, default=40)
-    parser.add_argument("--flags", nargs="*", default=None, help="XLA_FLAGS settings to compare, one process each")
+    parser.add_argument("--flags", default=None, help="XLA_FLAGS settings to compare, separated by ';' (write "
+                        "--flags=...); each runs in its own process")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--json", action="store_true", help="print one JSON line (used by --flags)")
     args = parser.parse_args()
@@ -115,9 +116,9 @@ def main():
             print(f"{key}: {value:.3f}" if isinstance(value, float) else f"{key}: {value}")
         print("saved", save(f"step_profile_{args.algo}_{args.coop}", res))
         return
-    runs = {fl: [] for fl in args.flags}
+    runs = {fl.strip(): [] for fl in args.flags.split(";")}
     for _ in range(args.repeats):
-        for fl in args.flags:
+        for fl in runs:
             out = subprocess.run([sys.executable, __file__, *common, "--json"], capture_output=True, text=True,
                                  env=dict(os.environ, XLA_FLAGS=fl), check=True).stdout
             runs[fl].append(json.loads(out.strip().splitlines()[-1]))
