@@ -42,6 +42,18 @@ def test_squared_distance_sums_action_dims():
     assert float(coop_loss("I", 1, actions[1], actions, q)) == pytest.approx(0.0)
 
 
+def test_mean_reduction_divides_the_gap_by_the_action_dims():
+    # the same two-dim gap (1^2 + 2^2 = 5) as above, averaged over the 2 dims: 2.5 (spec A6's option)
+    actions = jnp.array([[[0.0, 0.0]], [[1.0, 2.0]]])
+    q = jnp.array([[0.0], [1.0]])
+    assert float(coop_loss("I", 0, actions[0], actions, q, reduction="mean")) == pytest.approx(2.5)
+    assert float(coop_loss("actor", 1, actions[1], actions, q, reduction="mean")) == pytest.approx(2.5)
+    cross, value = jnp.array([[0.0], [1.0]]), jnp.zeros(1)  # critic 0 rates a_1 above a_0
+    assert float(coop_loss("II", 0, actions[0], actions, q, cross, value, reduction="mean")) == pytest.approx(2.5)
+    with pytest.raises(ValueError, match="reduction"):
+        coop_loss("I", 0, actions[0], actions, q, reduction="max")
+
+
 def test_actor_ablation_has_no_gate():
     assert float(coop_loss("actor", 0, A2[0], A2, Q2)) == pytest.approx(0.16)
     assert float(coop_loss("actor", 0, A3[0], A3, Q3)) == pytest.approx(0.16 + 1.0)

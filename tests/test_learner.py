@@ -207,3 +207,16 @@ def test_cost_of_one_iteration_grows_with_pairs_not_with_python_loops():
         sizes.append(text.count("stablehlo.dot_general"))
     assert min(loops) >= 1
     assert sizes[0] == sizes[1], sizes
+
+
+@pytest.mark.parametrize("algo", ["td3", "cal"])  # the sequential and the joint schedule
+def test_coop_reduction_reaches_the_collaborative_loss(algo):
+    """--coop-reduction mean divides the ungated "actor" loss by the action dims (ACT = 2) in the update."""
+    losses = {}
+    for reduction in ("sum", "mean"):
+        lrn = make(algo, coop="actor", coop_reduction=reduction)
+        state = lrn.init(jax.random.PRNGKey(0))
+        _, metrics = jax.jit(lambda s, b, lrn=lrn: lrn.update(s, b, True, False))(state, batch_for(lrn))
+        losses[reduction] = float(metrics["coop_loss"])
+    assert losses["sum"] > 0
+    assert losses["mean"] == pytest.approx(losses["sum"] / ACT, rel=1e-5)

@@ -149,3 +149,27 @@ def test_checkpoint_of_another_config_is_refused(finished_run, capsys):
     json.dump(meta, open(meta_path, "w"))
     rc, err = _resume_error(capsys, finished_run)
     assert rc == 2 and "different config" in err
+
+
+def test_run_recorded_before_a_config_field_existed_resumes(finished_run, capsys):
+    """Runs written before ``coop_reduction`` existed hold no such key; it means its default, so they resume.
+    A key this version does not know is a different run."""
+    import json
+
+    config_path = os.path.join(finished_run, "config.json")
+    meta_path = os.path.join(finished_run, "checkpoint", "step-400", "meta.json")
+    for path, field in ((config_path, "config"), (meta_path, "config")):
+        with open(path) as f:
+            record = json.load(f)
+        del record[field]["coop_reduction"]
+        with open(path, "w") as f:
+            json.dump(record, f)
+    rc, err = _resume_error(capsys, finished_run)
+    assert rc == 0, err
+    with open(meta_path) as f:
+        record = json.load(f)
+    record["config"]["from_the_future"] = 1
+    with open(meta_path, "w") as f:
+        json.dump(record, f)
+    rc, err = _resume_error(capsys, finished_run)
+    assert rc == 2 and "different config" in err

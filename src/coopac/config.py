@@ -23,6 +23,8 @@ class Config:
     env: str = _f("HalfCheetah-v5", "Gymnasium environment id with a bounded Box action space")
     coop: str = _f("none", "collaborative loss: none (the base method), I (Eq. 7), II (Eqs. 8-10), "
                    "actor or critic (the Table 2 ablations)")
+    coop_reduction: str = _f("sum", "how the collaborative loss reduces the squared action gap over action "
+                             "dims: sum (squared L2 norm, spec A6) or mean")
     pairs: int | None = _f(None, "number of actor-critic pairs n; default: the method's own layout with "
                            "--coop none, the framework's n (spec 4.1) otherwise")
     seeds: list = _f([0], "seeds trained together in one process (vmapped), e.g. 0,1,2 or 0-4")
@@ -59,12 +61,15 @@ class Config:
     def validate(self) -> "Config":
         """Raise :class:`UserError` naming the first bad value."""
         from coopac import methods
-        from coopac.coop import VARIANTS
+        from coopac.coop import REDUCTIONS, VARIANTS
 
         if self.algo not in methods.available():
             raise UserError(f"unknown --algo {self.algo!r}; choose one of {', '.join(methods.available())}")
         if self.coop not in VARIANTS:
             raise UserError(f"unknown --coop {self.coop!r}; choose one of {', '.join(VARIANTS)}")
+        if self.coop_reduction not in REDUCTIONS:
+            raise UserError(f"unknown --coop-reduction {self.coop_reduction!r}; choose one of "
+                            f"{', '.join(REDUCTIONS)}")
         for name in ("steps", "batch_size", "buffer_size", "target_period", "eval_every", "eval_episodes"):
             _positive_int(name, getattr(self, name))
         if self.warmup < 0:
@@ -119,6 +124,15 @@ class Config:
         data = self.to_dict()
         data.pop("out")
         return data
+
+    @classmethod
+    def stored_run_key(cls, data: dict) -> dict | None:
+        """``run_key`` of a config recorded by an earlier run; fields added since take their defaults (they
+        did not exist, so the run computed their default). ``None`` when it holds keys this version lacks."""
+        try:
+            return cls.from_dict({**data, "out": "."}).run_key()
+        except (UserError, TypeError):
+            return None
 
 
 def _positive_int(name: str, value) -> None:

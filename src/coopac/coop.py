@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 
 VARIANTS = ("none", "I", "II", "actor", "critic")
+REDUCTIONS = ("sum", "mean")
 sg = jax.lax.stop_gradient
 
 
@@ -41,6 +42,7 @@ def coop_loss(
     cross_values: jax.Array | None = None,
     value: jax.Array | None = None,
     q_live: jax.Array | None = None,
+    reduction: str = "sum",
 ) -> jax.Array:
     """Collaborative loss L_i of actor ``i``.
 
@@ -54,13 +56,18 @@ def coop_loss(
       cross_values: [n, B] Q_i(s, a_k), critic i on every actor's action (``"II"`` only).
       value: [B] V(s) (``"II"`` only). It is subtracted from both advantages, so it cancels (spec 3.3).
       q_live: [B] Q_i(s, mu_i(s)) with gradient into actor i (``"critic"`` only).
+      reduction: how the squared action gap reduces over the m action dims (spec A6): ``"sum"`` (the
+        squared L2 norm, default) or ``"mean"`` (the norm / m, a scale that does not grow with m).
 
     Returns the scalar loss: sum over k != i of the batch mean.
     """
     if variant == "none":
         return jnp.zeros((), a_live.dtype)
+    if reduction not in REDUCTIONS:
+        raise ValueError(f"unknown reduction {reduction!r}; choose one of {', '.join(REDUCTIONS)}")
     actions, self_values = sg(actions), sg(self_values)
-    gap = jnp.sum((actions - a_live[None]) ** 2, axis=-1)  # [n, B] ||sg[a_k] - a_i||^2
+    reduce = jnp.sum if reduction == "sum" else jnp.mean
+    gap = reduce((actions - a_live[None]) ** 2, axis=-1)  # [n, B] ||sg[a_k] - a_i||^2 (or / m)
     gate = heaviside_half(self_values - self_values[i][None])  # Fs(q_k - q_i), [n, B]
     if variant == "I":
         return _sum_over_others(i, gate * gap)

@@ -56,6 +56,7 @@ class Learner:
     def __init__(self, method: Method, coop: str, cfg, obs_dim: int, act_dim: int, consts: dict):
         self.method = method.resolved(consts)
         self.coop, self.cfg, self.consts = coop, cfg, consts
+        self.coop_reduction = getattr(cfg, "coop_reduction", "sum")
         self.obs_dim, self.act_dim = obs_dim, act_dim
         m = self.method
         if coop == "none" and cfg.pairs is None:
@@ -195,7 +196,7 @@ class Learner:
                     return base, (base, jnp.zeros(()))
                 coop = jax.vmap(lambda i: coop_loss(
                     self.coop, i, a[i], actions, self_q,
-                    None if cross is None else cross[i], value, q[i]))(pairs).sum()
+                    None if cross is None else cross[i], value, q[i], self.coop_reduction))(pairs).sum()
                 return base + coop, (base, coop)
 
             (_, (a_loss, co_loss)), grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(st["actor"])
@@ -239,7 +240,7 @@ class Learner:
                     base = -weight * q.mean()
                     if self.coop == "none":
                         return base, (base, jnp.zeros(()))
-                    coop = coop_loss(self.coop, p, a, actions, self_q, cross, value, q)
+                    coop = coop_loss(self.coop, p, a, actions, self_q, cross, value, q, self.coop_reduction)
                     return base + coop, (base, coop)
 
                 (_, (a_loss, co_loss)), grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(ap)

@@ -87,6 +87,7 @@ class Trainer:
             for d in existing:
                 old = rundir.read_json(os.path.join(d, "config.json")).get("config", {})
                 old.pop("out", None)
+                old = Config.stored_run_key(old) or old  # fields added since the run: their defaults
                 if old != key:
                     diff = sorted(k for k in set(old) | set(key) if old.get(k) != key.get(k))
                     raise UserError(f"{d} holds a different run (differs in {', '.join(diff)}); "
@@ -333,7 +334,7 @@ class Trainer:
         per_seed = []
         for s, r in enumerate(roots):
             arrays, host, meta = ckpt.load(r, step)
-            if meta.get("config") != self.cfg.run_key():
+            if Config.stored_run_key(meta.get("config") or {}) != self.cfg.run_key():
                 raise UserError(f"checkpoint in {r} was written by a different config; use --overwrite")
             if meta.get("version") != coopac.__version__:
                 raise UserError(f"checkpoint in {r} was written by coopac {meta.get('version')}, this is "
