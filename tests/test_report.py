@@ -86,6 +86,16 @@ def test_iqm_and_probability_of_improvement_match_rliable_and_hand(runs):
     assert lo <= hand <= hi
 
 
+def test_coop_runs_without_their_base_method_report_without_comparison(tmp_path):
+    root = str(tmp_path / "runs")
+    write_run(root, "Hopper-v5", "sd3-II", "sd3", "II", 0, 1000, 50, [0.0] * 18 + [3.0, 5.0])
+    write_run(root, "Hopper-v5", "gd3-II", "gd3", "II", 0, 1000, 50, [0.0] * 18 + [1.0, 1.0])
+    agg = report.aggregates(report.scan(root), reps=100)
+    assert agg["poi"] == {} and set(agg["iqm"]) == {"II"}  # nothing to compare against, still aggregated
+    md = open(report.make_report(root, str(tmp_path / "rep"), reps=100)["table1.md"]).read()
+    assert "| Our SD3 (II) | 4.00 ± 1.00 |" in md
+
+
 def test_partial_runs_and_torn_lines(tmp_path):
     root = str(tmp_path / "runs")
     d = write_run(root, "Hopper-v5", "td3", "td3", "none", 0, 1000, 50, [1.0] * 9 + [3.0], done=False)

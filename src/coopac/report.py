@@ -248,7 +248,7 @@ def normalised_finals(runs: list[Run]) -> dict:
 def score_matrix(norm: dict, coop: str, tasks: list[tuple[str, str]]) -> np.ndarray | None:
     """[runs, tasks] for one coop variant over the (env, algo) tasks; runs truncated to the common count."""
     cols = [norm.get((env, algo, coop)) for env, algo in tasks]
-    if any(c is None for c in cols):
+    if not cols or any(c is None for c in cols):  # no task, or a task this variant lacks
         return None
     n = min(len(c) for c in cols)
     return np.stack([c[:n] for c in cols], axis=1)
