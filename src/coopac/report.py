@@ -281,7 +281,7 @@ def aggregates(runs: list[Run], reps: int = 2000, seed: int = 0) -> dict:
             continue
         tasks = [t for t in sorted({(k[0], k[1]) for k in norm if k[2] == coop}) if (t[0], t[1], "none") in norm]
         x, y = score_matrix(norm, coop, tasks), score_matrix(norm, "none", tasks)
-        if x is None or y is None or not tasks:
+        if x is None or y is None:
             continue
         n = min(len(x), len(y))
         pairs[f"{coop} > none"] = [x[:n], y[:n]]
