@@ -9,9 +9,9 @@ critic step, every 2nd iteration the actor step and the soft target updates; Ada
 * ``single``: one jitted function on one device, the critics as a stacked axis (what coopac's learner does);
 * ``split``: the same function under ``shard_map`` on a 2-device mesh (``--xla_force_host_platform_device_count
   =2``), critic j on device j. Each device evaluates its target critic, one ``pmin`` forms the clipped double-Q
-  target, each device steps its own critic. On actor iterations an ``all_gather`` hands both devices critic 1,
-  each takes the actor gradient on half the batch, and one ``pmean`` joins the halves, so the actor stays
-  replicated and bit-identical on both devices.
+  target, each device steps its own critic. On actor iterations an ``all_gather`` hands both devices the first
+  critic (TD3's Q_1), each takes the actor gradient on half the batch, and one ``pmean`` joins the halves, so
+  the actor stays replicated and bit-identical on both devices.
 
 Both run in the same process, interleaved, on random data of the right shapes (the cost does not depend on the
 values); the figure is the mean time per call (donated state, blocked on the result every call, like the
@@ -127,10 +127,9 @@ def main():
     batch = {k: jnp.asarray(v, jnp.float32) for k, v in batch.items()}
 
     state = init(jax.random.PRNGKey(0), args.obs_dim, args.act_dim)
-    # critic trees (and their Adam states) are split on their leading critic axis; everything else replicated
+    # critic trees (their Adam states too, step counts included: vmapped init) are split on their leading
+    # critic axis; everything else is replicated
     specs = {k: jax.tree.map(lambda _: P("c") if k.startswith("critic") else P(), v) for k, v in state.items()}
-    specs["critic_opt"] = jax.tree.map(lambda x: P("c") if getattr(x, "ndim", 0) and x.shape[0] == 2 else P(),
-                                       state["critic_opt"])
     single = [jax.jit(partial(td3_iteration, do_actor=a), donate_argnums=0) for a in (False, True)]
     split = [jax.jit(split_iteration(mesh, specs, a), donate_argnums=0) for a in (False, True)]
 
@@ -140,8 +139,8 @@ def main():
         return jax.device_put(st, jax.tree.map(lambda s: NamedSharding(mesh, s), specs))
 
     # same numbers? one critic-only and one actor iteration each, from the same state
-    s1 = place(init(jax.random.PRNGKey(0), args.obs_dim, args.act_dim), False)  # separate buffers: donated
-    s2 = place(init(jax.random.PRNGKey(0), args.obs_dim, args.act_dim), True)
+    s1 = place(state, False)
+    s2 = place(init(jax.random.PRNGKey(0), args.obs_dim, args.act_dim), True)  # own buffers: s1's get donated
     for c in range(2):
         s1, s2 = single[c](s1, batch), split[c](s2, batch)
     gap = max(float(np.max(np.abs(np.asarray(x) - np.asarray(y))))
