@@ -3,6 +3,7 @@
     python benchmarks/step_profile.py                       # TD3, HalfCheetah-v5 sizes (obs 17, act 6)
     python benchmarks/step_profile.py --algo darc --coop II
     python benchmarks/step_profile.py --flags=";--xla_cpu_multi_thread_eigen=false"   # compare XLA_FLAGS
+    taskset -c 0 python benchmarks/step_profile.py          # on one core (saved with the suffix _cpus1)
 
 For the compiled step it reports
 * FLOPs per call from XLA's own cost analysis, for a critic-only iteration and an actor (+ target) iteration;
@@ -88,7 +89,7 @@ def measure(algo: str, coop: str, obs_dim: int, act_dim: int, calls: int, skip: 
         "xla_flags": os.environ.get("XLA_FLAGS", ""), "gflop_per_call": flops,
         "dispatch_ms_median": 1e3 * statistics.median(dispatch), "wait_ms_median": 1e3 * statistics.median(wait),
         "call_ms_mean": 1e3 * mean_total, "effective_gflops": statistics.fmean(gflop) / mean_total,
-        "chained_256_matmul_gflops": ceiling,
+        "chained_256_matmul_gflops": ceiling, "cpus_allowed": len(os.sched_getaffinity(0)),
     }
 
 
@@ -114,7 +115,8 @@ def main():
             return
         for key, value in res.items():
             print(f"{key}: {value:.3f}" if isinstance(value, float) else f"{key}: {value}")
-        print("saved", save(f"step_profile_{args.algo}_{args.coop}", res))
+        suffix = "" if res["cpus_allowed"] == os.cpu_count() else f"_cpus{res['cpus_allowed']}"
+        print("saved", save(f"step_profile_{args.algo}_{args.coop}{suffix}", res))
         return
     runs = {fl.strip(): [] for fl in args.flags.split(";")}
     for _ in range(args.repeats):

@@ -9,7 +9,9 @@ delay 2, target noise 0.2 clipped 0.5, Gaussian exploration 0.1, one gradient st
 uniform warm-up steps. Measurement: inside each run, steps/s over consecutive windows of ``--window`` learning
 steps (coopac: its own timing.csv, evaluation time excluded; SB3: a callback's clock); the first learning
 window (compilation, first updates) is dropped; a run's figure is the median of its windows and the reported
-figure the median over ``--repeats`` runs.
+figure the median over ``--repeats`` runs. The runs are interleaved: round r runs every variant once, coopac's
+one-seed run and SB3's back to back, so slow drift of a shared machine hits both sides alike; the coopac/SB3
+ratio is given per round and as the median of the rounds' ratios.
 """
 from __future__ import annotations
 
@@ -75,24 +77,36 @@ def main():
     parser.add_argument("--learn", type=int, default=2400)
     parser.add_argument("--window", type=int, default=400)
     parser.add_argument("--skip-sb3", action="store_true")
+    parser.add_argument("--one-seed-only", action="store_true", help="skip the 5-seed runs")
     args = parser.parse_args()
     res = {"env": ENV, "learn": args.learn, "window": args.window, "repeats": args.repeats}
 
-    def record(name, fn):
-        runs = [fn() for _ in range(args.repeats)]
-        res[name] = {"median": statistics.median(runs), "runs": runs}
-        print(f"{name}: {res[name]['median']:.1f} steps/s (runs {', '.join(f'{x:.1f}' for x in runs)})", flush=True)
-
-    record("coopac_1seed", lambda: coopac_sps([0], args.learn, args.window))
-    record("coopac_5seeds_loop_per_seed", lambda: coopac_sps([0, 1, 2, 3, 4], args.learn // 3, args.window // 2))
-    record("coopac_5seeds_vmap_per_seed", lambda: coopac_sps([0, 1, 2, 3, 4], args.learn // 3, args.window // 2, "vmap"))
+    # coopac's one-seed run and SB3's run back to back in each round, then the 5-seed runs
+    variants = {"coopac_1seed": lambda: coopac_sps([0], args.learn, args.window)}
     if not args.skip_sb3:
         import torch
 
         res["torch_threads"] = torch.get_num_threads()
-        record("sb3_1seed", lambda: sb3_sps(args.learn, args.window))
-        res["ratio_1seed"] = res["coopac_1seed"]["median"] / res["sb3_1seed"]["median"]
-        print(f"coopac / SB3, one seed: {res['ratio_1seed']:.2f}x")
+        variants["sb3_1seed"] = lambda: sb3_sps(args.learn, args.window)
+    if not args.one_seed_only:
+        variants["coopac_5seeds_loop_per_seed"] = lambda: coopac_sps([0, 1, 2, 3, 4], args.learn // 3,
+                                                                     args.window // 2)
+        variants["coopac_5seeds_vmap_per_seed"] = lambda: coopac_sps([0, 1, 2, 3, 4], args.learn // 3,
+                                                                     args.window // 2, "vmap")
+    runs = {name: [] for name in variants}
+    for r in range(args.repeats):
+        for name, fn in variants.items():
+            runs[name].append(fn())
+            print(f"round {r + 1}: {name} {runs[name][-1]:.1f} steps/s", flush=True)
+    for name, xs in runs.items():
+        res[name] = {"median": statistics.median(xs), "runs": xs}
+        print(f"{name}: {res[name]['median']:.1f} steps/s (runs {', '.join(f'{x:.1f}' for x in xs)})", flush=True)
+    if "sb3_1seed" in runs:
+        ratios = [c / s for c, s in zip(runs["coopac_1seed"], runs["sb3_1seed"])]
+        res["ratio_1seed_per_round"] = ratios
+        res["ratio_1seed"] = statistics.median(ratios)
+        print(f"coopac / SB3, one seed: {res['ratio_1seed']:.2f}x (median of rounds: "
+              f"{', '.join(f'{x:.2f}' for x in ratios)})")
     print("saved", save("td3_vs_sb3", res))
 
 
