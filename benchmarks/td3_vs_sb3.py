@@ -21,6 +21,7 @@ import os
 import statistics
 import tempfile
 import time
+from functools import partial
 
 from common import save
 
@@ -89,10 +90,9 @@ def main():
         res["torch_threads"] = torch.get_num_threads()
         variants["sb3_1seed"] = lambda: sb3_sps(args.learn, args.window)
     if not args.one_seed_only:
-        variants["coopac_5seeds_loop_per_seed"] = lambda: coopac_sps([0, 1, 2, 3, 4], args.learn // 3,
-                                                                     args.window // 2)
-        variants["coopac_5seeds_vmap_per_seed"] = lambda: coopac_sps([0, 1, 2, 3, 4], args.learn // 3,
-                                                                     args.window // 2, "vmap")
+        for batching in ("loop", "vmap"):
+            variants[f"coopac_5seeds_{batching}_per_seed"] = partial(coopac_sps, [0, 1, 2, 3, 4], args.learn // 3,
+                                                                     args.window // 2, batching)
     runs = {name: [] for name in variants}
     for r in range(args.repeats):
         for name, fn in variants.items():
