@@ -2,9 +2,10 @@
 
     python benchmarks/critic_split.py                 # HalfCheetah-v5 sizes, 400 timed calls, 3 repeats
 
-XLA's CPU matmuls at 256x256 barely use a second core (``step_profile.py``), while torch's do. TD3's two
-critics are independent but for the ``min`` in the target, so this script writes one TD3 iteration (target,
-critic step, every 2nd iteration the actor step and the soft target updates; Adam everywhere) twice:
+On two cores XLA runs a TD3 step only 1.3-1.6x faster than on one (``step_profile.py`` with and without
+``taskset -c 0``). TD3's two critics are independent but for the ``min`` in the target, so this script writes
+one TD3 iteration (target, critic step, every 2nd iteration the actor step and the soft target updates; Adam
+everywhere) twice:
 
 * ``single``: one jitted function on one device, the critics as a stacked axis (what coopac's learner does);
 * ``split``: the same function under ``shard_map`` on a 2-device mesh (``--xla_force_host_platform_device_count
