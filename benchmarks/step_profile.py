@@ -14,7 +14,7 @@ For the compiled step it reports
 
 With ``--flags`` (settings separated by ``;``, an empty one = the default) each XLA_FLAGS setting runs in
 its own process, ``--repeats`` times, interleaved (so slow drift of the machine hits every setting alike);
-the figure per setting is the median of its runs' mean call times. The batch is random data of the right shapes: the step's cost does not depend on its values.
+the figure per setting is the median of its runs' mean call times. The minibatch is random replay rows of the right shape: the step's cost does not depend on its values.
 """
 from __future__ import annotations
 
@@ -45,16 +45,14 @@ def measure(algo: str, coop: str, obs_dim: int, act_dim: int, calls: int, skip: 
     state = learner.init(jax.random.PRNGKey(0))
     rng = np.random.default_rng(0)
     nb, b = learner.n_batches, cfg.batch_size
-    batch = {"obs": rng.normal(size=(nb, b, obs_dim)), "action": rng.uniform(-1, 1, (nb, b, act_dim)),
-             "reward": rng.normal(size=(nb, b)), "next_obs": rng.normal(size=(nb, b, obs_dim)),
-             "terminated": np.zeros((nb, b))}
-    batch = {k: v.astype(np.float32) for k, v in batch.items()}
+    rows = rng.normal(size=(nb, b, learner.layout.width)).astype(np.float32)  # replay rows, as the trainer's
+    learner.layout.unpack(rows)["terminated"][:] = 0.0
     obs = rng.normal(size=obs_dim).astype(np.float32)
 
     flops = {}
     for actor, target in {learner.flags(i) for i in range(1, 7)}:
-        fn = jax.jit(lambda st, bt, o, a=actor, t=target: learner.train_step(st, bt, o, a, t))
-        cost = fn.lower(state, batch, obs).compile().cost_analysis()
+        fn = jax.jit(lambda st, r, o, a=actor, t=target: learner.train_step(st, learner.layout.unpack(r), o, a, t))
+        cost = fn.lower(state, rows, obs).compile().cost_analysis()
         cost = cost[0] if isinstance(cost, list) else cost
         flops[f"actor={actor},target={target}"] = float(cost.get("flops", 0.0))
 
@@ -63,7 +61,7 @@ def measure(algo: str, coop: str, obs_dim: int, act_dim: int, calls: int, skip: 
         flags = learner.flags(i)
         fn = learner._step_fn(flags)
         t0 = time.perf_counter()
-        state, action, _ = fn(state, batch, obs)
+        state, action, _ = fn(state, rows, obs)
         t1 = time.perf_counter()
         np.asarray(action)
         t2 = time.perf_counter()

@@ -25,6 +25,7 @@ import numpy as np
 import optax
 
 from coopac import nets
+from coopac.buffer import Layout
 from coopac.coop import coop_loss
 from coopac.methods.base import Ctx, Method
 
@@ -58,6 +59,7 @@ class Learner:
         self.coop, self.cfg, self.consts = coop, cfg, consts
         self.coop_reduction = getattr(cfg, "coop_reduction", "sum")
         self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.layout = Layout(obs_dim, act_dim)
         m = self.method
         if coop == "none" and cfg.pairs is None:
             self.n_actors, self.n_critics = m.actors, m.critics
@@ -320,19 +322,21 @@ class Learner:
     def _step_fn(self, flags):
         fn = self._steps.get(flags)
         if fn is None:
-            step = partial(self.train_step, do_actor=flags[0], do_target=flags[1])
+            def step(state, rows, obs):  # the replay rows are unpacked inside: one transfer per call
+                return self.train_step(state, self.layout.unpack(rows), obs, flags[0], flags[1])
+
             fn = jax.jit(jax.vmap(step) if self.seed_batching == "vmap" else step, donate_argnums=0)
             self._steps[flags] = fn
         return fn
 
-    def step_seeds(self, states, batch: dict, obs, iteration: int):
-        """Update every seed on its batch (arrays [S, n_batches, B, ...]), then act on ``obs [S, o]``.
-        Returns (states, action [S, m], pick [S]) with NumPy outputs."""
+    def step_seeds(self, states, rows, obs, iteration: int):
+        """Update every seed on its minibatches, replay rows ``[S, n_batches, B, layout.width]``, then act
+        on ``obs [S, o]``. Returns (states, action [S, m], pick [S]) with NumPy outputs."""
         fn = self._step_fn(self.flags(iteration))
         if self.seed_batching == "vmap":
-            states, action, pick = fn(states, batch, obs)
+            states, action, pick = fn(states, rows, obs)
             return states, np.asarray(action), np.asarray(pick)
-        outs = [fn(st, {k: v[s] for k, v in batch.items()}, obs[s]) for s, st in enumerate(states)]
+        outs = [fn(st, rows[s], obs[s]) for s, st in enumerate(states)]
         return ([o[0] for o in outs], np.stack([np.asarray(o[1]) for o in outs]),
                 np.array([int(o[2]) for o in outs]))
 

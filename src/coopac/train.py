@@ -211,9 +211,8 @@ class Trainer:
         if t > cfg.warmup and all(len(b) > 0 for b in self.buffers):
             self.iteration += 1
             nb = self.learner.n_batches
-            samples = [b.sample(rng, nb, cfg.batch_size) for b, rng in zip(self.buffers, self.rngs)]
-            batch = {k: np.stack([smp[k] for smp in samples]) for k in samples[0]}
-            self.states, action, pick = self.learner.step_seeds(self.states, batch, obs, self.iteration)
+            rows = np.stack([b.sample(rng, nb, cfg.batch_size) for b, rng in zip(self.buffers, self.rngs)])
+            self.states, action, pick = self.learner.step_seeds(self.states, rows, obs, self.iteration)
         else:
             self.states, action, pick = self.learner.act_seeds(self.states, obs)
         self.pending, self.pending_pick = action, pick
