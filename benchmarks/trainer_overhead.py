@@ -59,11 +59,11 @@ def main():
         learner.step_seeds = timed(learner.step_seeds, "step_seeds")
         for name in ("add", "sample"):
             setattr(ReplayBuffer, name, timed(getattr(ReplayBuffer, name), name))
-        learn_and_act = trainer._learn_and_act
+        learn_and_act = timed(trainer._learn_and_act, "learn_and_act")
 
         def learn_and_act_timed(t):
             learning[0] = t > WARMUP + args.window  # drop the warm-up and the compiling first window
-            timed(learn_and_act, "learn_and_act")(t)
+            learn_and_act(t)
 
         trainer._learn_and_act = learn_and_act_timed
         setup = trainer._setup
