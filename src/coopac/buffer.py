@@ -18,6 +18,7 @@ import os
 import numpy as np
 
 FIELDS = ("obs", "action", "reward", "next_obs", "terminated")
+SCALAR_FIELDS = ("reward", "terminated")  # one column each, unpacked without a trailing axis
 FILE = "transitions.npy"
 
 
@@ -25,21 +26,19 @@ class Layout:
     """Column ranges of the fields in a transition row; ``unpack`` works on NumPy and JAX arrays alike."""
 
     def __init__(self, obs_dim: int, act_dim: int):
-        widths = {"obs": obs_dim, "action": act_dim, "reward": 1, "next_obs": obs_dim, "terminated": 1}
+        widths = {"obs": obs_dim, "action": act_dim, "next_obs": obs_dim}
         self.columns: dict[str, tuple[int, int]] = {}
         start = 0
         for name in FIELDS:
-            self.columns[name] = (start, start + widths[name])
-            start += widths[name]
+            width = 1 if name in SCALAR_FIELDS else widths[name]
+            self.columns[name] = (start, start + width)
+            start += width
         self.width = start
-        self.scalar = {"reward", "terminated"}
 
     def unpack(self, rows) -> dict:
         """Rows ``[..., width]`` -> {field: [..., dim]} (``reward`` and ``terminated``: ``[...]``), as views."""
-        out = {}
-        for name, (a, b) in self.columns.items():
-            out[name] = rows[..., a] if name in self.scalar else rows[..., a:b]
-        return out
+        return {name: rows[..., a] if name in SCALAR_FIELDS else rows[..., a:b]
+                for name, (a, b) in self.columns.items()}
 
 
 class ReplayBuffer:
