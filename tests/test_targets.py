@@ -124,10 +124,32 @@ def test_gd3_all_equal_samples_no_nan():
     assert y(gd3.gd3_target, ctx) == pytest.approx(1.0 + 0.99 * 0.9)
 
 
-def test_sw_beta_schedule_three_iterations():
-    assert sw.beta_low(0, 1_000_000, 0.5, 0.05) == pytest.approx(0.5)
-    assert sw.beta_low(500_000, 1_000_000, 0.5, 0.05) == pytest.approx(0.275)
-    assert sw.beta_low(1_000_000, 1_000_000, 0.5, 0.05) == pytest.approx(0.05)
+def test_gd3_relu_is_unclamped_with_negative_weights():
+    """The official code's ReLU operator: g = beta Delta + bias, no clamp (spec 2.5)."""
+    from coopac.methods.base import weighted_mean_over_samples
+
+    q = jnp.array([[1.0], [2.0], [4.0]])
+    delta = q - 4.0  # -3, -2, 0
+    consts = {"activation": "relu", "beta": 1.0, "alpha": 0.05, "bias": 0.0, "root": math.e}
+    w = gd3.activation_weights(delta, consts)
+    np.testing.assert_allclose(np.asarray(w).ravel(), [-3.0, -2.0, 0.0])
+    # (-3 * 1 - 2 * 2 + 0 * 4) / (-5) = 1.4, not the plain mean 7/3 that a clamp at 0 gave
+    assert float(weighted_mean_over_samples(q, w)[0]) == pytest.approx(1.4, rel=1e-6)
+    # beta matters: beta 2, bias 1 -> g = -5, -3, 1: (-5 - 6 + 4) / (-7) = 1.0
+    w = gd3.activation_weights(delta, dict(consts, beta=2.0, bias=1.0))
+    assert float(weighted_mean_over_samples(q, w)[0]) == pytest.approx(1.0, rel=1e-6)
+
+
+def test_sw_beta_schedule_follows_the_official_counter():
+    # the official code increments its counter before the update and sets beta_lo after it with (c + 1):
+    # update 1 uses 0.5, update 2 uses 0.5 - 0.45 * 2 / T, the update after `it` updates uses (it + 1)
+    T = 1000  # a short horizon, so one iteration's step (4.5e-4) is far above float32 rounding
+    assert float(sw.beta_low(0, T, 0.5, 0.05)) == pytest.approx(0.5)
+    assert float(sw.beta_low(1, T, 0.5, 0.05)) == pytest.approx(0.5 - 0.45 * 2 / T, abs=1e-6)
+    assert float(sw.beta_low(2, T, 0.5, 0.05)) == pytest.approx(0.5 - 0.45 * 3 / T, abs=1e-6)
+    T = 1_000_000
+    assert float(sw.beta_low(499_999, T, 0.5, 0.05)) == pytest.approx(0.275)
+    assert float(sw.beta_low(T - 1, T, 0.5, 0.05)) == pytest.approx(0.05)
 
 
 def test_sw_target_first_update_beta_half():
@@ -172,6 +194,18 @@ def test_osq_weight_known_covariance():
     # two dims, mean (0.1, 0), covariance diag(0.1, 0.1): KL terms are .5 * mu^2 / v and .5 * mu^2 / v
     gaps = jnp.array([[0.1 + v**0.5, v**0.5], [0.1 - v**0.5, -(v**0.5)], [0.1 + v**0.5, -(v**0.5)], [0.1 - v**0.5, v**0.5]])
     assert float(osq.gaussian_similarity(gaps, v)) == pytest.approx(math.exp(-0.5 * (0.05 + 0.05)), rel=1e-5)
+
+
+@pytest.mark.parametrize("batch", [3, 6, 7])
+def test_osq_covariance_singular_in_exact_arithmetic_falls_back(batch):
+    """One action dim constant over the batch (0.1): singular exactly, but float32 rounding can leave a tiny
+    positive determinant; that batch must fall back to w = 1, not get w ~ 0 (which zeroed its losses)."""
+    rng = np.random.default_rng(batch)
+    gaps = np.stack([rng.normal(0.0, 0.3, batch), np.full(batch, 0.1)], axis=1).astype(np.float32)
+    assert float(osq.gaussian_similarity(jnp.asarray(gaps), 0.1)) == 1.0
+    # the same batch with a real spread in the second dim is valid and gets its similarity weight
+    gaps[:, 1] = rng.normal(0.0, 0.3, batch)
+    assert 0.0 < float(osq.gaussian_similarity(jnp.asarray(gaps), 0.1)) < 1.0
 
 
 def test_osq_normalize_is_td3():

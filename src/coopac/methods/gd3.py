@@ -5,9 +5,12 @@ Weights g(Delta_k) of Delta_k = q_k - max_l q_l <= 0, y = r + gamma (1-d) sum_k 
   poly         g = |alpha Delta| ** beta + bias  (README default: beta 2, alpha 0.05; note it weights the
                                                   *lower* samples more, spec 2.5 note ii)
   tanh         g = 1 + tanh(beta Delta) + bias
-  relu         g = max(0, beta Delta + bias)    (the code's "ReLU"; with bias 0 every weight is 0)
+  relu         g = beta Delta + bias             (the official code's "ReLU" operator and spec 2.5: no clamp,
+                                                  so with bias 0 the weights are <= 0 and their ratios favour
+                                                  the *lower* samples, in proportion to their gap to the max)
 All weights equal to 0 (poly or relu with bias 0 on equal samples) falls back to the plain mean instead of
-0/0. The per-task activations of the paper could not be read (spec Q3): poly/2 is the default for all."""
+0/0. (coopac clamped relu's g at 0 before; with bias 0 that made every weight 0, the plain mean, and beta
+inert.) The per-task activations of the paper could not be read (spec Q3): poly/2 is the default for all."""
 import jax.numpy as jnp
 
 from coopac.methods.base import Ctx, Method, sampled_min_q, weighted_mean_over_samples
@@ -24,7 +27,7 @@ def activation_weights(delta, consts):
     if kind == "tanh":
         return 1.0 + jnp.tanh(beta * delta) + bias
     if kind == "relu":
-        return jnp.maximum(beta * delta + bias, 0.0)
+        return beta * delta + bias
     raise ValueError(f"gd3: unknown activation {kind!r}; choose one of {', '.join(ACTIVATIONS)}")
 
 

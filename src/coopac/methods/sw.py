@@ -3,13 +3,16 @@ double-Q value with the actor's own critic by a stochastic weight beta ~ U[beta_
 beta_lo falls linearly from beta_high to alpha over training. The source has 2 critics; the seed calls it
 triple-critic, so ``num_critics=3`` is offered (spec A27)."""
 import jax
+import jax.numpy as jnp
 
 from coopac.methods.base import Ctx, Method, with_critics
 
 
 def beta_low(it, total_steps: int, beta_high: float, alpha: float):
-    """beta_lo after ``it`` updates: beta_high - (beta_high - alpha) it / T_max (beta_high at it = 0)."""
-    return beta_high - (beta_high - alpha) * it / total_steps
+    """beta_lo of the update that follows ``it`` updates, as in the official SWTD3 code: beta_high for the
+    first; after update number c (its counter, incremented *before* the update) it is set to
+    beta_high - (beta_high - alpha) (c + 1) / T_max, so the update after ``it >= 1`` updates uses (it + 1)."""
+    return jnp.where(it == 0, beta_high, beta_high - (beta_high - alpha) * (it + 1) / total_steps)
 
 
 def sw_target(ctx: Ctx, p, key):
