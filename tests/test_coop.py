@@ -64,8 +64,9 @@ def test_implementation_two_double_gate_and_value_cancels():
     cross = jnp.array([[1.0, 2.0], [1.5, 1.9]])
     value = jnp.array([0.3, -0.2])
     # state 0: gate 1, critic 0 prefers a_1 (1.5 > 1.0) -> 0.16; state 1: gate 1/2, 1.9 < 2.0 -> 0
-    got = float(coop_loss("II", 0, A2[0], A2, Q2, cross, value))
+    got = float(coop_loss("II", 0, A2[0], A2, Q2, cross))  # the indicator on Q alone (V cancels)
     assert got == pytest.approx(0.08)
+    assert float(coop_loss("II", 0, A2[0], A2, Q2, cross, value)) == got  # the literal A_ik > A_ii
     assert float(coop_loss("II", 0, A2[0], A2, Q2, cross, jnp.zeros(2))) == got
 
 

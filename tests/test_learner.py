@@ -116,11 +116,12 @@ def test_coop_none_is_the_base_method_bit_for_bit(algo, monkeypatch):
     assert not tree_equal(expected["actor"], differs["actor"])
 
 
-def test_value_network_is_trained():
-    lrn = make("td3", "II", pairs=2)
+def test_value_step_fits_its_target():
+    lrn = make("td3", "II", pairs=2, value_net="train")
     state = lrn.init(jax.random.PRNGKey(0))
-    b = {k: v[0] for k, v in batch_for(lrn).items()}
-    step = jax.jit(lambda st: lrn._value_step(dict(st), b, jax.random.PRNGKey(5)))
+    obs = batch_for(lrn)["obs"]
+    v_hat = jnp.asarray(np.random.default_rng(3).normal(size=obs.shape[:2]), jnp.float32)
+    step = jax.jit(lambda st: lrn._value_step(dict(st), obs, v_hat))
     losses = []
     for _ in range(300):
         state, loss = step(state)
@@ -128,17 +129,68 @@ def test_value_network_is_trained():
     assert losses[-1] < 0.5 * losses[0]
 
 
-@pytest.mark.parametrize("algo", ["td3", "cal"])
-def test_implementation_two_with_zero_value_gives_the_same_update(algo):
-    lrn = make(algo, "II", pairs=2 if algo == "td3" else None)
+def test_value_net_skip_builds_no_value_network():
+    assert "value" not in make("td3", "II", pairs=2).init(jax.random.PRNGKey(0))
+    assert "value" in make("td3", "II", pairs=2, value_net="train").init(jax.random.PRNGKey(0))
+    assert "value" not in make("td3", "I", pairs=2, value_net="train").init(jax.random.PRNGKey(0))
+
+
+def test_value_target_reuses_the_critic_targets():
+    """Eq. 10 by hand for wrapped TD3 on a critic-only iteration: Q^_p is pair p's critic target (target
+    critics at pair p's own smoothed action, pair p's key), Q~_p the same with the critics pair p's target saw
+    (critic 0 already updated when pair 1 comes), V's target the min over pairs of min(Q~_p, Q^_p)."""
+    lrn = make("td3", "II", pairs=2, value_net="train")
+    state = lrn.init(jax.random.PRNGKey(4))
+    batch = batch_for(lrn)
+    new, metrics = lrn.update(state, batch, False, False)
+    k_pairs = jax.random.split(state["key"], 4)[3]
+    keys = jax.random.split(k_pairs, 2)
+    b = {k: v[0] for k, v in batch.items()}
+    ctx = lrn.ctx(state, b)
+    seen = [state["critic"], nets.set_index(state["critic"], 0, nets.index(new["critic"], 0))]
+    per_pair = []
+    for p in range(2):
+        a = ctx.smoothed_next_action(p, keys[p])
+        q_hat = nets.critics_apply(state["critic_target"], b["next_obs"], a).min(axis=0)
+        q_tilde = nets.critics_apply(seen[p], b["next_obs"], a).min(axis=0)
+        per_pair.append(ctx.bootstrap(jnp.minimum(q_hat, q_tilde)))
+    v_hat = jnp.minimum(*per_pair)
+    expected = jnp.mean((nets.value_apply(state["value"], b["obs"]) - v_hat) ** 2)
+    np.testing.assert_allclose(float(metrics["value_loss"]), float(expected), rtol=1e-5)
+    assert not tree_equal(new["value"], state["value"])
+
+
+@pytest.mark.parametrize("algo", ["td3", "darc", "sd3", "cal"])
+def test_value_net_train_and_skip_give_bit_identical_pairs(algo):
+    """V is never read (it cancels from Eq. 8), so training it changes no actor, critic or target: a few
+    hundred iterations on the schedule of a real run, bit for bit."""
+    pairs = 2 if algo == "td3" else None
+    runs = {}
+    for mode in ("skip", "train"):
+        lrn = make(algo, "II", pairs=pairs, value_net=mode)
+        state = lrn.init(jax.random.PRNGKey(7))
+        steps = {}
+        for it in range(1, 201):
+            flags = lrn.flags(it)
+            if flags not in steps:
+                steps[flags] = jax.jit(lambda st, b, f=flags: lrn.update(st, b, *f))
+            state, metrics = steps[flags](state, batch_for(lrn, seed=it))
+        runs[mode] = state
+        if mode == "train":
+            assert np.isfinite(float(metrics["value_loss"]))
+    skip, train = runs["skip"], runs["train"]
+    assert set(train) - set(skip) == {"value", "value_opt"}
+    for name in skip:
+        if name != "stats":
+            assert tree_equal(skip[name], train[name]), name
+
+
+def test_coop_two_ignores_the_value_network():
+    """With --value-net train, any V (trained or zero) gives the same update of everything else."""
+    lrn = make("cal", "II", value_net="train")
     state = lrn.init(jax.random.PRNGKey(0))
     batch = batch_for(lrn)
-    trained = state
-    for _ in range(20):  # give V non-trivial weights
-        trained, _ = lrn._value_step(dict(trained), {k: v[0] for k, v in batch.items()}, jax.random.PRNGKey(1))
-    state = dict(state, value=trained["value"])
     zero = dict(state, value=jax.tree.map(jnp.zeros_like, state["value"]))
-    assert float(jnp.abs(nets.value_apply(state["value"], batch["obs"][0])).mean()) > 0.1
     a, _ = lrn.update(state, batch, True, True)
     z, _ = lrn.update(zero, batch, True, True)
     assert tree_equal(a["actor"], z["actor"]) and tree_equal(a["critic"], z["critic"])

@@ -173,3 +173,15 @@ def test_run_recorded_before_a_config_field_existed_resumes(finished_run, capsys
         json.dump(record, f)
     rc, err = _resume_error(capsys, finished_run)
     assert rc == 2 and "different config" in err
+
+
+def test_implementation_two_run_recorded_before_value_net_existed_resumes_with_its_value_net():
+    """Before --value-net, II always trained V: a record without the key means ``train`` (its checkpoint holds
+    V), not today's default ``skip``."""
+    from coopac.config import Config
+
+    record = Config(algo="td3", coop="II", env="Pendulum-v1").to_dict()
+    del record["value_net"]
+    assert Config.from_record(record).value_net == "train"
+    assert Config.stored_run_key(record)["value_net"] == "train"
+    assert Config.from_record({**record, "value_net": "skip"}).value_net == "skip"

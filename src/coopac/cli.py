@@ -164,7 +164,7 @@ def resume_config(run_dir: str) -> Config:
         raise UserError(f"--resume {run_dir!r}: no config.json there (expected a seed directory)")
     record = rundir.read_json(path)
     try:
-        cfg = Config.from_dict(record["config"])
+        cfg = Config.from_record(record["config"])
     except (KeyError, TypeError) as exc:
         raise UserError(f"{path} is not a coopac config ({exc})") from None
     # The run lives where config.json is: <out>/<env>/<method>/seed<k>.

@@ -10,6 +10,11 @@ from dataclasses import dataclass, field
 
 from coopac.errors import UserError
 
+VALUE_NETS = ("skip", "train")
+# What a field added after a run was recorded had computed then, where that is not the field's default now:
+# before --value-net existed, Implementation II always trained V.
+RECORDED_BEFORE_FIELD = {"value_net": "train"}
+
 
 def _f(default, help: str, **kw):
     if isinstance(default, (list, dict, tuple)):
@@ -33,6 +38,9 @@ class Config:
     batch_size: int = _f(256, "minibatch size")
     buffer_size: int = _f(1_000_000, "replay capacity per seed (transitions)")
     hidden: list = _f([256, 256], "hidden widths of actors and critics")
+    value_net: str = _f("skip", "Implementation II's value net V (Eq. 10): skip (not built; V cancels from "
+                        "both advantages of Eq. 8, so actors and critics are the same as with train) or train "
+                        "(trained every iteration as the paper does, logged as value_loss, never read)")
     value_hidden: list = _f([256, 256, 256, 256], "hidden widths of Implementation II's value network")
     lr_actor: float = _f(1e-3, "Adam learning rate of the actors")
     lr_critic: float = _f(1e-3, "Adam learning rate of the critics")
@@ -67,6 +75,8 @@ class Config:
             raise UserError(f"unknown --algo {self.algo!r}; choose one of {', '.join(methods.available())}")
         if self.coop not in VARIANTS:
             raise UserError(f"unknown --coop {self.coop!r}; choose one of {', '.join(VARIANTS)}")
+        if self.value_net not in VALUE_NETS:
+            raise UserError(f"unknown --value-net {self.value_net!r}; choose one of {', '.join(VALUE_NETS)}")
         if self.coop_reduction not in REDUCTIONS:
             raise UserError(f"unknown --coop-reduction {self.coop_reduction!r}; choose one of "
                             f"{', '.join(REDUCTIONS)}")
@@ -119,6 +129,12 @@ class Config:
             raise UserError(f"unknown config keys: {', '.join(sorted(unknown))}")
         return cls(**data)
 
+    @classmethod
+    def from_record(cls, data: dict) -> "Config":
+        """A config as an earlier run recorded it: a field it lacks takes the value that run computed
+        (``RECORDED_BEFORE_FIELD``), else its default."""
+        return cls.from_dict({**{k: v for k, v in RECORDED_BEFORE_FIELD.items() if k not in data}, **data})
+
     def run_key(self) -> dict:
         """The fields that define what a run computes (everything but where it is written)."""
         data = self.to_dict()
@@ -130,7 +146,7 @@ class Config:
         """``run_key`` of a config recorded by an earlier run; fields added since take their defaults (they
         did not exist, so the run computed their default). ``None`` when it holds keys this version lacks."""
         try:
-            return cls.from_dict({**data, "out": "."}).run_key()
+            return cls.from_record({**data, "out": "."}).run_key()
         except (UserError, TypeError):
             return None
 

@@ -11,6 +11,15 @@ pairs, so it can be added to the actor loss of *any* method::
 
 Shapes: ``n`` pairs, batch ``B``, action dim ``m``. Inputs that must carry no gradient (the other actors'
 actions, every Q-value inside a gate, V) are wrapped in ``stop_gradient`` here, so callers cannot leak one.
+
+Implementation II and its value net. Eq. 8 imitates a_k when A_ik > A_ii, with A_ik = Q_i(s, a_k) - V(s) and
+A_ii = Q_i(s, a_i) - V(s): the same V(s) on both sides, so the comparison is Q_i(s, a_k) > Q_i(s, a_i) and V
+has no influence on any action, loss or gradient (spec 3.3, A12). ``coop_loss`` therefore evaluates the
+indicator on the Q-values alone. The learner's ``--value-net`` chooses what else happens: ``skip`` (default)
+builds no V at all; ``train`` trains V on Eq. 10 every iteration, as the paper does, and logs its loss, but
+never reads it, so both modes compute the same actors, critics and targets (a test checks it bit for bit).
+Passing ``value`` here evaluates the paper's literal A_ik > A_ii instead; it differs from the V-free form
+only where float rounding of the two subtractions flips a near-tie.
 """
 from __future__ import annotations
 
@@ -54,7 +63,8 @@ def coop_loss(
       actions: [n, B, m] every actor's current action (detached here).
       self_values: [n, B] q_k = Q_k(s, a_k) (detached here); they only gate.
       cross_values: [n, B] Q_i(s, a_k), critic i on every actor's action (``"II"`` only).
-      value: [B] V(s) (``"II"`` only). It is subtracted from both advantages, so it cancels (spec 3.3).
+      value: optional [B] V(s) (``"II"`` only): subtracted from both advantages, it cancels (spec 3.3), so
+        by default the indicator is Q_i(s, a_k) > Q_i(s, a_i); given, the literal A_ik > A_ii is used.
       q_live: [B] Q_i(s, mu_i(s)) with gradient into actor i (``"critic"`` only).
       reduction: how the squared action gap reduces over the m action dims (spec A6): ``"sum"`` (the
         squared L2 norm, default) or ``"mean"`` (the norm / m, a scale that does not grow with m).
@@ -74,9 +84,11 @@ def coop_loss(
     if variant == "actor":
         return _sum_over_others(i, gap)
     if variant == "II":
-        if cross_values is None or value is None:
-            raise ValueError("coop 'II' needs cross_values (Q_i(s, a_k)) and value (V(s))")
-        advantage = sg(cross_values) - sg(value)[None]  # A_ik = Q_i(s, a_k) - V(s)
+        if cross_values is None:
+            raise ValueError("coop 'II' needs cross_values (Q_i(s, a_k))")
+        advantage = sg(cross_values)  # Q_i(s, a_k): A_ik up to the V(s) that both sides share
+        if value is not None:
+            advantage = advantage - sg(value)[None]  # the literal A_ik = Q_i(s, a_k) - V(s)
         # Strict '>' (spec A10): imitate a_k only when critic i rates it above a_i; else the target is
         # a_i itself, whose squared distance is 0.
         imitate = (advantage > advantage[i][None]).astype(gap.dtype)

@@ -2,13 +2,17 @@
 
 This is the one place that knows the update order (spec 4.3). Per training iteration:
 
-1. the method's extra networks (N-Step's V_N), then Implementation II's value net V (Eq. 10), on the first
-   minibatch;
+1. the method's extra networks (N-Step's V_N), on the first minibatch;
 2. the pairs. *Simultaneous* methods (CAL) and one-actor methods step every critic at once on its target,
    then every actor at once. The others go pair by pair, p = 1..n, as a ``lax.scan`` over the stacked
    parameters (Gauss-Seidel, no Python loop at run time): critic p on its target, then (on actor iterations)
    actor p on ``base actor loss + collaborative loss``, then (on target iterations) pair p's targets;
-3. the iteration counter.
+3. with ``--coop II --value-net train``, Implementation II's value net V (Eq. 10) on min(Q~, Q^): Q^ is the
+   critic targets step 2 computed (reused, not evaluated again), Q~ the same rule with the current critics;
+4. the iteration counter.
+
+V is never read (it cancels from Eq. 8, see ``coop.py``), so where it sits in the order changes nothing, and
+``--value-net skip`` (the default), which builds no V, computes the same actors, critics and targets.
 
 The actor step differentiates with respect to actor parameters only, so no critic weight gradient is
 computed (XLA drops the unused branch). ``update`` and ``act`` are pure functions of one seed's state;
@@ -58,6 +62,7 @@ class Learner:
         self.method = method.resolved(consts)
         self.coop, self.cfg, self.consts = coop, cfg, consts
         self.coop_reduction = getattr(cfg, "coop_reduction", "sum")
+        self.train_value = coop == "II" and getattr(cfg, "value_net", "skip") == "train"
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.layout = Layout(obs_dim, act_dim)
         m = self.method
@@ -103,7 +108,7 @@ class Learner:
         }
         if self.method.target_actors:
             state["actor_target"] = _copy(actor)
-        if self.coop == "II":
+        if self.train_value:  # k_value is V's own key whether or not V exists: the other streams do not move
             value = nets.mlp_init(k_value, nets.value_sizes(self.obs_dim, list(self.cfg.value_hidden)))
             state["value"], state["value_opt"] = value, self.value_opt.init(value)
         return state
@@ -121,34 +126,41 @@ class Learner:
     # ------------------------------------------------------------------------------------------------
     def update(self, state: dict, batch: dict, do_actor: bool, do_target: bool):
         """One training iteration of one seed. ``batch`` arrays are [n_batches, B, ...]."""
-        key, k_extra, k_value, k_pairs = jax.random.split(state["key"], 4)
+        # The third key was V's target noise; V now reuses the pairs' targets, but the split stays 4-way so
+        # the other streams are those of every run recorded before.
+        key, k_extra, _, k_pairs = jax.random.split(state["key"], 4)
         st = dict(state, key=key)
         first = nets.index(batch, 0)
         metrics = {}
         if self.method.update_extra is not None:
             st["extra"], extra_metrics = self.method.update_extra(self.ctx(st, first), st["extra"], k_extra)
             metrics.update(extra_metrics)
-        if self.coop == "II":
-            st, metrics["value_loss"] = self._value_step(st, first, k_value)
         if self.joint:
-            st, pair_metrics = self._joint_step(st, first, k_pairs, do_actor, do_target)
+            st, pair_metrics, v_hat = self._joint_step(st, first, k_pairs, do_actor, do_target)
         else:
-            st, pair_metrics = self._sequential_step(st, batch, k_pairs, do_actor, do_target)
+            st, pair_metrics, v_hat = self._sequential_step(st, batch, k_pairs, do_actor, do_target)
         metrics.update(pair_metrics)
+        if self.train_value:
+            st, metrics["value_loss"] = self._value_step(st, batch["obs"][: v_hat.shape[0]], v_hat)
         if do_target and self.method.target_update_extra is not None:
             st["extra"] = self.method.target_update_extra(st["extra"], self.cfg.tau)
         st["it"] = st["it"] + 1
         return st, metrics
 
-    def _value_step(self, st, b, key):
-        """Eq. 10: V(s) regresses on min(Q~, Q^), Q^ the targets with target critics, Q~ with current ones."""
-        ctx = self.ctx(st, b)
-        q_hat = self._pair_targets(ctx, key).min(axis=0)
-        q_tilde = self._pair_targets(ctx.replace(critic_target=st["critic"]), key).min(axis=0)
-        v_hat = sg(jnp.minimum(q_hat, q_tilde))
+    def _value_target(self, ctx: Ctx, p, key, y):
+        """Eq. 10's min(Q~, Q^) for pair ``p`` (or every pair, ``p=None``): ``y`` is Q^, the critic target the
+        critic step already computed with the same key; Q~ is the same rule with the current critics, the
+        only new work."""
+        now = ctx.replace(critic_target=ctx.critic)
+        q_tilde = self._pair_targets(now, key) if p is None else self.method.target(now, p, key)
+        return jnp.minimum(y, sg(q_tilde))
 
+    def _value_step(self, st, obs, v_hat):
+        """Eq. 10: one Adam step of V on MSE(V(s), min(Q~, Q^)). ``obs [k, B, o]``, ``v_hat [k, B]``: k = 1 with
+        one shared minibatch (the min over pairs, spec A13), k = n where each pair drew its own (DARC, SD3,
+        GD3), each pair's batch then regressing on that pair's target."""
         def loss_fn(vp):
-            return jnp.mean((nets.value_apply(vp, b["obs"]) - v_hat) ** 2)
+            return jnp.mean((nets.value_apply(vp, obs) - v_hat) ** 2)
 
         loss, grads = jax.value_and_grad(loss_fn)(st["value"])
         updates, st["value_opt"] = self.value_opt.update(grads, st["value_opt"], st["value"])
@@ -157,21 +169,21 @@ class Learner:
 
     def _coop_inputs(self, st, obs, critic_i=None):
         """Detached inputs of the collaborative loss: every actor's action and self-value (and, for II,
-        critic i on every action: [n, B], or [n, n, B] for all i when ``critic_i`` is None, plus V(s))."""
+        critic i on every action: [n, B], or [n, n, B] for all i when ``critic_i`` is None)."""
         actions = nets.actors_apply(st["actor"], obs)
         self_q = nets.critics_apply_paired(st["critic"], obs, actions)
-        cross = value = None
+        cross = None
         if self.coop == "II":
             on_all = lambda cp: jax.vmap(lambda a: nets.critic_apply(cp, obs, a))(actions)  # noqa: E731
             cross = on_all(critic_i) if critic_i is not None else jax.vmap(on_all)(st["critic"])
-            value = nets.value_apply(st["value"], obs)
-        return sg(actions), sg(self_q), cross, value
+        return sg(actions), sg(self_q), cross
 
     def _joint_step(self, st, b, key, do_actor, do_target):
         m, n = self.method, self.n_actors
         ctx = self.ctx(st, b)
         ys = sg(self._pair_targets(ctx, key))
         pairs = jnp.arange(n)
+        v_hat = self._value_target(ctx, None, key, ys).min(axis=0)[None] if self.train_value else None
 
         def critic_loss_fn(cparams):
             pred = nets.critics_apply(cparams, b["obs"], b["action"])  # [C, B]
@@ -188,7 +200,7 @@ class Learner:
             weights = jax.vmap(lambda p: m.actor_weight(ctx_now, p))(pairs)
             own_critics = nets.index(st["critic"], pairs)
             if self.coop != "none":
-                actions, self_q, cross, value = self._coop_inputs(st, b["obs"])
+                actions, self_q, cross = self._coop_inputs(st, b["obs"])
 
             def actor_loss_fn(aparams):
                 a = nets.actors_apply(aparams, b["obs"])  # [n, B, m]: live
@@ -198,7 +210,7 @@ class Learner:
                     return base, (base, jnp.zeros(()))
                 coop = jax.vmap(lambda i: coop_loss(
                     self.coop, i, a[i], actions, self_q,
-                    None if cross is None else cross[i], value, q[i], self.coop_reduction))(pairs).sum()
+                    None if cross is None else cross[i], q_live=q[i], reduction=self.coop_reduction))(pairs).sum()
                 return base + coop, (base, coop)
 
             (_, (a_loss, co_loss)), grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(st["actor"])
@@ -209,7 +221,7 @@ class Learner:
             st["critic_target"] = nets.soft_update(st["critic_target"], st["critic"], self.cfg.tau)
             if m.target_actors:
                 st["actor_target"] = nets.soft_update(st["actor_target"], st["actor"], self.cfg.tau)
-        return st, metrics
+        return st, metrics, v_hat
 
     def _sequential_step(self, st, batch, key, do_actor, do_target):
         m, tau = self.method, self.cfg.tau
@@ -230,10 +242,12 @@ class Learner:
             st = dict(st, critic=nets.set_index(st["critic"], p, cp),
                       critic_opt=nets.set_index(st["critic_opt"], p, copt))
             out = {"critic_loss": c_loss, "q": y.mean()}
+            if self.train_value:  # before critic p's update: Q~ with the critics this pair's target saw
+                out["v_hat"] = self._value_target(ctx, p, k, y)
             if do_actor:
                 weight = m.actor_weight(ctx.replace(critic=st["critic"]), p)
                 if self.coop != "none":
-                    actions, self_q, cross, value = self._coop_inputs(st, b["obs"], critic_i=cp)
+                    actions, self_q, cross = self._coop_inputs(st, b["obs"], critic_i=cp)
                 ap, aopt = nets.index(st["actor"], p), nets.index(st["actor_opt"], p)
 
                 def actor_loss_fn(aparams):
@@ -242,7 +256,8 @@ class Learner:
                     base = -weight * q.mean()
                     if self.coop == "none":
                         return base, (base, jnp.zeros(()))
-                    coop = coop_loss(self.coop, p, a, actions, self_q, cross, value, q, self.coop_reduction)
+                    coop = coop_loss(self.coop, p, a, actions, self_q, cross, q_live=q,
+                                     reduction=self.coop_reduction)
                     return base + coop, (base, coop)
 
                 (_, (a_loss, co_loss)), grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(ap)
@@ -262,7 +277,10 @@ class Learner:
 
         keys = jax.random.split(key, self.n_actors)
         st, per_pair = jax.lax.scan(pair_step, st, (jnp.arange(self.n_actors), keys))
-        return st, jax.tree.map(jnp.mean, per_pair)
+        v_hat = per_pair.pop("v_hat", None)  # [n, B]
+        if v_hat is not None and self.n_batches == 1:  # one shared minibatch: the min over pairs (A13)
+            v_hat = v_hat.min(axis=0)[None]
+        return st, jax.tree.map(jnp.mean, per_pair), v_hat
 
     # ------------------------------------------------------------------------------------------------
     def act(self, state: dict, obs: jax.Array, explore: bool):

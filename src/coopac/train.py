@@ -265,7 +265,7 @@ class Trainer:
                 row[name] = float(stats[name][s] / critic_n) if critic_n else ""
             for name in ("actor_loss", "coop_loss"):
                 row[name] = float(stats[name][s] / actor_n) if actor_n else ""
-            if self.cfg.coop != "II":
+            if not self.learner.train_value:
                 row["value_loss"] = ""
             for name in ("critic_loss", "actor_loss", "coop_loss", "value_loss", "q"):
                 if row[name] != "" and not math.isfinite(row[name]):
