@@ -44,25 +44,30 @@ def runs(tmp_path):
 
 
 def test_table_cells_by_hand(runs):
-    rows, envs = report._table(report.scan(runs), ("none", "I", "II"), "none")
+    rows, envs = report._table(report.scan(runs), ("none", "I", "II"), "none", bold="mean")
     assert envs == ["HalfCheetah-v5", "Hopper-v5"]
-    cells = {(name, env): c for name, _, _, cs, _ in rows for env, c in cs.items()}
+    cells = {(name, env): c for name, _, _, cs, _, _ in rows for env, c in cs.items()}
     base = cells[("DARC", "HalfCheetah-v5")]
     assert base.mean == pytest.approx(25.0)
     assert base.std == pytest.approx(math.sqrt((15**2 + 5**2 + 5**2 + 15**2) / 4))  # pooled, population std
     assert base.seed_std == pytest.approx(10.0)  # finals 15 and 35
     assert cells[("Our DARC (I)", "HalfCheetah-v5")].mean == pytest.approx(57.5)
-    better = {(name): b for name, _, _, _, b in rows}
+    better = {(name): b for name, _, _, _, b, _ in rows}
     assert better["Our DARC (I)"] == {"HalfCheetah-v5": True, "Hopper-v5": False}  # 3 < 4 on Hopper
+    # two seeds per cell: a difference, but no interval below --min-seeds 3, so no bold by interval
+    rows, _ = report._table(report.scan(runs), ("none", "I", "II"), "none")
+    name, _, _, _, better, diffs = rows[1]
+    assert name == "Our DARC (I)" and better == {"HalfCheetah-v5": False, "Hopper-v5": False}
+    assert diffs["HalfCheetah-v5"].diff == pytest.approx(32.5) and diffs["HalfCheetah-v5"].lo is None
 
 
 def test_markdown_latex_csv_and_figures(runs, tmp_path):
     out = str(tmp_path / "rep")
-    written = report.make_report(runs, out, reps=200)
+    written = report.make_report(runs, out, reps=200, min_seeds=2, bold="mean", normalise="minmax")
     md = open(written["table1.md"]).read()
     assert "| DARC | 25.00 ± 11.18 | 4.00 ± 2.24 |" in md
     assert "**57.50 ± 8.29**" in md and "budget 1,000" in md and "last 10% of the budget" in md
-    assert "\\textbf{57.50 $\\pm$ 8.29}" in open(written["table1.tex"]).read()
+    assert "\\textbf{57.50 $\\pm$ 8.29 (+32.5 [" in open(written["table1.tex"]).read()
     assert "std_over_seed_finals" in open(written["table1.csv"]).read()
     for name in ("curves_darc.png", "profiles.png", "report.md"):
         assert os.path.getsize(written[name]) > 1000 or name == "report.md"
@@ -71,7 +76,7 @@ def test_markdown_latex_csv_and_figures(runs, tmp_path):
 def test_iqm_and_probability_of_improvement_match_rliable_and_hand(runs):
     from rliable import metrics
 
-    agg = report.aggregates(report.scan(runs), reps=500)
+    agg = report.aggregates(report.scan(runs), reps=500, min_seeds=2, normalise="minmax")
     # min-max per env: HalfCheetah finals 15, 35, 50, 65 -> (x - 15) / 50; Hopper 2, 6, 2, 4 -> (x - 2) / 4
     base = np.array([[0.0, 0.0], [0.4, 1.0]])  # [seeds, tasks (HalfCheetah, Hopper)]
     coop = np.array([[0.7, 0.0], [1.0, 0.5]])
@@ -90,7 +95,7 @@ def test_coop_runs_without_their_base_method_report_without_comparison(tmp_path)
     root = str(tmp_path / "runs")
     write_run(root, "Hopper-v5", "sd3-II", "sd3", "II", 0, 1000, 50, [0.0] * 18 + [3.0, 5.0])
     write_run(root, "Hopper-v5", "gd3-II", "gd3", "II", 0, 1000, 50, [0.0] * 18 + [1.0, 1.0])
-    agg = report.aggregates(report.scan(root), reps=100)
+    agg = report.aggregates(report.scan(root), reps=100, min_seeds=1, normalise="minmax")
     assert agg["poi"] == {} and set(agg["iqm"]) == {"II"}  # nothing to compare against, still aggregated
     md = open(report.make_report(root, str(tmp_path / "rep"), reps=100)["table1.md"]).read()
     assert "| Our SD3 (II) | 4.00 ± 1.00 |" in md
@@ -120,3 +125,169 @@ def test_report_on_nothing_is_a_clear_error(tmp_path, capsys):
 
     assert main(["report", str(tmp_path)]) == 2
     assert "no run directories" in capsys.readouterr().err
+
+
+# -- statistics a reviewer can trust (issue 14) ------------------------------------------------------------
+def three_seed_runs(root, env="Hopper-v5", algo="darc", base=(100.0, 200.0, 300.0), coop=(400.0, 500.0, 600.0)):
+    """Three seeds of ``algo`` alone and with I; each seed's two final-window evaluations equal its value."""
+    for variant, values in (("none", base), ("I", coop)):
+        label = algo if variant == "none" else f"{algo}-{variant}"
+        for seed, v in enumerate(values):
+            write_run(root, env, label, algo, variant, seed, 1000, 50, [0.0] * 18 + [v, v])
+
+
+def test_one_seed_report_has_no_aggregates_and_says_why(tmp_path):
+    root = str(tmp_path / "runs")
+    write_run(root, "Pendulum-v1", "td3", "td3", "none", 0, 1000, 50, [0.0] * 18 + [-151.0, -152.0])
+    write_run(root, "Pendulum-v1", "td3-II", "td3", "II", 0, 1000, 50, [0.0] * 18 + [-150.0, -151.0])
+    written = report.make_report(root, str(tmp_path / "rep"), reps=100)
+    text = open(written["report.md"]).read()
+    assert "Single runs" in text and "support no claim" in text
+    assert "Aggregates (IQM, probability of improvement, performance profiles) are left out" in text
+    assert "**IQM" not in text and "| II |" not in text and "profiles.png" not in written
+    assert "**-150.50" not in text  # higher mean, one seed: not bold
+    assert "no interval below --min-seeds" in text
+
+
+def test_min_seeds_both_sides(tmp_path):
+    root = str(tmp_path / "runs")
+    three_seed_runs(root)
+    assert set(report.aggregates(report.scan(root), reps=100, min_seeds=3)["iqm"]) == {"none", "I"}
+    agg = report.aggregates(report.scan(root), reps=100, min_seeds=4)
+    assert agg["iqm"] == {} and len(agg["left_out"]) == 2
+    text = open(report.make_report(root, str(tmp_path / "rep4"), reps=100, min_seeds=4)["report.md"]).read()
+    assert "need at least 4 seeds" in text and "most this report has is 3" in text
+    text = open(report.make_report(root, str(tmp_path / "rep3"), reps=100, min_seeds=3)["report.md"]).read()
+    assert "**Aggregates**" in text and "left out" not in text.split("**Aggregates**")[1].split("|")[0]
+
+
+def test_three_seed_aggregates_equal_rliable_called_directly(tmp_path):
+    from rliable import library as rly
+    from rliable import metrics
+
+    from coopac import stats
+
+    root = str(tmp_path / "runs")
+    three_seed_runs(root)
+    agg = report.aggregates(report.scan(root), reps=300, min_seeds=3)
+    # base normalisation by hand: random Hopper-v5 return r, base mean 200: (x - r) / (200 - r)
+    r = stats.RANDOM_RETURNS["Hopper-v5"]
+    base = ((np.array([100.0, 200.0, 300.0]) - r) / (200.0 - r))[:, None]
+    coop = ((np.array([400.0, 500.0, 600.0]) - r) / (200.0 - r))[:, None]
+    # the same calls as the report, in the same order; rliable's stratified bootstrap draws from NumPy's global
+    # generator (not from random_state), which the report seeds for its calls (report.rliable_seeded)
+    np.random.seed(0)
+    rng = np.random.RandomState(0)
+    point, ci = rly.get_interval_estimates({"none": base, "I": coop},
+                                           lambda x: np.array([metrics.aggregate_iqm(x)]), reps=300, random_state=rng)
+    for coop_name in ("none", "I"):
+        assert agg["iqm"][coop_name][0] == pytest.approx(point[coop_name][0])
+        assert agg["iqm"][coop_name][1:] == pytest.approx((ci[coop_name][0][0], ci[coop_name][1][0]))
+    point, ci = rly.get_interval_estimates({"I > none": [coop, base]},
+                                           lambda x, y: np.array([metrics.probability_of_improvement(x, y)]),
+                                           reps=300, random_state=rng)
+    assert agg["poi"]["I > none"][0] == pytest.approx(1.0) == pytest.approx(point["I > none"][0])
+    assert agg["poi"]["I > none"][1:] == pytest.approx((ci["I > none"][0][0], ci["I > none"][1][0]))
+    assert agg["references"][("Hopper-v5", "darc")] == (r, pytest.approx(200.0))
+    again = report.aggregates(report.scan(root), reps=300, min_seeds=3)
+    assert again["iqm"] == agg["iqm"] and again["poi"] == agg["poi"]  # a rebuilt report prints the same
+
+
+def test_normalisations_by_hand():
+    from coopac import stats
+
+    finals = {("E", "a", "none"): [10.0, 30.0], ("E", "a", "I"): [50.0], ("E", "b", "none"): [0.0, 100.0]}
+    base, refs = stats.normalise(finals, "base", random_of=lambda env: -10.0)
+    # task (E, a): random -10 -> 0, base mean 20 -> 1; task (E, b): base mean 50
+    np.testing.assert_allclose(base[("E", "a", "none")], [20 / 30, 40 / 30])
+    np.testing.assert_allclose(base[("E", "a", "I")], [60 / 30])
+    np.testing.assert_allclose(base[("E", "b", "none")], [10 / 60, 110 / 60])
+    assert refs == {("E", "a"): (-10.0, 20.0), ("E", "b"): (-10.0, 50.0)}
+    minmax, _ = stats.normalise(finals, "minmax")
+    np.testing.assert_allclose(minmax[("E", "a", "none")], [0.1, 0.3])
+    np.testing.assert_allclose(minmax[("E", "a", "I")], [0.5])
+    raw, _ = stats.normalise(finals, "none")
+    np.testing.assert_allclose(raw[("E", "b", "none")], [0.0, 100.0])
+    # a coop task without its base runs has no reference under "base": left out
+    assert ("E", "c", "I") not in stats.normalise({("E", "c", "I"): [1.0]}, "base", random_of=lambda e: 0.0)[0]
+
+
+def test_normalised_scores_do_not_move_when_an_unrelated_run_is_added(tmp_path):
+    root = str(tmp_path / "runs")
+    three_seed_runs(root)
+    before, _, _ = report.normalised_finals(report.scan(root))
+    # another method on the same env, and a far better run elsewhere
+    write_run(root, "Hopper-v5", "td3", "td3", "none", 0, 1000, 50, [0.0] * 18 + [3000.0, 3000.0])
+    write_run(root, "Walker2d-v5", "darc", "darc", "none", 0, 1000, 50, [0.0] * 18 + [900.0, 900.0])
+    after, _, _ = report.normalised_finals(report.scan(root))
+    for key, values in before.items():
+        np.testing.assert_array_equal(values, after[key])
+    minmax_before, _, _ = report.normalised_finals(report.scan(root), "minmax")
+    write_run(root, "Hopper-v5", "td3", "td3", "none", 1, 1000, 50, [0.0] * 18 + [9000.0, 9000.0])
+    minmax_after, _, _ = report.normalised_finals(report.scan(root), "minmax")
+    assert not np.array_equal(minmax_before[("Hopper-v5", "darc", "none")], minmax_after[("Hopper-v5", "darc", "none")])
+
+
+def test_difference_interval_by_hand():
+    from coopac import stats
+
+    assert stats.bootstrap_difference([1.0, 1.0, 1.0], [0.0, 0.0, 0.0]) == (1.0, 1.0, 1.0)
+    # x = 0, 0, 3: a resampled mean is k (k threes of 3 draws, k ~ Binomial(3, 1/3)); P(k = 0) = 8/27 > 2.5%
+    # and P(k = 3) = 1/27 > 2.5%, so the 95% interval is [0, 3] - 0 = [0, 3]; the difference is 1
+    d, lo, hi = stats.bootstrap_difference([0.0, 0.0, 3.0], [0.0, 0.0, 0.0], reps=20000)
+    assert (d, lo, hi) == (1.0, 0.0, 3.0)
+    # y resampled too: x = 5, 5, 5 against y = 0, 0, 3 -> 5 - [0, 3] = [2, 5]
+    assert stats.bootstrap_difference([5.0] * 3, [0.0, 0.0, 3.0], reps=20000) == (4.0, 2.0, 5.0)
+
+
+def test_bold_follows_the_interval(tmp_path):
+    root = str(tmp_path / "runs")
+    three_seed_runs(root, env="Hopper-v5", base=(10.0, 20.0, 30.0), coop=(40.0, 50.0, 60.0))  # clearly above
+    three_seed_runs(root, env="Walker2d-v5", base=(10.0, 20.0, 30.0), coop=(0.0, 25.0, 50.0))  # above, not clearly
+    rows, envs = report._table(report.scan(root), ("none", "I", "II"), "none", reps=2000)
+    name, _, _, _, better, diffs = rows[1]
+    assert better == {"Hopper-v5": True, "Walker2d-v5": False}
+    assert diffs["Hopper-v5"].lo > 0 and diffs["Walker2d-v5"].lo < 0 < diffs["Walker2d-v5"].diff
+    rows, _ = report._table(report.scan(root), ("none", "I", "II"), "none", bold="mean")
+    assert rows[1][4] == {"Hopper-v5": True, "Walker2d-v5": True}
+    written = report.make_report(root, str(tmp_path / "rep"), reps=500)
+    md = open(written["table1.md"]).read()
+    assert "interval of the difference to the base method lies above 0" in md
+    assert "**50.00 ± 8.16**" in md and "**25.00" not in md and "P(X>Y) 1.00" in md
+    csv_text = open(written["table1.csv"]).read()
+    assert "diff_ci_low" in csv_text and "poi" in csv_text
+    assert "+30.0 [" in open(written["table1.tex"]).read()
+
+
+def test_report_lists_what_it_skipped(tmp_path):
+    root = str(tmp_path / "runs")
+    three_seed_runs(root)
+    d = write_run(root, "Hopper-v5", "td3", "td3", "none", 0, 1000, 50, [1.0] * 20)
+    with open(os.path.join(d, "metrics.csv"), "a") as f:
+        f.write("garbage,row,here\n")
+    bad = write_run(root, "Hopper-v5", "td3-I", "td3", "I", 0, 1000, 50, [1.0] * 19 + [float("nan")])
+    empty = write_run(root, "Hopper-v5", "sd3", "sd3", "none", 0, 1000, 50, [])
+    os.remove(os.path.join(empty, "metrics.csv"))
+    written = report.make_report(root, str(tmp_path / "rep"), reps=100)
+    text = open(written["report.md"]).read()
+    skipped = text.split("**Skipped**")[1]
+    assert "1 unreadable row(s)" in skipped and "non-finite return_mean at step 1000" in skipped
+    assert os.path.join(bad, "metrics.csv") in skipped and "missing" in skipped
+    assert "nan" not in open(written["table1.md"]).read().lower()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--reps", "0"], "--reps must be a positive integer"),
+    (["--min-seeds", "0"], "--min-seeds must be a positive integer"),
+    (["--normalise", "zscore"], "unknown --normalise"),
+    (["--bold", "always"], "unknown --bold"),
+])
+def test_report_flags_are_validated(tmp_path, capsys, argv, message):
+    from coopac.cli import main
+
+    root = str(tmp_path / "runs")
+    three_seed_runs(root)
+    assert main(["report", root, "--out", str(tmp_path / "rep"), *argv]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert not os.path.exists(tmp_path / "rep")

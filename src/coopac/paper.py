@@ -57,3 +57,24 @@ def lookup(algo: str, coop: str, family: str):
     if cell is None:
         return None
     return cell[0], cell[1], (algo, coop, family) in UNCERTAIN
+
+
+# Published learning-curve points drawn beside ours where a run's budget reaches them:
+# {(algo, coop, env_family): [(step, mean, std, label)]}. The TD3 paper (Fujimoto et al. 2018, its learning
+# curves on MuJoCo v1 with 10 seeds and its own settings: 400-300, batch 100); HalfCheetah's reward and
+# episode length are the same in v5. Only the points this repository could check are listed.
+CURVE_POINTS = {
+    ("td3", "none", "HalfCheetah"): [(100_000, 5514.0, 584.0, "TD3 paper (v1, 10 seeds), eval at 100k")],
+}
+# The same source's mean of each seed's evaluations in [90k, 100k], averaged over seeds (std over seeds).
+TD3_PAPER_100K_WINDOW = {"HalfCheetah": (5403.0, 471.0)}
+
+
+def curve_points(algo: str, coop: str, family: str, budget: int) -> list:
+    """Published (step, mean, std, label) points for a panel, those within ``budget`` steps; the seed paper's
+    final return (Table 1 or 2, -v2) at 1M when the budget is 1M."""
+    points = [p for p in CURVE_POINTS.get((algo, coop, family), []) if p[0] <= budget]
+    ref = lookup(algo, coop, family)
+    if ref is not None and budget >= 1_000_000:
+        points.append((1_000_000, ref[0], ref[1], "seed paper (-v2), final return"))
+    return points

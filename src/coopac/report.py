@@ -8,14 +8,23 @@ Definitions (written into every report):
     the per-seed final returns;
   * a run still going is reported on the evaluations it has, marked with ``*`` (its window is the last 10%
     of the steps it has reached);
-  * normalised score (for the aggregates): per environment, (x - min) / (max - min) over the final returns
-    of every run in the report, so 0 and 1 are the worst and best runs of this report;
-  * IQM with 95% stratified-bootstrap intervals (rliable), probability of improvement of each coop variant
-    over its base method with its interval, and performance profiles over the normalised scores.
+  * difference of a coop cell to its base: mean over seeds of the final returns minus the base's, with a 95%
+    percentile-bootstrap interval (the seeds of each cell resampled independently, 2000 times, fixed seed),
+    and the probability of improvement P(X > Y) per env (rliable); only where both cells have at least
+    ``--min-seeds`` seeds. **Bold** marks a coop cell whose interval lies above 0 (``--bold mean``: whose
+    mean is above the base's, the paper's convention);
+  * normalised score (for the aggregates), ``--normalise``: ``base`` (default) (x - random) / (base -
+    random) per (env, method) task, random = the env's uniform-random-policy return (``coopac.stats``), base
+    = the mean final return of that task's base method, so the base scores 1 and a score depends on its
+    own task's runs only; ``minmax`` (x - min) / (max - min) over the env's runs in the report; ``none``;
+  * aggregates (IQM with 95% stratified-bootstrap intervals, probability of improvement of each coop
+    variant over its base, performance profiles; rliable) use only cells with at least ``--min-seeds``
+    seeds (default 3: the bootstrap resamples seeds), and are left out, saying why, where none has.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import io
 import os
@@ -25,7 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from coopac import paper, rundir
+from coopac import paper, rundir, stats
 from coopac.errors import UserError
 from coopac.methods.constants import env_family
 from coopac.train import final_window
@@ -48,6 +57,7 @@ class Run:
     eval_every: int
     evals: list[tuple[int, float]] = field(default_factory=list)
     done: bool = False
+    error: str = ""  # why the run is left out of every table, figure and aggregate
 
     @property
     def reached(self) -> int:
@@ -72,10 +82,13 @@ class Run:
         return rundir.method_label(self.algo, self.coop, self.pairs)
 
 
-def scan(root: str) -> list[Run]:
-    """Every seed directory below ``root`` that has a config.json (metrics may be missing or partial)."""
+def scan(root: str, skipped: list | None = None) -> list[Run]:
+    """Every usable seed directory below ``root`` that has a config.json (metrics may be partial). What is
+    left out is appended to ``skipped`` as (path, reason): unreadable configs, runs without metrics.csv,
+    torn or garbage rows, and runs with a non-finite evaluation return (an error for that run)."""
     if not os.path.isdir(root):
         raise UserError(f"{root!r} is not a directory")
+    skipped = [] if skipped is None else skipped
     runs = []
     for dirpath, dirnames, filenames in os.walk(root):
         dirnames[:] = sorted(d for d in dirnames if not d.startswith(".") and d not in ("checkpoint", "tb", "replay"))
@@ -87,13 +100,27 @@ def scan(root: str) -> list[Run]:
             run = Run(dirpath, cfg["env"], cfg["algo"], cfg["coop"], cfg.get("pairs"), int(record["seed"]),
                       int(cfg["steps"]), int(cfg["eval_every"]))
         except (UserError, KeyError, TypeError, ValueError):
-            warnings.warn(f"skipping {dirpath}: unreadable config.json")
+            skipped.append((os.path.join(dirpath, "config.json"), "unreadable config.json; run left out"))
             continue
-        for row in rundir.read_csv(os.path.join(dirpath, "metrics.csv")):
+        metrics_path = os.path.join(dirpath, "metrics.csv")
+        if not os.path.exists(metrics_path):
+            skipped.append((metrics_path, "missing: the run has no evaluations yet"))
+        bad_rows, non_finite = 0, []
+        for row in rundir.read_csv(metrics_path):
             try:
-                run.evals.append((int(row["step"]), float(row["return_mean"])))
+                step, ret = int(row["step"]), float(row["return_mean"])
             except (KeyError, TypeError, ValueError):
-                continue  # a torn last line of a run that is still writing
+                bad_rows += 1  # a garbage row; a torn last line is already dropped by read_csv
+                continue
+            if not np.isfinite(ret):
+                non_finite.append(step)
+            run.evals.append((step, ret))
+        if bad_rows:
+            skipped.append((metrics_path, f"{bad_rows} unreadable row(s) ignored"))
+        if non_finite:
+            run.error = f"non-finite return_mean at step {', '.join(map(str, non_finite[:3]))}; run left out"
+            skipped.append((metrics_path, run.error))
+            continue
         run.done = os.path.exists(os.path.join(dirpath, "done.json"))
         runs.append(run)
     return runs
@@ -130,8 +157,71 @@ def group(runs: list[Run]) -> dict:
     return out
 
 
-def _table(runs: list[Run], variants: tuple[str, ...], base_variant: str):
-    """Rows (title, algo, coop, {env: Cell}, {env: better-than-base}), env order."""
+@contextlib.contextmanager
+def rliable_seeded(seed: int = 0):
+    """rliable's StratifiedBootstrap draws its resampling indices from NumPy's *global* generator (its
+    ``random_state`` argument only reaches arch), so its intervals change from call to call unless that is
+    seeded. Seed it for the call, then put the caller's global state back, and silence arch's deprecation of
+    the RandomState rliable hands it."""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            yield np.random.RandomState(seed)
+    finally:
+        np.random.set_state(state)
+
+
+@dataclass
+class Difference:
+    """A coop cell against its base: mean over seeds of the final returns minus the base's."""
+
+    diff: float
+    lo: float | None  # 95% bootstrap interval; None below --min-seeds
+    hi: float | None
+    seeds: int
+    base_seeds: int
+    poi: tuple[float, float, float] | None = None  # P(X > Y) and its interval, per env
+
+    def text(self) -> str:
+        n = f"n = {self.seeds} vs {self.base_seeds}"
+        if self.lo is None:
+            return f"{self.diff:+.2f} ({n}; no interval below --min-seeds)"
+        poi = "" if self.poi is None else f"; P(X>Y) {self.poi[0]:.2f} [{self.poi[1]:.2f}, {self.poi[2]:.2f}]"
+        return f"{self.diff:+.2f} [{self.lo:+.2f}, {self.hi:+.2f}] ({n}{poi})"
+
+
+def seed_finals(runs: list[Run]) -> list[float]:
+    return [r.final for r in sorted(runs, key=lambda r: r.seed) if r.window_values()]
+
+
+def difference(runs: list[Run], base_runs: list[Run], min_seeds: int, reps: int) -> Difference | None:
+    x, y = seed_finals(runs), seed_finals(base_runs)
+    if not x or not y:
+        return None
+    if min(len(x), len(y)) < min_seeds:
+        return Difference(float(np.mean(x) - np.mean(y)), None, None, len(x), len(y))
+    d = Difference(*stats.bootstrap_difference(x, y, reps=reps), len(x), len(y))
+    try:
+        from rliable import library as rly
+        from rliable import metrics
+
+        with rliable_seeded(0) as rng:
+            pair = {"p": [np.array(x)[:, None], np.array(y)[:, None]]}
+            point, ci = rly.get_interval_estimates(
+                pair, lambda a, b: np.array([metrics.probability_of_improvement(a, b)]), reps=reps,
+                random_state=rng)
+        d.poi = (float(point["p"][0]), float(ci["p"][0][0]), float(ci["p"][1][0]))
+    except ImportError:
+        pass
+    return d
+
+
+def _table(runs: list[Run], variants: tuple[str, ...], base_variant: str, min_seeds: int = 3,
+           bold: str = "interval", reps: int = 2000):
+    """Rows (title, algo, coop, {env: Cell}, {env: bold?}, {env: Difference}), env order. Bold: the
+    difference's interval lies above 0 (``bold="interval"``) or the mean is above the base's (``"mean"``)."""
     groups = group(runs)
     envs = sorted({r.env for r in runs}, key=lambda e: (paper.ENVS.index(env_family(e)) if env_family(e) in paper.ENVS else 99, e))
     algos = [a for a in TITLES if any(r.algo == a for r in runs)] + sorted({r.algo for r in runs} - set(TITLES))
@@ -149,11 +239,20 @@ def _table(runs: list[Run], variants: tuple[str, ...], base_variant: str):
                         cells[env] = c
                 if not cells:
                     continue
-                base = {env: cell(groups.get((env, algo, base_variant, None), [])) for env in envs}
-                better = {env: (v, pairs) != (base_variant, None) and base[env] is not None
-                          and c.mean > base[env].mean for env, c in cells.items()}
+                is_base = (v, pairs) == (base_variant, None)
+                diffs, better = {}, {}
+                for env, c in cells.items():
+                    base_runs = groups.get((env, algo, base_variant, None), [])
+                    d = None if is_base else difference(groups[(env, algo, v, pairs)], base_runs, min_seeds, reps)
+                    if d is not None:
+                        diffs[env] = d
+                    if bold == "mean":
+                        base = cell(base_runs)
+                        better[env] = not is_base and base is not None and c.mean > base.mean
+                    else:
+                        better[env] = d is not None and d.lo is not None and d.lo > 0
                 name = VARIANT_NAMES[v].format(X=TITLES.get(algo, algo)) + ("" if pairs is None else f" n={pairs}")
-                rows.append((name, algo, v, cells, better))
+                rows.append((name, algo, v, cells, better, diffs))
     return rows, envs
 
 
@@ -169,18 +268,25 @@ def budget_note(runs: list[Run]) -> str:
     return note
 
 
-def render(rows, envs, title: str, runs: list[Run], fmt: str, with_paper: bool) -> str:
+BOLD_CAPTIONS = {
+    "interval": "**bold** = the 95% bootstrap interval of the difference to the base method lies above 0",
+    "mean": "**bold** = mean above the base method's (the paper's convention; no statement of significance)",
+}
+
+
+def render(rows, envs, title: str, runs: list[Run], fmt: str, with_paper: bool, bold: str = "interval",
+           min_seeds: int = 3) -> str:
     paper_ok = with_paper and all(r.steps == 1_000_000 for r in runs)
     header = ["Method"] + [e for e in envs]
     lines = []
     if fmt == "md":
         lines.append(f"**{title}** — {budget_note(runs)}. Cells: mean ± std of the pooled final-window "
-                     "evaluations over seeds; **bold** = above the base method.")
+                     f"evaluations over seeds; {BOLD_CAPTIONS[bold]}.")
         lines.append("")
         cols = header + ([f"paper {env_family(e)} (-v2)" for e in envs] if paper_ok else [])
         lines.append("| " + " | ".join(cols) + " |")
         lines.append("|" + "---|" * len(cols))
-        for name, algo, v, cells, better in rows:
+        for name, algo, v, cells, better, _ in rows:
             vals = [f"**{cells[e].text()}**" if better.get(e) else cells[e].text() if e in cells else "—" for e in envs]
             if paper_ok:
                 for e in envs:
@@ -191,6 +297,13 @@ def render(rows, envs, title: str, runs: list[Run], fmt: str, with_paper: bool) 
             lines.append("")
             lines.append("Paper columns: the seed paper's numbers on MuJoCo -v2 (mujoco-py); ours run Gymnasium -v5, "
                          "so they are a rough reference only. `?` = cell the spec marks uncertain.")
+        diff_rows = [(name, diffs) for name, _, _, _, _, diffs in rows if diffs]
+        if diff_rows:
+            lines += ["", f"Differences to the base method (mean final return over seeds, 95% bootstrap interval, "
+                      f"seeds; intervals and P(X>Y) need at least {min_seeds} seeds in both cells):", "",
+                      "| Method | " + " | ".join(envs) + " |", "|" + "---|" * (len(envs) + 1)]
+            for name, diffs in diff_rows:
+                lines.append("| " + " | ".join([name] + [diffs[e].text() if e in diffs else "—" for e in envs]) + " |")
         return "\n".join(lines) + "\n"
     if fmt == "tex":
         lines.append("% " + title + " -- " + budget_note(runs))
@@ -198,7 +311,7 @@ def render(rows, envs, title: str, runs: list[Run], fmt: str, with_paper: bool) 
         lines.append("\\toprule")
         lines.append(" & ".join(["Method"] + envs) + " \\\\")
         lines.append("\\midrule")
-        for name, algo, v, cells, better in rows:
+        for name, algo, v, cells, better, diffs in rows:
             vals = []
             for e in envs:
                 if e not in cells:
@@ -206,10 +319,15 @@ def render(rows, envs, title: str, runs: list[Run], fmt: str, with_paper: bool) 
                     continue
                 c = cells[e]
                 text = f"{c.mean:.2f} $\\pm$ {c.std:.2f}" + ("$^*$" if c.partial else "")
+                d = diffs.get(e)
+                if d is not None and d.lo is not None:
+                    text += f" ({d.diff:+.1f} [{d.lo:+.1f}, {d.hi:+.1f}])"
                 vals.append(f"\\textbf{{{text}}}" if better.get(e) else text)
             lines.append(" & ".join([name.replace("_", "\\_")] + vals) + " \\\\")
         lines.append("\\bottomrule")
         lines.append("\\end{tabular}")
+        lines.append("% " + BOLD_CAPTIONS[bold].replace("**", "") + "; in parentheses: difference to the base "
+                     "and its 95% bootstrap interval over seeds")
         return "\n".join(lines) + "\n"
     raise ValueError(fmt)
 
@@ -218,31 +336,33 @@ def table_csv(rows) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["method", "algo", "coop", "env", "mean", "std_pooled", "std_over_seed_finals", "seeds",
-                "partial", "better_than_base", "paper_mean", "paper_std"])
-    for name, algo, v, cells, better in rows:
+                "partial", "bold", "diff_to_base", "diff_ci_low", "diff_ci_high", "base_seeds", "poi", "poi_ci_low",
+                "poi_ci_high", "paper_mean", "paper_std"])
+    opt = lambda x: "" if x is None else repr(x)  # noqa: E731
+    for name, algo, v, cells, better, diffs in rows:
         for env, c in cells.items():
             ref = paper.lookup(algo, v, env_family(env))
+            d = diffs.get(env)
+            diff = ["", "", "", ""] if d is None else [repr(d.diff), opt(d.lo), opt(d.hi), d.base_seeds]
+            poi = ["", "", ""] if d is None or d.poi is None else [repr(x) for x in d.poi]
             w.writerow([name, algo, v, env, repr(c.mean), repr(c.std), repr(c.seed_std), c.seeds, int(c.partial),
-                        int(better.get(env, False)), "" if ref is None else ref[0], "" if ref is None else ref[1]])
+                        int(better.get(env, False)), *diff, *poi,
+                        "" if ref is None else ref[0], "" if ref is None else ref[1]])
     return buf.getvalue()
 
 
 # -- rliable aggregates -----------------------------------------------------------------------------------
-def normalised_finals(runs: list[Run]) -> dict:
-    """{(env, algo, coop): array of per-seed normalised final returns (sorted by seed)}."""
+def normalised_finals(runs: list[Run], mode: str = "base", min_seeds: int = 1) -> tuple[dict, dict, list]:
+    """({(env, algo, coop): per-seed normalised final returns (sorted by seed)}, references, cells left out
+    for having fewer than ``min_seeds`` seeds). See ``coopac.stats.normalise`` for ``mode``."""
     finals = defaultdict(list)
     for r in runs:
         if r.window_values() and r.pairs is None:
             finals[(r.env, r.algo, r.coop)].append((r.seed, r.final))
-    by_env = defaultdict(list)
-    for (env, _, _), values in finals.items():
-        by_env[env].extend(v for _, v in values)
-    out = {}
-    for key, values in finals.items():
-        lo, hi = min(by_env[key[0]]), max(by_env[key[0]])
-        scale = hi - lo if hi > lo else 1.0
-        out[key] = np.array([(v - lo) / scale for _, v in sorted(values)])
-    return out
+    raw = {k: [v for _, v in sorted(vs)] for k, vs in finals.items()}
+    norm, refs = stats.normalise(raw, mode)
+    few = sorted(k for k, v in norm.items() if len(v) < min_seeds)
+    return {k: v for k, v in norm.items() if k not in few}, refs, few
 
 
 def score_matrix(norm: dict, coop: str, tasks: list[tuple[str, str]]) -> np.ndarray | None:
@@ -254,14 +374,17 @@ def score_matrix(norm: dict, coop: str, tasks: list[tuple[str, str]]) -> np.ndar
     return np.stack([c[:n] for c in cols], axis=1)
 
 
-def aggregates(runs: list[Run], reps: int = 2000, seed: int = 0) -> dict:
+def aggregates(runs: list[Run], reps: int = 2000, seed: int = 0, min_seeds: int = 3, normalise: str = "base") -> dict:
+    """IQM per coop variant, probability of improvement over the base, performance profiles (rliable), on the
+    normalised final returns of the cells with at least ``min_seeds`` seeds; ``left_out`` lists the others."""
     from rliable import library as rly
     from rliable import metrics
 
-    norm = normalised_finals(runs)
+    norm, refs, few = normalised_finals(runs, normalise, min_seeds)
     coops = sorted({k[2] for k in norm}, key=lambda c: list(VARIANT_NAMES).index(c) if c in VARIANT_NAMES else 9)
     base_tasks = sorted({(k[0], k[1]) for k in norm if k[2] == "none"})
-    result = {"iqm": {}, "poi": {}, "tasks": base_tasks, "profiles": {}}
+    result = {"iqm": {}, "poi": {}, "tasks": base_tasks, "profiles": {}, "references": refs, "left_out": few,
+              "normalise": normalise, "min_seeds": min_seeds}
     matrices = {}
     for coop in coops:
         tasks = base_tasks if coop == "none" else sorted({(k[0], k[1]) for k in norm if k[2] == coop})
@@ -270,7 +393,14 @@ def aggregates(runs: list[Run], reps: int = 2000, seed: int = 0) -> dict:
             matrices[coop] = m
     if not matrices:
         return result
-    rng = np.random.RandomState(seed)
+    with rliable_seeded(seed) as rng:
+        return _aggregate(result, norm, matrices, rng, reps)
+
+
+def _aggregate(result: dict, norm: dict, matrices: dict, rng, reps: int) -> dict:
+    from rliable import library as rly
+    from rliable import metrics
+
     point, interval = rly.get_interval_estimates(matrices, lambda x: np.array([metrics.aggregate_iqm(x)]),
                                                  reps=reps, random_state=rng)
     for coop in matrices:
@@ -296,10 +426,27 @@ def aggregates(runs: list[Run], reps: int = 2000, seed: int = 0) -> dict:
     return result
 
 
+NORMALISE_TEXT = {
+    "base": "normalised per (env, method) task as (x - random) / (base - random): random = the env's "
+            "uniform-random-policy return, base = the task's base-method mean final return (so the base "
+            "method scores 1)",
+    "minmax": "normalised per env as (x - min) / (max - min) over the env's runs in this report (0 = worst, "
+              "1 = best run; every score moves when a run is added)",
+    "none": "raw final returns (not normalised)",
+}
+
+
 def aggregates_markdown(agg: dict) -> str:
-    lines = ["**Aggregates** over (env, base method) tasks, per-env min-max normalised final returns "
-             "(0 = worst, 1 = best run of this report); 95% stratified-bootstrap intervals (rliable).", "",
-             "| variant | IQM | 95% CI |", "|---|---|---|"]
+    lines = [f"**Aggregates** over (env, base method) tasks; final returns {NORMALISE_TEXT[agg['normalise']]}; "
+             "95% stratified-bootstrap intervals (rliable).", ""]
+    if agg["references"] and agg["normalise"] != "none":
+        refs = "; ".join(f"{k if isinstance(k, str) else ' '.join(k)}: {z:.2f} -> {o:.2f}"
+                         for k, (z, o) in sorted(agg["references"].items()))
+        lines += [f"References (0 -> 1): {refs}.", ""]
+    if agg["left_out"]:
+        lines += [f"Left out for fewer than {agg['min_seeds']} seeds: "
+                  + ", ".join(" ".join(k) for k in agg["left_out"]) + ".", ""]
+    lines += ["| variant | IQM | 95% CI |", "|---|---|---|"]
     for coop, (p, lo, hi) in agg["iqm"].items():
         lines.append(f"| {coop} | {p:.3f} | [{lo:.3f}, {hi:.3f}] |")
     if agg["poi"]:
@@ -307,6 +454,14 @@ def aggregates_markdown(agg: dict) -> str:
         for name, (p, lo, hi) in agg["poi"].items():
             lines.append(f"| {name} | {p:.3f} | [{lo:.3f}, {hi:.3f}] |")
     return "\n".join(lines) + "\n"
+
+
+def no_aggregates_reason(runs: list[Run], min_seeds: int) -> str:
+    most = max((len(v) for v in group([r for r in runs if r.window_values() and r.pairs is None]).values()),
+               default=0)
+    return (f"Aggregates (IQM, probability of improvement, performance profiles) are left out: they need at least "
+            f"{min_seeds} seeds in a cell (the bootstrap resamples seeds), and the most this report has is "
+            f"{most} (`--min-seeds` sets the minimum).\n")
 
 
 # -- figures ------------------------------------------------------------------------------------------
@@ -331,16 +486,23 @@ def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
             if not steps:
                 continue
             curves = np.array([[dict(r.evals)[s] for s in steps] for r in members])
-            mean, std = curves.mean(axis=0), curves.std(axis=0)
+            mean, lo, hi = stats.bootstrap_mean_band(curves)
             name = VARIANT_NAMES.get(coop, coop).format(X=TITLES.get(algo, algo)) + ("" if pairs is None else f" n={pairs}")
-            ax.plot(steps, mean, label=f"{name} ({len(members)} seeds)")
-            ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
+            seeds = f"{len(members)} seed" + ("s" if len(members) > 1 else "")
+            (line,) = ax.plot(steps, mean, label=f"{name} ({seeds})")
+            if len(members) > 1:
+                ax.fill_between(steps, lo, hi, alpha=0.2, color=line.get_color())
+            budget = max(r.steps for r in members)
+            for step, ref_mean, ref_std, text in paper.curve_points(algo, coop, env_family(env), budget):
+                ax.errorbar([step], [ref_mean], yerr=[ref_std], fmt="s", ms=4, capsize=3, color=line.get_color(),
+                            markerfacecolor="white", label=f"{name}: {text}")
         ax.set_title(env)
         ax.set_xlabel("environment steps")
         ax.set_ylabel("evaluation return")
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)
-    fig.suptitle(f"{TITLES.get(algo, algo)}: mean ± std over seeds")
+    fig.suptitle(f"{TITLES.get(algo, algo)}: mean over seeds, band = 95% bootstrap interval of the mean; "
+                 "squares = published mean ± std", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -369,32 +531,50 @@ def profile_plot(agg: dict, path: str) -> bool:
 
 
 # -- command --------------------------------------------------------------------------------------------
-def make_report(root: str, out: str, reps: int = 2000) -> dict:
-    runs = scan(root)
+def make_report(root: str, out: str, reps: int = 2000, min_seeds: int = 3, normalise: str = "base",
+                bold: str = "interval") -> dict:
+    """Write report.md, the tables (md, tex, csv), aggregates and figures for the runs below ``root``."""
+    if not isinstance(reps, int) or reps < 1:
+        raise UserError(f"--reps must be a positive integer, got {reps}")
+    if not isinstance(min_seeds, int) or min_seeds < 1:
+        raise UserError(f"--min-seeds must be a positive integer, got {min_seeds}")
+    if normalise not in stats.NORMALISATIONS:
+        raise UserError(f"unknown --normalise {normalise!r}; choose one of {', '.join(stats.NORMALISATIONS)}")
+    if bold not in BOLD_CAPTIONS:
+        raise UserError(f"unknown --bold {bold!r}; choose one of {', '.join(BOLD_CAPTIONS)}")
+    skipped: list = []
+    runs = scan(root, skipped)
     if not runs:
         raise UserError(f"no run directories (with config.json) below {root!r}")
+    rundir.check_out_dir(out)
     os.makedirs(out, exist_ok=True)
     written = {}
     parts = [f"# coopac report: {root}\n", __doc__.split("\n\n", 1)[1], ""]
+    most_seeds = max(len(v) for v in group(runs).values())
+    if most_seeds == 1:
+        parts += ["**Single runs.** Every cell of this report holds one seed: the tables and curves show single "
+                  "runs and support no claim that one method is better than another (no differences, intervals "
+                  "or aggregates are computed from one seed).\n", ""]
     for name, variants, title in (("table1", ("none", "I", "II"), "Table 1 (final return)"),
                                   ("table2", ("I", "actor", "critic"), "Table 2 (ablations, Implementation I)")):
-        rows, envs = _table(runs, variants, variants[0])
+        rows, envs = _table(runs, variants, variants[0], min_seeds=min_seeds, bold=bold, reps=reps)
         if not rows:
             continue
-        md = render(rows, envs, title, runs, "md", with_paper=True)
-        for ext, text in (("md", md), ("tex", render(rows, envs, title, runs, "tex", False)), ("csv", table_csv(rows))):
+        md = render(rows, envs, title, runs, "md", with_paper=True, bold=bold, min_seeds=min_seeds)
+        tex = render(rows, envs, title, runs, "tex", False, bold=bold, min_seeds=min_seeds)
+        for ext, text in (("md", md), ("tex", tex), ("csv", table_csv(rows))):
             path = os.path.join(out, f"{name}.{ext}")
             rundir.atomic_write_text(path, text)
             written[f"{name}.{ext}"] = path
         parts += [md, ""]
+    agg = None
     try:
         with warnings.catch_warnings():  # rliable hands arch a RandomState, which arch now deprecates
             warnings.simplefilter("ignore", FutureWarning)
-            agg = aggregates(runs, reps=reps)
+            agg = aggregates(runs, reps=reps, min_seeds=min_seeds, normalise=normalise)
     except ImportError:
-        agg = None
         parts.append("(aggregates need rliable: pip install 'coopac[report]')\n")
-    if agg and agg["iqm"]:
+    if agg is not None and agg["iqm"]:
         md = aggregates_markdown(agg)
         parts += [md, ""]
         rundir.atomic_write_text(os.path.join(out, "aggregates.md"), md)
@@ -404,11 +584,15 @@ def make_report(root: str, out: str, reps: int = 2000) -> dict:
         if profile_plot(agg, os.path.join(out, "profiles.png")):
             parts.append("![performance profiles](profiles.png)\n")
             written["profiles.png"] = os.path.join(out, "profiles.png")
+    elif agg is not None:
+        parts += [no_aggregates_reason(runs, min_seeds), ""]
     for algo in sorted({r.algo for r in runs}):
         path = os.path.join(out, f"curves_{algo}.png")
         if learning_curves(runs, path, algo):
             parts.append(f"![{algo} learning curves](curves_{algo}.png)\n")
             written[os.path.basename(path)] = path
+    if skipped:
+        parts += ["**Skipped**:", ""] + [f"- `{path}`: {reason}" for path, reason in skipped] + [""]
     rundir.atomic_write_text(os.path.join(out, "report.md"), "\n".join(parts))
     written["report.md"] = os.path.join(out, "report.md")
     return written
@@ -420,11 +604,17 @@ def add_parser(sub) -> None:
     p.add_argument("runs", help="root of the run directories (e.g. runs/)")
     p.add_argument("--out", default="report", help="output directory (default: report/)")
     p.add_argument("--reps", type=int, default=2000, help="bootstrap repetitions (default 2000)")
+    p.add_argument("--min-seeds", type=int, default=3, help="seeds a cell needs for intervals, P(X>Y) and "
+                   "aggregates (default 3)")
+    p.add_argument("--normalise", default="base", help="aggregates' normalisation: base (default; random "
+                   "policy -> 0, the task's base method -> 1), minmax (over the report's runs) or none")
+    p.add_argument("--bold", default="interval", help="bold marks a cell whose difference interval lies above "
+                   "0 (interval, default) or whose mean is above the base's (mean, the paper's convention)")
     p.set_defaults(handler=cmd_report)
 
 
 def cmd_report(args) -> int:
-    written = make_report(args.runs, args.out, args.reps)
+    written = make_report(args.runs, args.out, args.reps, args.min_seeds, args.normalise, args.bold)
     table = written.get("table1.md")
     if table:
         print(open(table).read())
