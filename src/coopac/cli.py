@@ -1,4 +1,4 @@
-"""Command line: ``coopac train | sweep | report`` (also ``python -m coopac``).
+"""Command line: ``coopac train | sweep | report | eval | export`` (also ``python -m coopac``).
 
 Every :class:`coopac.config.Config` field is a flag of ``train`` (``hidden`` -> ``--hidden 256,256``).
 Bad input prints one line ``coopac: error: ...`` and exits with status 2.
@@ -115,12 +115,77 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard events")
 
+    ev = sub.add_parser("eval", help="evaluate a checkpoint's greedy policy again (optionally filmed)",
+                        description="Load a checkpoint, act as training evaluates (the competing pairs' "
+                        "selection, no noise) and report the returns and how often each pair acted.")
+    ev.add_argument("run_dir", help="a seed directory, or a run root <out>/<env>/<method> with --seed")
+    _policy_source_flags(ev)
+    ev.add_argument("--episodes", type=int, default=10, help="episodes (default 10)")
+    ev.add_argument("--env-seed", default="run", help="run (default: the reset seeds of the run's own "
+                    "evaluation at that checkpoint, so its numbers are reproduced) or an integer S (episode j "
+                    "resets with S + j)")
+    ev.add_argument("--video", metavar="FILE.mp4", default=None, help="film episode 0 to an MP4 (extra "
+                    "'video'; MuJoCo on a headless machine: MUJOCO_GL=egl)")
+    ev.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    ev.set_defaults(handler=cmd_eval)
+
+    ex = sub.add_parser("export", help="write a checkpoint's policy (actors + selection critics) to .npz",
+                        description="Write the actors and the critics the competition reads, with a JSON "
+                        "description (shapes, env id, action bounds), loadable by coopac.load_policy.")
+    ex.add_argument("run_dir", help="a seed directory, or a run root with --seed")
+    _policy_source_flags(ex)
+    ex.add_argument("--out", required=True, metavar="FILE.npz", help="the policy file (a .json beside it)")
+    ex.set_defaults(handler=cmd_export)
+
     from coopac import report as report_mod
     from coopac import sweep as sweep_mod
 
     sweep_mod.add_parser(sub)
     report_mod.add_parser(sub)
     return parser
+
+
+def _policy_source_flags(p) -> None:
+    p.add_argument("--seed", type=int, default=None, help="the seed, when RUN_DIR is a run root")
+    p.add_argument("--checkpoint", default="latest", help="latest (default) or step-N")
+
+
+def cmd_eval(args) -> int:
+    import json
+
+    from coopac import policy as policy_mod
+
+    env_seed = args.env_seed
+    if env_seed != "run":
+        try:
+            env_seed = int(env_seed)
+        except ValueError:
+            raise UserError(f"--env-seed must be run or an integer, got {args.env_seed!r}") from None
+    if args.episodes < 1:
+        raise UserError(f"--episodes must be a positive integer, got {args.episodes}")
+    if args.video is not None and not args.video.lower().endswith(".mp4"):
+        raise UserError(f"--video must name an .mp4 file, got {args.video!r}")
+    pol = policy_mod.load_policy(args.run_dir, args.checkpoint, args.seed)
+    result = policy_mod.evaluate(pol, args.episodes, env_seed, args.video)
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    picks = ", ".join(f"pair {i}: {f:.1%}" for i, f in enumerate(result["pick_fraction"]))
+    print(f"{result['env_id']} {result['source']} step {result['step']}: return {result['return_mean']:.2f} "
+          f"± {result['return_std']:.2f} (min {result['return_min']:.2f}, max {result['return_max']:.2f}) over "
+          f"{result['episodes']} episodes; acted: {picks}" + (f"; video {args.video}" if args.video else ""))
+    return 0
+
+
+def cmd_export(args) -> int:
+    from coopac import policy as policy_mod
+
+    if not args.out.lower().endswith(".npz"):
+        raise UserError(f"--out must name an .npz file, got {args.out!r}")
+    meta = policy_mod.load_policy(args.run_dir, args.checkpoint, args.seed).save(args.out)
+    print(f"wrote {args.out} ({meta['n_pairs']} actor(s), {'critics for selection' if meta['n_pairs'] > 1 else 'no critic'}"
+          f", {meta['env_id']}, step {meta.get('step')}) and {args.out[:-4]}.json")
+    return 0
 
 
 def load_config_file(path: str) -> Config:

@@ -72,12 +72,18 @@ class ActionScaler:
     """Maps [-1, 1]^m to the env's [low, high]^m (TD3's max_action scaling for symmetric boxes)."""
 
     def __init__(self, space: gym.spaces.Box):
-        self.low = space.low.astype(np.float64)
-        self.high = space.high.astype(np.float64)
+        self.low = np.asarray(space.low, np.float64)
+        self.high = np.asarray(space.high, np.float64)
 
     def to_env(self, action: np.ndarray) -> np.ndarray:
         action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
         return (self.low + 0.5 * (action + 1.0) * (self.high - self.low)).astype(np.float32)
+
+
+def eval_reset_seed(seed: int, evaluation: int, episode: int) -> int:
+    """Reset seed of episode ``episode`` of evaluation number ``evaluation`` (0-based) of a run's ``seed``:
+    the training's evaluations and ``coopac eval --env-seed run`` use the same ones."""
+    return int(np.random.SeedSequence([seed + 100, evaluation, episode]).generate_state(1)[0])
 
 
 def dims(env: gym.Env) -> tuple[int, int]:

@@ -37,6 +37,20 @@ sg = jax.lax.stop_gradient
 STAT_KEYS = ("critic_loss", "actor_loss", "coop_loss", "value_loss", "q", "critic_updates", "actor_updates")
 
 
+def select_pair(critic, obs: jax.Array, actions: jax.Array, selection: str) -> jax.Array:
+    """The competition (spec 3.5): which of the n pairs acts in each state, ``pick [N]``, for the actors'
+    ``actions [n, N, m]``. ``"own"``: argmax_i Q_i(s, a_i), ties to the lowest index; ``"critic_sum"`` (CAL):
+    argmax_i sum_j Q_j(s, a_i), ties to the last actor. One actor always acts."""
+    n = actions.shape[0]
+    if n == 1:
+        return jnp.zeros(obs.shape[0], jnp.int32)
+    if selection == "critic_sum":
+        score = jax.vmap(lambda ai: nets.critics_apply(critic, obs, ai).sum(axis=0))(actions)
+        return (n - 1 - jnp.argmax(score[::-1], axis=0)).astype(jnp.int32)
+    score = nets.critics_apply_paired(nets.index(critic, jnp.arange(n)), obs, actions)
+    return jnp.argmax(score, axis=0).astype(jnp.int32)
+
+
 def _seed_batching(choice: str) -> str:
     if choice == "auto":
         return "loop" if jax.default_backend() == "cpu" else "vmap"
@@ -297,15 +311,7 @@ class Learner:
             noise = self.cfg.explore_noise * jax.random.normal(k_noise, a.shape[1:])
             if self.cfg.noise_before_select:
                 a = jnp.clip(a + noise[None], -1.0, 1.0)
-        n = self.n_actors
-        if n == 1:
-            pick = jnp.zeros(obs.shape[0], jnp.int32)
-        elif self.method.selection == "critic_sum":  # CAL: sum of every critic, ties to the last actor
-            score = jax.vmap(lambda ai: nets.critics_apply(state["critic"], obs, ai).sum(axis=0))(a)
-            pick = (n - 1 - jnp.argmax(score[::-1], axis=0)).astype(jnp.int32)
-        else:  # own critic, ties to the lowest index
-            score = nets.critics_apply_paired(nets.index(state["critic"], jnp.arange(n)), obs, a)
-            pick = jnp.argmax(score, axis=0).astype(jnp.int32)
+        pick = select_pair(state["critic"], obs, a, self.method.selection)
         action = jnp.take_along_axis(a, pick[None, :, None], axis=0)[0]
         if explore and not self.cfg.noise_before_select:
             action = jnp.clip(action + noise, -1.0, 1.0)

@@ -225,8 +225,7 @@ class Trainer:
         obs = np.zeros((S, E, self.obs_dim), np.float32)
         for s, seed in enumerate(cfg.seeds):
             for j, env in enumerate(self.eval_envs[s]):
-                reset_seed = int(np.random.SeedSequence([seed + 100, self.eval_index, j]).generate_state(1)[0])
-                obs[s, j] = env.reset(seed=reset_seed)[0]
+                obs[s, j] = env.reset(seed=envs_mod.eval_reset_seed(seed, self.eval_index, j))[0]
         returns, lengths = np.zeros((S, E)), np.zeros((S, E), np.int64)
         active = np.ones((S, E), bool)
         picks = np.zeros((S, self.learner.n_actors), np.int64)

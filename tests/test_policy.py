@@ -1,0 +1,160 @@
+"""A trained agent taken away: coopac eval reproduces the run's own evaluation, load_policy/export round trip,
+videos are readable MP4s."""
+import json
+import os
+
+import numpy as np
+import pytest
+
+from coopac import load_policy
+from coopac.cli import main
+from coopac.rundir import read_csv
+from coopac.train import Trainer
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """Two runs on Pendulum: wrapped TD3 with 2 competing pairs (own-critic selection) and CAL (sum of
+    critics), 600 steps, an evaluation of 3 episodes and a checkpoint every 200 steps."""
+    from conftest import small_config
+
+    tmp = tmp_path_factory.mktemp("policy")
+    dirs = {}
+    for algo, coop in (("td3", "I"), ("cal", "none")):
+        cfg = small_config(tmp, algo=algo, coop=coop, eval_episodes=3)
+        trainer = Trainer(cfg, progress=False, tensorboard=False)
+        trainer.run()
+        dirs[algo] = trainer.dirs[0]
+    return dirs
+
+
+@pytest.mark.parametrize("algo", ["td3", "cal"])
+def test_eval_reproduces_the_runs_last_evaluation(trained, capsys, algo):
+    d = trained[algo]
+    last = read_csv(os.path.join(d, "metrics.csv"))[-1]
+    assert main(["eval", d, "--episodes", "3", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["step"] == int(last["step"]) == 600
+    for key in ("return_mean", "return_std", "return_min", "return_max", "length_mean"):
+        assert result[key] == float(last[key]), key
+    for i, frac in enumerate(result["pick_fraction"]):
+        assert frac == pytest.approx(float(last[f"pick_eval_{i}"]))
+    # an earlier checkpoint reproduces its own evaluation too; the run root with --seed finds the seed
+    earlier = read_csv(os.path.join(d, "metrics.csv"))[-2]
+    assert main(["eval", os.path.dirname(d), "--seed", "0", "--checkpoint", f"step-{earlier['step']}",
+                 "--episodes", "3", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["return_mean"] == float(earlier["return_mean"])
+
+
+def test_eval_text_output_and_bad_input(trained, capsys):
+    d = trained["td3"]
+    assert main(["eval", d, "--episodes", "2", "--env-seed", "7"]) == 0
+    out = capsys.readouterr().out
+    assert "over 2 episodes" in out and "pair 0:" in out and "pair 1:" in out
+    for argv, message in ((["--checkpoint", "step-3"], "no checkpoint step-3"),
+                          (["--checkpoint", "newest"], "latest or step-N"),
+                          (["--episodes", "0"], "--episodes must be a positive integer"),
+                          (["--env-seed", "abc"], "--env-seed must be run or an integer"),
+                          (["--video", "x.gif"], ".mp4"),
+                          (["--seed", "4"], "another seed")):
+        assert main(["eval", d, *argv]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, (argv, err)
+
+
+@pytest.mark.parametrize("algo", ["td3", "cal"])
+def test_load_policy_and_export_round_trip(trained, tmp_path, capsys, algo):
+    import jax
+
+    from coopac import nets
+    from coopac.learner import select_pair
+
+    d = trained[algo]
+    policy = load_policy(d)
+    assert policy.env_id == "Pendulum-v1" and policy.act_dim == 1 and policy.n_pairs == 2
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(64, 3)).astype(np.float32)
+    # the run's own actors and selection, computed here from the checkpoint's arrays
+    a = nets.actors_apply(policy.params, obs)
+    pick = select_pair(policy.critic_params, obs, a, policy.selection)
+    expected = np.asarray(a)[np.asarray(pick), np.arange(64)]
+    np.testing.assert_array_equal(policy.act(obs)[0], expected)
+    batched = policy(obs)
+    assert batched.shape == (64, 1) and batched.dtype == np.float32
+    np.testing.assert_allclose(batched, 2.0 * np.clip(expected, -1, 1), rtol=1e-6)  # Pendulum: [-2, 2]
+    # one observation in, one action out (a batch of 1 may round differently from a batch of 64 in XLA)
+    assert policy(obs[0]).shape == (1,)
+    np.testing.assert_allclose(policy(obs[0]), batched[0], rtol=1e-6)
+    out = str(tmp_path / "policy.npz")
+    assert main(["export", d, "--out", out]) == 0
+    assert "wrote" in capsys.readouterr().out
+    description = json.load(open(str(tmp_path / "policy.json")))
+    assert description["env_id"] == "Pendulum-v1" and description["n_pairs"] == 2
+    assert description["shapes"]["actor/w0"] == [2, 3, 32]
+    if algo == "cal":  # CAL's sum of critics reads every critic
+        assert description["selection"] == "critic_sum"
+    exported = load_policy(out)
+    np.testing.assert_array_equal(exported(obs), batched)
+    assert jax.tree.structure(exported.params) == jax.tree.structure(policy.params)
+    with np.load(out, allow_pickle=False) as data:  # nothing in it needs unpickling
+        assert all(data[name].dtype != object for name in data.files)
+
+
+def test_one_actor_policy_exports_no_critic(tmp_path, make_config):
+    trainer = Trainer(make_config(steps=400, eval_every=200), progress=False, tensorboard=False)
+    trainer.run()
+    policy = load_policy(trainer.dirs[0])
+    assert policy.n_pairs == 1 and policy.critic_params is None
+    out = str(tmp_path / "td3.npz")
+    policy.save(out)
+    with np.load(out, allow_pickle=False) as data:
+        assert not any(name.startswith("critic/") for name in data.files)
+
+
+def test_exported_file_that_is_not_a_policy_is_refused(tmp_path):
+    from coopac.errors import UserError
+
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, x=np.zeros(3))
+    with pytest.raises(UserError, match="not a coopac policy"):
+        load_policy(str(bad))
+
+
+def random_mujoco_policy(tmp_path):
+    """An untrained 2-pair policy for InvertedPendulum-v5 (MuJoCo; obs 4, act 1), saved as a policy file."""
+    import jax
+
+    from coopac import nets
+    from coopac.policy import Policy
+
+    actor = nets.stacked_init(jax.random.PRNGKey(0), 2, nets.actor_sizes(4, 1, [8]))
+    critic = nets.stacked_init(jax.random.PRNGKey(1), 2, nets.critic_sizes(4, 1, [8]))
+    path = str(tmp_path / "inverted.npz")
+    Policy(actor, critic, "own", "InvertedPendulum-v5", np.array([-3.0]), np.array([3.0]), {}).save(path)
+    return path
+
+
+def test_eval_writes_a_readable_video_of_a_mujoco_env(tmp_path, capsys, monkeypatch):
+    """MuJoCo renders headless through Mesa's EGL (coopac picks MUJOCO_GL=egl when no display is set)."""
+    imageio = pytest.importorskip("imageio.v2", reason="the 'video' extra is part of the test extras")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    path = random_mujoco_policy(tmp_path)
+    video = str(tmp_path / "inverted.mp4")
+    assert main(["eval", path, "--episodes", "2", "--env-seed", "0", "--video", video, "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    frames = imageio.mimread(video, memtest=False)
+    assert result["video_frames"] == result["lengths"][0] + 1 == len(frames)  # the reset, then one frame a step
+    assert frames[0].ndim == 3 and frames[0].shape[2] == 3 and frames[0].std() > 0
+
+
+def test_eval_of_an_exported_policy_needs_an_env_seed(tmp_path, capsys):
+    assert main(["eval", random_mujoco_policy(tmp_path)]) == 2
+    assert "--env-seed run needs a run directory" in capsys.readouterr().err
+
+
+def test_missing_render_backend_is_one_clear_line(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("imageio.v2")
+    monkeypatch.setenv("MUJOCO_GL", "no-such-backend")
+    assert main(["eval", random_mujoco_policy(tmp_path), "--env-seed", "0", "--video", str(tmp_path / "v.mp4")]) == 2
+    err = capsys.readouterr().err
+    assert "cannot render" in err and "MUJOCO_GL" in err and len(err.strip().splitlines()) == 1
