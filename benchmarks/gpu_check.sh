@@ -7,12 +7,13 @@
 #   bash benchmarks/gpu_check.sh --cpu   # anywhere, on the CPU, with the project's own environment
 #
 # On the accelerator it installs the missing packages from benchmarks/.wheels-py312 only (pip --no-index) and
-# runs coopac from src/ (PYTHONPATH) without installing it; with --cpu it uses .venv (scripts/_venv.sh).
+# runs coopac from src/ (PYTHONPATH) without installing it; with --cpu it uses $PYTHON, else .venv
+# (scripts/_venv.sh). Extra arguments go to benchmarks/gpu_check.py (--learn, --window, --sweep-steps).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [ "${1:-}" = "--cpu" ]; then
-  source scripts/_venv.sh test >/dev/null
-  exec "$VENV/bin/python" benchmarks/gpu_check.py "$@"
+  if [ -z "${PYTHON:-}" ]; then source scripts/_venv.sh test >/dev/null; PYTHON="$VENV/bin/python"; fi
+  exec "$PYTHON" benchmarks/gpu_check.py "$@"
 fi
 PY="${PYTHON:-python3}"
 WHEELS=benchmarks/.wheels-py312

@@ -34,6 +34,7 @@ def final_arrays(seed_dir):
     return state
 
 
+@pytest.mark.slow
 def test_sigkill_and_resume_is_bit_exact(tmp_path):
     ref_out, run_out = str(tmp_path / "ref"), str(tmp_path / "killed")
     rc, _, err = coopac(ARGS + ["--out", ref_out])
@@ -119,25 +120,41 @@ def test_pickle_in_place_of_checkpoint_is_rejected_without_running(finished_run,
         def __reduce__(self):
             return (os.system, (f"touch {marker}",))
 
-    step_dir = os.path.join(finished_run, "checkpoint", "step-400")
-    for name in ("state.npz", "host.npz"):
-        with open(os.path.join(step_dir, name), "wb") as f:
-            pickle.dump(Exploit(), f)
+    for step in (200, 400):  # every checkpoint replaced: nothing to fall back to
+        step_dir = os.path.join(finished_run, "checkpoint", f"step-{step}")
+        for name in ("state.npz", "host.npz"):
+            with open(os.path.join(step_dir, name), "wb") as f:
+                pickle.dump(Exploit(), f)
     rc, err = _resume_error(capsys, finished_run)
-    assert rc == 2 and "corrupted or truncated" in err and "\n" not in err
+    assert rc == 2 and "corrupted or truncated" in err and "no checkpoint that every seed has intact" in err
+    assert err.splitlines()[-1].startswith("coopac: error:")
     assert not marker.exists()
     # an .npz holding an object array (a pickle inside the zip) is refused as well
-    np.savez(os.path.join(step_dir, "state.npz"), evil=np.array([Exploit()], dtype=object))
+    for step in (200, 400):
+        np.savez(os.path.join(finished_run, "checkpoint", f"step-{step}", "state.npz"),
+                 evil=np.array([Exploit()], dtype=object))
     rc, err = _resume_error(capsys, finished_run)
     assert rc == 2 and not marker.exists()
 
 
-def test_truncated_checkpoint_is_a_clear_error(finished_run, capsys):
+def test_truncated_newest_checkpoint_falls_back_to_the_older_one(finished_run, capsys):
+    """The two newest checkpoints are kept for this: a torn newest one is reported and the older one used;
+    the run then re-reaches the newest step and ends as it did."""
+    metrics = open(os.path.join(finished_run, "metrics.csv")).read()
     path = os.path.join(finished_run, "checkpoint", "step-400", "state.npz")
     data = open(path, "rb").read()
     open(path, "wb").write(data[: len(data) // 2])
     rc, err = _resume_error(capsys, finished_run)
-    assert rc == 2 and "corrupted or truncated" in err
+    assert rc == 0, err
+    assert "seed 0: checkpoint" in err and "corrupted or truncated" in err and "falling back" in err
+    assert open(os.path.join(finished_run, "metrics.csv")).read() == metrics
+    ckpt.load(os.path.join(finished_run, "checkpoint"), 400)  # rewritten whole
+    # both torn: refused, nothing changed
+    for step in (200, 400):
+        p = os.path.join(finished_run, "checkpoint", f"step-{step}", "state.npz")
+        open(p, "wb").write(open(p, "rb").read()[:100])
+    rc, err = _resume_error(capsys, finished_run)
+    assert rc == 2 and "no checkpoint that every seed has intact" in err
 
 
 def test_checkpoint_of_another_config_is_refused(finished_run, capsys):

@@ -36,6 +36,7 @@ def test_grid_of_jobs():
     assert [j.cfg.seeds for j in split] == [[0], [1]]
 
 
+@pytest.mark.slow
 def test_sweep_killed_half_way_restarts_without_redoing(tmp_path):
     out = str(tmp_path / "runs")
     proc = sweep(out, wait=False)
@@ -71,6 +72,7 @@ def test_sweep_killed_half_way_restarts_without_redoing(tmp_path):
     assert os.path.exists(tmp_path / "rep" / "curves_darc.png")
 
 
+@pytest.mark.slow
 def test_ray_backend_on_a_local_instance(tmp_path):
     pytest.importorskip("ray", reason="Ray is not installed (pip install 'coopac[ray]')")
     out = str(tmp_path / "runs")

@@ -111,3 +111,20 @@ def test_td3_two_pairs_with_coop_learns_pendulum(make_config, coop):
     last = dict(zip(header, rows[-1].split(",")))
     picks = float(last["pick_train_0"]) + float(last["pick_train_1"])
     assert picks == pytest.approx(1.0) and float(last["coop_loss"]) >= 0
+
+
+def test_track_wandb_offline_smoke(tmp_path, monkeypatch):
+    """--track wandb logs the evaluation scalars and the config to an offline W&B run in the seed directory."""
+    pytest.importorskip("wandb", reason="wandb is part of the test extras")
+    from coopac.cli import main
+
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    out = tmp_path / "runs"
+    assert main(["train", "--env", "Pendulum-v1", "--steps", "400", "--warmup", "200", "--eval-every", "200",
+                 "--eval-episodes", "1", "--batch-size", "16", "--hidden", "8,8", "--no-progress",
+                 "--track", "wandb", "--out", str(out)]) == 0
+    seed_dir = out / "Pendulum-v1" / "td3" / "seed0"
+    runs = list((seed_dir / "wandb").glob("offline-run-*"))
+    assert len(runs) == 1 and list(runs[0].glob("*.wandb"))
+    assert (seed_dir / "tb").exists()  # TensorBoard still written beside it

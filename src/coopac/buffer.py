@@ -9,7 +9,13 @@ update-and-act call one array, which it unpacks inside the compiled function. A 
 this machine's noise.
 
 With ``directory`` the array is the memory-mapped file ``transitions.npy``, so a checkpoint only has to
-record ``size`` and ``pos`` (plus a flush): the transitions are already on disk and are never rewritten.
+record ``size``, ``pos`` and ``added`` (plus a flush): the transitions are already on disk.
+
+Once the buffer is full, each new row overwrites an old one that a checkpoint may still need. Before the
+overwrite, the old row is appended to an undo log (``undo.bin``: records of ``added``, index and the row);
+restoring a checkpoint replays the log backwards down to that checkpoint's ``added``, so the buffer is
+again exactly as it was, and resume stays bit-exact after wrap-around. ``prune_undo`` drops the records
+no kept checkpoint can need.
 """
 from __future__ import annotations
 
@@ -20,6 +26,7 @@ import numpy as np
 FIELDS = ("obs", "action", "reward", "next_obs", "terminated")
 SCALAR_FIELDS = ("reward", "terminated")  # one column each, unpacked without a trailing axis
 FILE = "transitions.npy"
+UNDO_FILE = "undo.bin"
 
 
 class Layout:
@@ -43,7 +50,7 @@ class Layout:
 
 class ReplayBuffer:
     def __init__(self, capacity: int, obs_dim: int, act_dim: int, directory: str | None = None):
-        self.capacity, self.size, self.pos = int(capacity), 0, 0
+        self.capacity, self.size, self.pos, self.added = int(capacity), 0, 0, 0
         self.layout = Layout(obs_dim, act_dim)
         full = (self.capacity, self.layout.width)
         self.directory = directory
@@ -59,12 +66,21 @@ class ReplayBuffer:
             if self.rows.shape != full:
                 raise ValueError(f"replay file {path} has shape {self.rows.shape}, expected {full}")
         self.data: dict[str, np.ndarray] = self.layout.unpack(self.rows)  # writable column views
+        # undo record: added (int64), index (int64), the overwritten row (float32)
+        self.undo_dtype = np.dtype([("added", "<i8"), ("index", "<i8"), ("row", "<f4", (self.layout.width,))])
+        # unbuffered: a record must reach the OS before the row it undoes is changed in the memory map,
+        # or a SIGKILL could keep the new row (page cache) and lose the record (Python's buffer)
+        self.undo = None if directory is None else open(os.path.join(directory, UNDO_FILE), "ab", buffering=0)
 
     def __len__(self) -> int:
         return self.size
 
     def add(self, obs, action, reward, next_obs, terminated) -> None:
         i = self.pos
+        if self.undo is not None and self.size == self.capacity:  # row i is still a checkpoint's: log it first
+            record = np.empty((), self.undo_dtype)
+            record["added"], record["index"], record["row"] = self.added, i, self.rows[i]
+            self.undo.write(record.tobytes())
         d = self.data
         d["obs"][i] = obs
         d["action"][i] = action
@@ -73,6 +89,7 @@ class ReplayBuffer:
         d["terminated"][i] = float(terminated)
         self.pos = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
+        self.added += 1
 
     def sample(self, rng: np.random.Generator, count: int, batch_size: int) -> np.ndarray:
         """``count`` independent minibatches, uniform with replacement: rows [count, batch_size, width]
@@ -82,16 +99,57 @@ class ReplayBuffer:
 
     # -- persistence --------------------------------------------------------------------------------
     def state(self) -> dict:
-        return {"size": self.size, "pos": self.pos, "capacity": self.capacity}
+        return {"size": self.size, "pos": self.pos, "capacity": self.capacity, "added": self.added}
 
     def flush(self) -> None:
         if isinstance(self.rows, np.memmap):
+            if self.undo is not None:  # the undo records reach the file before the rows they undo
+                self.undo.flush()
+                os.fsync(self.undo.fileno())
             self.rows.flush()
 
+    def _undo_records(self) -> np.ndarray:
+        raw = open(os.path.join(self.directory, UNDO_FILE), "rb").read()
+        usable = len(raw) - len(raw) % self.undo_dtype.itemsize  # a record torn by a kill is dropped
+        return np.frombuffer(raw[:usable], self.undo_dtype)
+
+    def _rewrite_undo(self, records: np.ndarray) -> None:
+        path = os.path.join(self.directory, UNDO_FILE)
+        self.undo.close()
+        with open(path + ".tmp", "wb") as f:
+            f.write(records.tobytes())
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(path + ".tmp", path)
+        self.undo = open(path, "ab", buffering=0)
+
+    def prune_undo(self, oldest_added: int) -> None:
+        """Drop the undo records older than ``oldest_added`` (the oldest checkpoint kept)."""
+        if self.undo is None:
+            return
+        records = self._undo_records()
+        if len(records) and records["added"][0] < oldest_added:
+            self._rewrite_undo(records[records["added"] >= oldest_added])
+
     def restore(self, state: dict) -> None:
+        """Back to a checkpoint's buffer: its counters, and the rows overwritten since, from the undo log."""
         if state["capacity"] != self.capacity:
             raise ValueError(f"buffer capacity {state['capacity']} != {self.capacity}")
         self.size, self.pos = int(state["size"]), int(state["pos"])
+        self.added = int(state.get("added", self.size))  # checkpoints from before the log: never wrapped
+        if self.undo is None:
+            return
+        records = self._undo_records()
+        later = records[records["added"] >= self.added]
+        for record in later[::-1]:  # newest first: each row ends as it was when the checkpoint was taken
+            self.rows[record["index"]] = record["row"]
+        if len(later):
+            self.flush()
+            self._rewrite_undo(records[records["added"] < self.added])
+
+    def close(self) -> None:
+        if self.undo is not None and not self.undo.closed:
+            self.undo.close()
 
 
 def _migrate_field_files(directory: str, layout: Layout, full: tuple[int, int]) -> None:

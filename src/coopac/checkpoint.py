@@ -111,6 +111,17 @@ def steps(root: str) -> list[int]:
     return sorted(found)
 
 
+def oldest_buffer_added(root: str) -> int:
+    """The replay buffer's ``added`` count at the oldest checkpoint kept: undo records before it are dead."""
+    for step in steps(root):
+        try:
+            with open(os.path.join(root, f"step-{step}", "meta.json")) as f:
+                return int(json.load(f)["buffer"].get("added", 0))
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            continue  # a damaged one: keep the records, the next readable checkpoint decides
+    return 0
+
+
 def clean_temporaries(root: str) -> None:
     if os.path.isdir(root):
         for name in os.listdir(root):

@@ -114,6 +114,11 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--overwrite", action="store_true", help="replace existing run directories")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard events")
+    train.add_argument("--track", default="none", help="also log the scalars and the config to: none (default) "
+                       "or wandb (extra 'wandb'; offline unless WANDB_MODE or WANDB_API_KEY says otherwise)")
+    train.add_argument("--max-memory", default="auto", metavar="SIZE", help="refuse a run whose estimated memory "
+                       "(parameters, optimiser, replay, the update's temporaries) exceeds SIZE, e.g. 8G "
+                       "(default auto: 85%% of the machine's RAM)")
 
     ev = sub.add_parser("eval", help="evaluate a checkpoint's greedy policy again (optionally filmed)",
                         description="Load a checkpoint, act as training evaluates (the competing pairs' "
@@ -194,25 +199,36 @@ def load_config_file(path: str) -> Config:
 
     if not os.path.isfile(path):
         raise UserError(f"--config {path!r} is not a file")
-    data = rundir.read_json(path)
+    try:
+        data = rundir.read_json(path)
+    except UserError as exc:
+        raise UserError(f"--config {path!r}: {exc}") from None
+    if not isinstance(data, dict):
+        raise UserError(f"--config {path!r} must hold a JSON object of config fields, got {type(data).__name__}")
     try:
         return Config.from_dict(data)
-    except TypeError as exc:
+    except (TypeError, UserError) as exc:
         raise UserError(f"--config {path!r}: {exc}") from None
 
 
 def cmd_train(args) -> int:
     from coopac.train import Trainer
 
+    from coopac.resources import parse_size
+
+    max_memory = None if args.max_memory in ("none", "off") else (
+        "auto" if args.max_memory == "auto" else parse_size(args.max_memory))
     if args.resume is not None:
         cfg = resume_config(args.resume)
         if any(getattr(args, f.name, None) is not None for f in dataclasses.fields(Config)):
             raise UserError("--resume takes the configuration from RUN_DIR/config.json; drop the other flags")
-        trainer = Trainer(cfg, resume=True, progress=not args.no_progress, tensorboard=not args.no_tensorboard)
+        trainer = Trainer(cfg, resume=True, progress=not args.no_progress, tensorboard=not args.no_tensorboard,
+                          run_root=os.path.dirname(os.path.abspath(args.resume)), max_memory=max_memory,
+                          track=args.track)
     else:
         cfg = config_from_args(args, load_config_file(args.config) if args.config else None)
         trainer = Trainer(cfg, overwrite=args.overwrite, progress=not args.no_progress,
-                          tensorboard=not args.no_tensorboard)
+                          tensorboard=not args.no_tensorboard, max_memory=max_memory, track=args.track)
     records = trainer.run()
     for rec in records:
         print(f"seed {rec['seed']}: final return {rec['final_return']:.2f} (mean of evaluations in the last "
@@ -232,7 +248,14 @@ def resume_config(run_dir: str) -> Config:
         cfg = Config.from_record(record["config"])
     except (KeyError, TypeError) as exc:
         raise UserError(f"{path} is not a coopac config ({exc})") from None
-    # The run lives where config.json is: <out>/<env>/<method>/seed<k>.
+    cfg.validate()
+    # The run is resumed where it is now (its seeds are the siblings seed<k> of RUN_DIR), even if it was moved
+    # out of <out>/<env>/<method>/; out is where that would be, for the record.
+    name = os.path.basename(os.path.normpath(run_dir))
+    seed = record.get("seed")
+    if name != f"seed{seed}":  # a run keeps its seeds in sibling directories seed<k>
+        raise UserError(f"--resume {run_dir!r}: config.json says seed {seed}, so the directory must be named "
+                        f"seed{seed}; rename it back")
     cfg.out = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(run_dir))))
     return cfg
 

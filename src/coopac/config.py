@@ -67,10 +67,12 @@ class Config:
 
     # ---------------------------------------------------------------------------------------------
     def validate(self) -> "Config":
-        """Raise :class:`UserError` naming the first bad value."""
+        """Raise :class:`UserError` naming the first bad value: its flag (or config key) and the value. Runs
+        before anything is created on disk, for flags, ``--config`` files and recorded configs alike."""
         from coopac import methods
         from coopac.coop import REDUCTIONS, VARIANTS
 
+        self._check_types()
         if self.algo not in methods.available():
             raise UserError(f"unknown --algo {self.algo!r}; choose one of {', '.join(methods.available())}")
         if self.coop not in VARIANTS:
@@ -90,8 +92,10 @@ class Config:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise UserError(f"--{name.replace('_', '-')} must be a positive finite number, got {value}")
-        if self.gamma >= 1 or self.tau > 1:
-            raise UserError("--gamma must be < 1 and --tau <= 1")
+        if self.gamma >= 1:
+            raise UserError(f"--gamma must be below 1 (a discount factor), got {self.gamma}")
+        if self.tau > 1:
+            raise UserError(f"--tau must be at most 1 (a soft-update rate), got {self.tau}")
         for name in ("target_noise", "noise_clip", "explore_noise"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
@@ -114,9 +118,29 @@ class Config:
             raise UserError(f"--seeds must be >= 0, got {self.seeds}")
         if self.batch_size > self.buffer_size:
             raise UserError(f"--batch-size ({self.batch_size}) is larger than --buffer-size ({self.buffer_size})")
-        if not self.hidden or any(h <= 0 for h in self.hidden):
-            raise UserError(f"--hidden must be positive widths, got {self.hidden}")
+        for name in ("hidden", "value_hidden"):
+            widths = getattr(self, name)
+            if not widths or any(h <= 0 for h in widths):
+                raise UserError(f"--{name.replace('_', '-')} must be positive widths, got {widths}")
+        if not self.env.strip():
+            raise UserError("--env is empty")
         return self
+
+    def _check_types(self) -> None:
+        """Every field has the type its annotation says (a JSON config can hold anything)."""
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            flag = "--method-arg" if f.name == "method_args" else "--" + f.name.replace("_", "-")
+            kind = FIELD_KINDS.get(f.name, "str")
+            ok = {
+                "int": _is_int(value), "int?": value is None or _is_int(value),
+                "float": _is_number(value), "bool": isinstance(value, bool), "str": isinstance(value, str),
+                "ints": isinstance(value, list) and all(_is_int(v) for v in value),
+                "dict": isinstance(value, dict) and all(isinstance(k, str) and isinstance(v, (str, int, float, bool))
+                                                        for k, v in value.items()),
+            }[kind]
+            if not ok:
+                raise UserError(f"{flag} (config key {f.name!r}) must be {KIND_TEXT[kind]}, got {value!r}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -149,6 +173,25 @@ class Config:
             return cls.from_record({**data, "out": "."}).run_key()
         except (UserError, TypeError):
             return None
+
+
+# The JSON type of each field (flags are parsed to these; a --config file must hold them).
+FIELD_KINDS = {"pairs": "int?", "actor_delay": "int?", "checkpoint_every": "int?", "seeds": "ints",
+               "hidden": "ints", "value_hidden": "ints", "method_args": "dict", "noise_before_select": "bool",
+               **{n: "int" for n in ("steps", "warmup", "batch_size", "buffer_size", "target_period", "eval_every",
+                                    "eval_episodes")},
+               **{n: "float" for n in ("lr_actor", "lr_critic", "lr_value", "gamma", "tau", "target_noise",
+                                      "noise_clip", "explore_noise")}}
+KIND_TEXT = {"int": "an integer", "int?": "an integer or null", "float": "a number", "bool": "true or false",
+             "str": "a string", "ints": "a list of integers", "dict": "an object of NAME: value"}
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def _positive_int(name: str, value) -> None:

@@ -6,6 +6,7 @@ truncation is *not* termination: the buffer stores ``terminated`` only, so targe
 from __future__ import annotations
 
 import difflib
+import re
 import sys
 import warnings
 
@@ -51,6 +52,13 @@ def make_env(env_id: str, **kwargs) -> gym.Env:
             env = gym.make(env_id, **kwargs)
     except gym.error.DependencyNotInstalled as exc:
         raise UserError(f"environment {env_id!r} needs a missing dependency: {exc}") from None
+    except (ImportError, gym.error.Error, TypeError, ValueError) as exc:  # e.g. the mujoco-py -v2/-v3 envs
+        hint = ""
+        if re.search(r"-v[23]$", env_id):
+            hint = (f"; the paper's -v2 envs need mujoco-py, which Gymnasium no longer ships: use "
+                    f"{re.sub(r'-v[23]$', '-v5', env_id)}")
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise UserError(f"cannot make environment {env_id!r}: {first}{hint}") from None
     check_spaces(env_id, env)
     return env
 

@@ -21,6 +21,9 @@ one compiled call per environment step.
 """
 from __future__ import annotations
 
+import contextlib
+import signal
+import threading
 from functools import partial
 
 import jax
@@ -49,6 +52,21 @@ def select_pair(critic, obs: jax.Array, actions: jax.Array, selection: str) -> j
         return (n - 1 - jnp.argmax(score[::-1], axis=0)).astype(jnp.int32)
     score = nets.critics_apply_paired(nets.index(critic, jnp.arange(n)), obs, actions)
     return jnp.argmax(score, axis=0).astype(jnp.int32)
+
+
+@contextlib.contextmanager
+def _interruptible():
+    """XLA compiles without returning to Python, so a KeyboardInterrupt would wait for the compilation (minutes
+    for a large layout). During it, SIGINT takes its default action and ends the process at once; nothing is
+    lost that the last checkpoint does not hold."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_DFL)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _seed_batching(choice: str) -> str:
@@ -349,7 +367,14 @@ class Learner:
             def step(state, rows, obs):  # the replay rows are unpacked inside: one transfer per call
                 return self.train_step(state, self.layout.unpack(rows), obs, flags[0], flags[1])
 
-            fn = jax.jit(jax.vmap(step) if self.seed_batching == "vmap" else step, donate_argnums=0)
+            jitted = jax.jit(jax.vmap(step) if self.seed_batching == "vmap" else step, donate_argnums=0)
+
+            def fn(*args, jitted=jitted):  # the first call compiles: let Ctrl-C end the process right away
+                with _interruptible():
+                    out = jitted(*args)
+                self._steps[flags] = jitted
+                return out
+
             self._steps[flags] = fn
         return fn
 

@@ -151,3 +151,53 @@ def check_out_dir(out: str) -> None:
         raise UserError(f"cannot create --out {out!r}: {exc.strerror}") from None
     if not os.access(out, os.W_OK | os.X_OK):
         raise UserError(f"--out {out!r} is not writable")
+
+
+class RunLock:
+    """An exclusive OS lock (``flock``) on a seed directory, held for a training process's life: a second
+    writer is refused with the holder's PID, and the kernel releases it when the process ends however it
+    ends, so a crash leaves no stale lock. The lock file is ``.seed<k>.lock`` beside the seed directory, so
+    ``--overwrite`` can replace the directory while holding it."""
+
+    def __init__(self, seed_dir: str):
+        import fcntl
+
+        parent = os.path.dirname(os.path.abspath(seed_dir))
+        try:
+            os.makedirs(parent, exist_ok=True)
+            self.path = os.path.join(parent, f".{os.path.basename(os.path.normpath(seed_dir))}.lock")
+            self.file = open(self.path, "a+")
+        except OSError as exc:
+            raise UserError(f"cannot create the run directory {seed_dir!r}: {exc.strerror}") from None
+        try:
+            fcntl.flock(self.file.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self.file.seek(0)
+            holder = self.file.read().strip() or "unknown"
+            self.file.close()
+            raise UserError(f"{seed_dir} is in use by another coopac process (pid {holder}); wait for it to "
+                            "finish or stop it first") from None
+        self.file.seek(0)
+        self.file.truncate()
+        self.file.write(f"{os.getpid()}\n")
+        self.file.flush()
+
+    def release(self) -> None:
+        if not self.file.closed:
+            self.file.close()  # closing the descriptor drops the flock
+
+
+def lock_holder(seed_dir: str) -> str | None:
+    """The PID holding ``seed_dir``'s run lock, or None when no process holds it (probes without keeping it)."""
+    import fcntl
+
+    path = os.path.join(os.path.dirname(os.path.abspath(seed_dir)), f".{os.path.basename(os.path.normpath(seed_dir))}.lock")
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except OSError:
+            return f.read().strip() or "unknown"
+        fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+    return None

@@ -43,6 +43,8 @@ class Job:
     def status(self) -> str:
         if all(os.path.exists(os.path.join(d, "done.json")) for d in self.dirs):
             return "done"
+        if any(rundir.lock_holder(d) for d in self.dirs):  # another process is training it right now
+            return "busy"
         if all(os.path.exists(os.path.join(d, "config.json")) for d in self.dirs):
             return "resume"
         return "new"
@@ -65,8 +67,25 @@ def build_jobs(base: Config, envs: list[str], algos: list[str], coops: list[str]
             cfg = dataclasses.replace(base, env=env, algo=algo, coop=coop, seeds=seeds,
                                       method_args=dict(base.method_args))
             cfg.validate()
+            check_constants(cfg)
             jobs.append(Job(cfg))
     return jobs
+
+
+def check_constants(cfg: Config) -> None:
+    """The method constants a job will resolve (``--method-arg`` values, choices), checked before any job
+    runs; the per-env warnings are the job's to print."""
+    import warnings
+
+    from coopac import methods
+    from coopac.methods.constants import resolve
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            resolve(cfg.algo, cfg.env, cfg.method_args, methods.get(cfg.algo).choices)
+    except ValueError as exc:
+        raise UserError(f"{cfg.algo} on {cfg.env}: {exc}") from None
 
 
 def thread_env(threads: int) -> dict:
@@ -98,10 +117,22 @@ def default_workers() -> tuple[int, int]:
     return cores, 1
 
 
+def _todo(jobs: list[Job], backend: str) -> list[Job]:
+    """The jobs to launch: not done, and not being trained by another process (its run lock is held)."""
+    status = {id(j): j.status() for j in jobs}
+    busy = [j for j in jobs if status[id(j)] == "busy"]
+    for j in busy:
+        print(f"busy   {j.name}: another coopac process holds its run directory; left to it", flush=True)
+    todo = [j for j in jobs if status[id(j)] not in ("done", "busy")]
+    done = sum(status[id(j)] == "done" for j in jobs)
+    print(f"coopac sweep{'' if backend == 'local' else f' ({backend})'}: {len(jobs)} jobs, {done} already done, "
+          f"{len(busy)} busy elsewhere, {len(todo)} to run", flush=True)
+    return todo
+
+
 def run_local(jobs: list[Job], workers: int, threads: int, progress: bool = True) -> list[tuple[Job, int, str]]:
-    todo = [j for j in jobs if j.status() != "done"]
-    print(f"coopac sweep: {len(jobs)} jobs, {len(jobs) - len(todo)} already done, {len(todo)} to run "
-          f"({workers} workers x {threads} threads)", flush=True)
+    todo = _todo(jobs, "local")
+    print(f"coopac sweep: {workers} workers x {threads} threads", flush=True)
     results = []
     bar = None
     if progress and todo:
@@ -139,9 +170,7 @@ def run_ray(jobs: list[Job], address: str | None, threads: int, retries: int) ->
             raise RuntimeError(f"{job.name} exited with {code}; see {log}")
         return code, log
 
-    todo = [j for j in jobs if j.status() != "done"]
-    print(f"coopac sweep (ray): {len(jobs)} jobs, {len(jobs) - len(todo)} already done, {len(todo)} to run",
-          flush=True)
+    todo = _todo(jobs, "ray")
     pending = {trial.remote(job): job for job in todo}
     results = []
     try:
@@ -201,6 +230,12 @@ def cmd_sweep(args) -> int:
     from coopac.cli import config_from_args
 
     base = config_from_args(args)
+    for flag, values in (("--envs", args.envs), ("--algos", args.algos), ("--coop", args.coops)):
+        if not values:
+            raise UserError(f"{flag} is empty; give at least one, comma-separated")
+    for flag, value in (("--workers", args.workers), ("--threads", args.threads), ("--retries", args.retries)):
+        if value is not None and value < (0 if flag == "--retries" else 1):
+            raise UserError(f"{flag} must be {'>= 0' if flag == '--retries' else 'a positive integer'}, got {value}")
     for env in args.envs:
         from coopac.envs import make_env
 
@@ -208,10 +243,8 @@ def cmd_sweep(args) -> int:
     jobs = build_jobs(base, args.envs, args.algos, args.coops, args.split_seeds)
     rundir.check_out_dir(base.out)
     workers, threads = default_workers()
-    workers = args.workers or workers
-    threads = args.threads or threads
-    if workers < 1 or threads < 1:
-        raise UserError("--workers and --threads must be >= 1")
+    workers = workers if args.workers is None else args.workers
+    threads = threads if args.threads is None else args.threads
     if args.backend == "ray":
         results = run_ray(jobs, args.ray_address, threads, args.retries)
     else:

@@ -20,7 +20,7 @@ import numpy as np
 import coopac
 from coopac import checkpoint as ckpt
 from coopac import envs as envs_mod
-from coopac import methods, rundir
+from coopac import methods, resources, rundir, tracking
 from coopac.buffer import ReplayBuffer
 from coopac.config import Config
 from coopac.errors import NumericalError, UserError
@@ -35,17 +35,23 @@ def final_window(steps: int, eval_every: int) -> int:
 
 class Trainer:
     """Train ``cfg.seeds`` of one configuration. ``resume=True`` continues from the seed dirs' checkpoints;
-    ``overwrite=True`` replaces existing run directories."""
+    ``overwrite=True`` replaces existing run directories. ``run_root`` (the directory holding ``seed<k>/``)
+    defaults to ``<out>/<env>/<method>``; a resume passes where the run is now, so a moved run resumes in
+    place. A run directory is locked for the Trainer's life (``rundir.RunLock``): one writer per run."""
 
     def __init__(self, cfg: Config, resume: bool = False, overwrite: bool = False, progress: bool = True,
-                 tensorboard: bool = True):
+                 tensorboard: bool = True, run_root: str | None = None, max_memory: int | str | None = "auto",
+                 track: str = "none"):
         cfg.validate()
         self.cfg, self.progress, self.tensorboard = cfg, progress, tensorboard
+        if track not in tracking.TRACKERS:
+            raise UserError(f"unknown --track {track!r}; choose one of {', '.join(tracking.TRACKERS)}")
+        self.track = track
         self.method = methods.get(cfg.algo)
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
-                self.consts = resolve_constants(cfg.algo, cfg.env, cfg.method_args)
+                self.consts = resolve_constants(cfg.algo, cfg.env, cfg.method_args, self.method.choices)
         except ValueError as exc:
             raise UserError(str(exc)) from None
         for w in caught:
@@ -65,7 +71,15 @@ class Trainer:
         probe.close()
         self.learner = Learner(self.method, cfg.coop, cfg, self.obs_dim, self.act_dim, self.consts)
         self.S = len(cfg.seeds)
-        self.dirs = [rundir.run_path(cfg.out, cfg.env, cfg.algo, cfg.coop, cfg.pairs, s) for s in cfg.seeds]
+        self.memory = resources.estimate_memory(self.learner, cfg, self.S, min(cfg.buffer_size, cfg.steps))
+        limit = resources.default_limit() if max_memory == "auto" else max_memory
+        resources.check_memory(self.memory, resources.parse_size(limit) if isinstance(limit, str) else limit)
+        self.moved = run_root is not None
+        if run_root is None:
+            self.dirs = [rundir.run_path(cfg.out, cfg.env, cfg.algo, cfg.coop, cfg.pairs, s) for s in cfg.seeds]
+        else:
+            self.dirs = [os.path.join(run_root, f"seed{s}") for s in cfg.seeds]
+        self.locks: list = []
         self.ckpt_every = cfg.eval_every if cfg.checkpoint_every is None else cfg.checkpoint_every
         self._prepare_dirs(resume, overwrite)
 
@@ -77,12 +91,28 @@ class Trainer:
                            "actor_delay": self.learner.actor_delay, "confidence": self.method.confidence}}
 
     def _prepare_dirs(self, resume: bool, overwrite: bool) -> None:
-        rundir.check_out_dir(self.cfg.out)
+        if not self.moved:
+            rundir.check_out_dir(self.cfg.out)
+        for d in self.dirs:  # before anything in them is read or changed
+            self.locks.append(rundir.RunLock(d))
+        try:
+            self._check_and_make_dirs(resume, overwrite)
+        except BaseException:
+            for lock in self.locks:
+                lock.release()
+            raise
+
+    def _check_and_make_dirs(self, resume: bool, overwrite: bool) -> None:
         key = self.cfg.run_key()
         existing = [d for d in self.dirs if os.path.exists(os.path.join(d, "config.json"))]
         if existing and not (resume or overwrite):
             raise UserError(f"{existing[0]} already holds a run; pass --resume to continue it or --overwrite "
                             "to replace it")
+        if resume and existing and len(existing) < len(self.dirs):
+            missing = [f"seed {s} ({d})" for s, d in zip(self.cfg.seeds, self.dirs) if d not in existing]
+            raise UserError(f"cannot resume: {', '.join(missing)} is missing, and --resume continues every seed "
+                            "of the run together; the other seeds' files are untouched. Put the directory back, "
+                            "or train the missing seed on its own")
         if resume:
             for d in existing:
                 old = rundir.read_json(os.path.join(d, "config.json")).get("config", {})
@@ -97,7 +127,10 @@ class Trainer:
             for d in existing:
                 shutil.rmtree(d)
         for d, seed in zip(self.dirs, self.cfg.seeds):
-            os.makedirs(d, exist_ok=True)
+            try:
+                os.makedirs(d, exist_ok=True)
+            except OSError as exc:
+                raise UserError(f"cannot create the run directory {d!r}: {exc.strerror}") from None
             if not os.path.exists(os.path.join(d, "config.json")):
                 rundir.write_json(os.path.join(d, "config.json"), self._config_record(seed))
 
@@ -139,18 +172,25 @@ class Trainer:
                                + ["critic_loss", "actor_loss", "coop_loss", "value_loss", "q"])
         self.metrics = [rundir.CsvLog(os.path.join(d, "metrics.csv"), self.metric_columns) for d in self.dirs]
         self.timing = [rundir.CsvLog(os.path.join(d, "timing.csv"), ["step", "sps", "eval_seconds", "wall_time"]) for d in self.dirs]
-        self.writers = None
-        if self.tensorboard:
-            from tensorboardX import SummaryWriter
-
-            self.writers = [SummaryWriter(os.path.join(d, "tb"), purge_step=self.t + 1 if self.t else None)
-                            for d in self.dirs]
+        records = [rundir.read_json(os.path.join(d, "config.json")) for d in self.dirs] if self.track != "none" else None
+        self.sinks = tracking.Sinks(self.dirs, self.t, self.tensorboard, self.track, records)
 
     # -- main loop ------------------------------------------------------------------------------------
     def run(self) -> list[dict]:
         """Train to ``cfg.steps``; returns the ``done.json`` record of every seed."""
+        try:
+            return self._run()
+        finally:
+            for lock in self.locks:  # after done.json: nobody else writes the run before it is complete
+                lock.release()
+
+    def _run(self) -> list[dict]:
         cfg = self.cfg
-        self._setup()
+        try:
+            self._setup()
+        except BaseException:
+            self._close()
+            raise
         bar = None
         if self.progress:
             from tqdm import tqdm
@@ -274,13 +314,7 @@ class Trainer:
             self.metrics[s].append(row)
             self.timing[s].append({"step": self.t, "sps": sps, "eval_seconds": eval_seconds,
                                    "wall_time": time.time() - self.wall0})
-            if self.writers is not None:
-                w = self.writers[s]
-                for name, value in row.items():
-                    if name != "step" and value != "":
-                        w.add_scalar(name if name.startswith("pick") else f"charts/{name}", value, self.t)
-                w.add_scalar("charts/sps", sps, self.t)
-                w.flush()
+            self.sinks.log(s, row, sps, self.t)
         self.window_returns = [[] for _ in self.cfg.seeds]
         self.picks[:] = 0
         self.states = self.learner.reset_stats(self.states)
@@ -313,25 +347,51 @@ class Trainer:
                     "rng": self.rngs[s].bit_generator.state, "buffer": self.buffers[s].state(),
                     "env": _jsonable(envs_mod.get_env_state(self.envs[s])),
                     "config": self.cfg.run_key(), "version": coopac.__version__}
-            ckpt.save(os.path.join(d, "checkpoint"), self.t, state, host, meta)
+            root = os.path.join(d, "checkpoint")
+            ckpt.save(root, self.t, state, host, meta)
+            self.buffers[s].prune_undo(ckpt.oldest_buffer_added(root))
+
+    def _intact_checkpoints(self, roots: list[str]) -> list[dict]:
+        """Per seed, {step: (arrays, host, meta)} of the checkpoints that load; a damaged one is reported and
+        passed over (the older one kept beside it is there for exactly that)."""
+        found = []
+        for seed, r in zip(self.cfg.seeds, roots):
+            ckpt.clean_temporaries(r)
+            loaded = {}
+            for step in reversed(ckpt.steps(r)):
+                try:
+                    loaded[step] = ckpt.load(r, step)
+                except UserError as exc:
+                    print(f"coopac: warning: seed {seed}: {exc}; falling back to an older checkpoint",
+                          file=sys.stderr)
+            found.append(loaded)
+        return found
 
     def _restore(self) -> None:
         roots = [os.path.join(d, "checkpoint") for d in self.dirs]
-        for r in roots:
-            ckpt.clean_temporaries(r)
-        common = set(ckpt.steps(roots[0]))
-        for r in roots[1:]:
-            common &= set(ckpt.steps(r))
-        if not common:  # killed before the first checkpoint: start again in the same directories
+        intact = self._intact_checkpoints(roots)
+        common = set.intersection(*[set(x) for x in intact])
+        if not common:
+            if any(ckpt.steps(r) for r in roots):  # there is (or was) work to keep: never restart from step 0
+                have = "; ".join(f"seed {s}: {', '.join(f'step-{t}' for t in sorted(x)) or 'none intact'}"
+                                 for s, x in zip(self.cfg.seeds, intact))
+                raise UserError(f"cannot resume: no checkpoint that every seed has intact ({have}); nothing was "
+                                "changed; start again with --overwrite")
+            # killed before the first checkpoint: start again in the same directories
             for d in self.dirs:
                 for name in ("metrics.csv", "timing.csv"):
                     rundir.truncate_csv(os.path.join(d, name), 0)
             return
         step = max(common)
+        for seed, x in zip(self.cfg.seeds, intact):
+            if max(x) > step:  # a kill between two seeds' checkpoint writes: recomputed bit for bit
+                print(f"coopac: note: seed {seed} has a checkpoint at step {max(x)}, the other seeds only up to "
+                      f"{step}; every seed continues from {step} (seed {seed} recomputes its later steps exactly)",
+                      file=sys.stderr)
         template = jax.device_get(self.learner.seed_trees(self.states)[0])
         per_seed = []
         for s, r in enumerate(roots):
-            arrays, host, meta = ckpt.load(r, step)
+            arrays, host, meta = intact[s][step]
             if Config.stored_run_key(meta.get("config") or {}) != self.cfg.run_key():
                 raise UserError(f"checkpoint in {r} was written by a different config; use --overwrite")
             if meta.get("version") != coopac.__version__:
@@ -359,10 +419,12 @@ class Trainer:
 
     # -- end ----------------------------------------------------------------------------------------
     def _close(self) -> None:
+        for buffer in getattr(self, "buffers", []):
+            buffer.close()
         for log in getattr(self, "metrics", []) + getattr(self, "timing", []):
             log.close()
-        for w in self.writers or []:
-            w.close()
+        if getattr(self, "sinks", None) is not None:
+            self.sinks.close()
         for env in getattr(self, "envs", []):
             env.close()
         for group in getattr(self, "eval_envs", []):

@@ -131,6 +131,7 @@ class Method:
     source: str = ""
     notes: str = ""
     options: dict = field(default_factory=dict)  # constant name -> one-line help
+    choices: dict = field(default_factory=dict)  # constant name -> its allowed values (checked up front)
 
     def resolved(self, consts: dict) -> "Method":
         return self if self.configure is None else self.configure(self, consts)

@@ -7,6 +7,7 @@ have per-environment values. Sources are in spec section 2 (``shared/spec/algori
 """
 from __future__ import annotations
 
+import math
 import re
 import warnings
 
@@ -79,20 +80,35 @@ def parse_value(text: str, like):
     return text
 
 
-def resolve(algo: str, env_id: str, overrides: dict | None = None) -> dict:
+def resolve(algo: str, env_id: str, overrides: dict | None = None, choices: dict | None = None) -> dict:
+    """The constants of ``algo`` on ``env_id``: the defaults, the env's row, then ``overrides`` (strings are
+    parsed to the default's type). ``choices`` (constant -> allowed values) rejects a value outside them.
+    Every error names the constant and the value (``ValueError``; the trainer makes it a user error)."""
     rows = TABLE.get(algo, {"default": {}})
     consts = dict(rows["default"])
     family = env_family(env_id)
     if family in rows:
         consts.update(rows[family])
-    elif len(rows) > 1:
-        warnings.warn(
-            f"{algo}: no per-environment constants for {env_id!r}; using the defaults {rows['default']}",
-            stacklevel=2,
-        )
     for name, value in (overrides or {}).items():
         if name not in consts:
             known = ", ".join(sorted(consts)) or "none"
-            raise ValueError(f"{algo} has no constant {name!r} (known: {known})")
-        consts[name] = parse_value(value, consts[name]) if isinstance(value, str) else value
+            raise ValueError(f"--method-arg {name}: {algo} has no constant {name!r} (known: {known})")
+        like = consts[name]
+        try:
+            consts[name] = parse_value(value, like) if isinstance(value, str) else value
+        except ValueError:
+            kind = "true or false" if isinstance(like, bool) else type(like).__name__
+            raise ValueError(f"--method-arg {name}={value}: {algo}'s {name} is {kind} (default {like!r}), "
+                             f"got {value!r}") from None
+        if isinstance(consts[name], float) and not math.isfinite(consts[name]):
+            raise ValueError(f"--method-arg {name}={value}: must be finite")
+    for name, allowed in (choices or {}).items():
+        if consts.get(name) not in allowed:
+            raise ValueError(f"--method-arg {name}={consts.get(name)}: {algo}'s {name} must be one of "
+                             f"{', '.join(map(str, allowed))}")
+    if family not in rows and len(rows) > 1:
+        overridden = sorted(overrides or {})
+        text = f"; --method-arg sets {', '.join(overridden)}" if overridden else ""
+        warnings.warn(f"{algo}: no per-environment constants for {env_id!r}; using the defaults{text}: {consts}",
+                      stacklevel=2)
     return consts

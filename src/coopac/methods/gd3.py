@@ -51,4 +51,5 @@ METHOD = Method(
     options={"activation": "exponential, poly, tanh or relu", "beta": "activation slope/exponent",
              "alpha": "poly scale (0.05)", "bias": "activation bias (0)", "root": "exponential base (e)",
              "samples": "K target samples (50)"},
+    choices={"activation": ACTIVATIONS},
 )

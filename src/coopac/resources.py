@@ -1,0 +1,89 @@
+"""What a run will hold in memory, estimated before anything is compiled, so a layout that cannot fit is
+refused with the numbers instead of swapping the machine to a halt.
+
+The estimate (``estimate_memory``) adds, in bytes:
+
+* ``runtime``: JAX, XLA and MuJoCo themselves (measured: a TD3 run on Pendulum peaks near 0.6 GB);
+* ``parameters``: every actor and critic with its target copy and two Adam moments (4 float32 values per
+  weight), the value net where it is trained, per seed;
+* ``replay``: the replay rows of every seed (float32, capacity x row width);
+* ``temporaries``: the compiled update's activations: the widest batched evaluation of networks on one
+  minibatch, times three (forward values, their gradients, the optimiser's updates). Implementation I/II
+  evaluates every actor and critic per pair step (II: critic i on every action as well); a joint update
+  (CAL, one-actor methods) holds all pairs at once, II then every critic on every action (n^2).
+
+Measured against it (peak RSS of ``coopac train --algo td3 --coop II --pairs n --env HalfCheetah-v5 --steps
+1030 --warmup 1000``, 2-core CPU, 2026-12-15): n = 4: 0.67 GiB (estimate 0.61), 8: 0.68 (0.64), 16: 0.76
+(0.69), 32: 0.91 (0.80). The estimate leaves out XLA's compiler, so it is a floor.
+"""
+from __future__ import annotations
+
+import os
+
+from coopac.errors import UserError
+
+RUNTIME_BYTES = 600 * 2**20
+UNITS = {"K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
+
+
+def parse_size(text: str) -> int:
+    """``8G``, ``512M``, ``2.5G`` or a number of bytes."""
+    raw = str(text).strip().upper().removesuffix("B")
+    scale = UNITS.get(raw[-1:], 1)
+    number = raw[:-1] if raw[-1:] in UNITS else raw
+    try:
+        value = float(number) * scale
+    except ValueError:
+        raise UserError(f"--max-memory must be a size such as 8G or 512M, got {text!r}") from None
+    if not value > 0:
+        raise UserError(f"--max-memory must be positive, got {text!r}")
+    return int(value)
+
+
+def machine_memory() -> int | None:
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def default_limit() -> int | None:
+    """Most of the machine's RAM: 85%."""
+    total = machine_memory()
+    return None if total is None else int(0.85 * total)
+
+
+def _mlp_weights(sizes) -> int:
+    return sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:]))
+
+
+def estimate_memory(learner, cfg, seeds: int, capacity: int) -> dict:
+    from coopac import nets
+
+    o, m, hid = learner.obs_dim, learner.act_dim, list(cfg.hidden)
+    n, c = learner.n_actors, learner.n_critics
+    weights = (n * _mlp_weights(nets.actor_sizes(o, m, hid)) + c * _mlp_weights(nets.critic_sizes(o, m, hid)))
+    params = 4 * 4 * weights  # float32 value, target copy, two Adam moments
+    if learner.train_value:
+        params += 3 * 4 * _mlp_weights(nets.value_sizes(o, list(cfg.value_hidden)))
+    width = sum(hid) + m + 1
+    if learner.coop == "none":
+        evaluated = n + c
+    elif learner.joint:
+        evaluated = n + c * (n if learner.coop == "II" else 1)
+    else:
+        evaluated = 2 * n + (n if learner.coop == "II" else 0)
+    temporaries = 3 * 4 * cfg.batch_size * learner.n_batches * width * evaluated
+    batched = seeds if learner.seed_batching == "vmap" else 1
+    out = {"runtime": RUNTIME_BYTES, "parameters": seeds * params,
+           "replay": seeds * capacity * learner.layout.width * 4, "temporaries": batched * temporaries}
+    out["total"] = sum(out.values())
+    return out
+
+
+def check_memory(estimate: dict, limit: int | None) -> None:
+    if limit is not None and estimate["total"] > limit:
+        parts = ", ".join(f"{k} {v / 2**30:.2f} GB" for k, v in estimate.items() if k != "total")
+        raise UserError(f"this run needs about {estimate['total'] / 2**30:.1f} GB ({parts}), more than "
+                        f"--max-memory {limit / 2**30:.1f} GB; use fewer pairs, seeds or a smaller --buffer-size, "
+                        "or raise --max-memory")

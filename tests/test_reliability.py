@@ -1,0 +1,311 @@
+"""Reliability: resume never throws work away, one writer per run, wrap-around resume is exact, and every bad
+value from any source (flags, --config, --method-arg, sweep, report, eval) is one line, exit 2, nothing written."""
+import hashlib
+import json
+import os
+import shutil
+import signal
+import time
+
+import numpy as np
+import pytest
+from test_resume import ARGS, coopac, final_arrays
+
+from coopac import checkpoint as ckpt
+from coopac.cli import main
+
+SMALL = ["--steps", "600", "--warmup", "200", "--eval-every", "200", "--eval-episodes", "2", "--batch-size", "32",
+         "--hidden", "16,16", "--no-progress", "--no-tensorboard"]
+
+
+def tree_digest(root) -> dict:
+    """{relative path: sha256} of every file below ``root`` (empty when it does not exist)."""
+    out = {}
+    for here, _, files in os.walk(root):
+        for name in files:
+            path = os.path.join(here, name)
+            out[os.path.relpath(path, root)] = hashlib.sha256(open(path, "rb").read()).hexdigest()
+    return out
+
+
+def train(out, *extra):
+    return main(["train", "--env", "Pendulum-v1", *SMALL, "--out", str(out), *extra])
+
+
+# -- resume keeps every checkpointed step ---------------------------------------------------------------
+def test_missing_seed_directory_is_refused_and_the_survivor_untouched(tmp_path, capsys):
+    out = tmp_path / "runs"
+    assert train(out, "--seeds", "0,1") == 0
+    run = out / "Pendulum-v1" / "td3"
+    shutil.rmtree(run / "seed1")
+    before = tree_digest(run / "seed0")
+    rc = main(["train", "--resume", str(run / "seed0"), "--no-progress", "--no-tensorboard"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "seed 1" in err and "is missing" in err and len(err.splitlines()) == 1
+    assert tree_digest(run / "seed0") == before  # byte-identical: nothing retrained, nothing rewritten
+    assert not (run / "seed1").exists()
+
+
+def test_edited_config_is_refused_not_started_elsewhere(tmp_path, capsys):
+    out = tmp_path / "runs"
+    assert train(out) == 0
+    seed_dir = out / "Pendulum-v1" / "td3" / "seed0"
+    record = json.load(open(seed_dir / "config.json"))
+    record["config"]["algo"] = "darc"
+    json.dump(record, open(seed_dir / "config.json", "w"))
+    os.unlink(seed_dir / "done.json")
+    before = tree_digest(out)
+    rc = main(["train", "--resume", str(seed_dir), "--no-progress", "--no-tensorboard"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "different config" in err
+    assert tree_digest(out) == before and not (out / "Pendulum-v1" / "darc").exists()
+
+
+@pytest.mark.slow
+def test_moved_run_resumes_in_place(tmp_path):
+    """A run killed mid-way and then moved out of <out>/<env>/<method>/ resumes where it now is, and ends as
+    the uninterrupted run does."""
+    ref_out, run_out = str(tmp_path / "ref"), str(tmp_path / "runs")
+    rc, _, err = coopac(ARGS + ["--out", ref_out])
+    assert rc == 0, err
+    rc, _, _ = coopac(ARGS + ["--out", run_out], env={"COOPAC_FAULT_KILL_IN_CHECKPOINT": "600"})
+    assert rc == -signal.SIGKILL
+    elsewhere = tmp_path / "elsewhere" / "td3-moved"
+    shutil.move(os.path.join(run_out, "Pendulum-v1", "td3"), str(elsewhere))
+    rc, _, err = coopac(["train", "--resume", str(elsewhere / "seed0"), "--no-progress", "--no-tensorboard"])
+    assert rc == 0, err
+    assert not os.path.exists(os.path.join(run_out, "Pendulum-v1", "td3"))  # nothing recreated at the old place
+    ref_dir = os.path.join(ref_out, "Pendulum-v1", "td3", "seed0")
+    assert open(elsewhere / "seed0" / "metrics.csv").read() == open(os.path.join(ref_dir, "metrics.csv")).read()
+
+
+@pytest.mark.slow
+def test_wraparound_resume_is_bit_exact_under_sigkill(tmp_path):
+    """A 300-transition buffer in a 1400-step run wraps four times; killed mid-training after it wrapped and
+    resumed, the run equals an uninterrupted one bit for bit (the undo log restores overwritten rows)."""
+    args = [("300" if a == "5000" else a) for a in ARGS]
+    ref_out, run_out = str(tmp_path / "ref"), str(tmp_path / "killed")
+    rc, _, err = coopac(args + ["--out", ref_out])
+    assert rc == 0, err
+    seed_dir = os.path.join(run_out, "Pendulum-v1", "td3", "seed0")
+    proc = coopac(args + ["--out", run_out], wait=False)
+    deadline = time.time() + 300
+    while 800 not in ckpt.steps(os.path.join(seed_dir, "checkpoint")) and time.time() < deadline:
+        assert proc.poll() is None, proc.stderr.read()
+        time.sleep(0.02)
+    time.sleep(0.5)  # well past the checkpoint: rows it needs have been overwritten since
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert os.path.getsize(os.path.join(seed_dir, "replay", "undo.bin")) > 0
+    rc, _, err = coopac(["train", "--resume", seed_dir, "--no-progress", "--no-tensorboard"])
+    assert rc == 0, err
+    ref_dir = os.path.join(ref_out, "Pendulum-v1", "td3", "seed0")
+    assert open(os.path.join(seed_dir, "metrics.csv")).read() == open(os.path.join(ref_dir, "metrics.csv")).read()
+    got, want = final_arrays(seed_dir), final_arrays(ref_dir)
+    for name in want:
+        assert np.array_equal(got[name], want[name]), name
+
+
+def test_undo_log_restores_overwritten_rows(tmp_path):
+    from coopac.buffer import ReplayBuffer
+
+    buf = ReplayBuffer(4, 1, 1, str(tmp_path / "replay"))
+    for i in range(6):
+        buf.add([i], [0.0], float(i), [i + 1], False)
+    buf.flush()
+    state = buf.state()  # rows now 4, 5, 2, 3
+    saved = buf.rows.copy()
+    for i in range(6, 11):
+        buf.add([i], [0.0], float(i), [i + 1], False)
+    assert not np.array_equal(buf.rows, saved)
+    again = ReplayBuffer(4, 1, 1, str(tmp_path / "replay"))  # a new process after a kill
+    again.restore(state)
+    np.testing.assert_array_equal(again.rows, saved)
+    assert (again.size, again.pos, again.added) == (4, 2, 6)
+
+
+# -- one writer per run -------------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_second_process_on_the_same_run_directory_is_refused(tmp_path):
+    out = str(tmp_path / "runs")
+    long_args = [("20000" if a == "1400" else a) for a in ARGS] + ["--out", out]
+    first = coopac(long_args, wait=False)
+    seed_dir = os.path.join(out, "Pendulum-v1", "td3", "seed0")
+    deadline = time.time() + 120
+    while not os.path.exists(os.path.join(seed_dir, "metrics.csv")) and time.time() < deadline:
+        assert first.poll() is None, first.stderr.read()
+        time.sleep(0.05)
+    try:
+        for argv in (["train", "--resume", seed_dir, "--no-progress"], long_args + ["--overwrite"]):
+            rc, _, err = coopac(argv)
+            assert rc == 2, err
+            assert f"in use by another coopac process (pid {first.pid})" in err
+        from coopac import rundir
+
+        assert rundir.lock_holder(seed_dir) == str(first.pid)
+    finally:
+        first.send_signal(signal.SIGKILL)
+        first.wait()
+    from coopac import rundir
+
+    assert rundir.lock_holder(seed_dir) is None  # the kernel dropped the lock with the process
+    rc, _, err = coopac(["train", "--resume", seed_dir, "--no-progress", "--no-tensorboard", "--steps", "1"])
+    assert rc == 2 and "drop the other flags" in err  # (refused for its flags, not for a stale lock)
+
+
+def test_sweep_leaves_a_busy_job_alone(tmp_path, capsys):
+    from coopac import rundir
+    from coopac.config import Config
+    from coopac.sweep import Job, _todo
+
+    cfg = Config(env="Pendulum-v1", out=str(tmp_path / "runs"))
+    job = Job(cfg)
+    lock = rundir.RunLock(job.dirs[0])
+    try:
+        assert job.status() == "busy" and _todo([job], "local") == []
+        assert "busy elsewhere" in capsys.readouterr().out
+    finally:
+        lock.release()
+    assert job.status() == "new"
+
+
+# -- one validation layer ---------------------------------------------------------------------------------
+def _config_file(tmp_path, **fields):
+    path = tmp_path / "cfg.json"
+    path.write_text(json.dumps(fields) if fields else "[1, 2")
+    return str(path)
+
+
+BAD_TRAIN = [  # (extra train argv, text the one line must contain)
+    (["--algo", "foo"], "--algo"), (["--coop", "III"], "--coop"), (["--coop-reduction", "max"], "--coop-reduction"),
+    (["--value-net", "maybe"], "--value-net"), (["--steps", "0"], "--steps"), (["--steps", "abc"], "--steps"),
+    (["--warmup", "-1"], "--warmup"), (["--warmup", "700"], "--warmup"), (["--batch-size", "0"], "--batch-size"),
+    (["--buffer-size", "10"], "--batch-size"), (["--gamma", "1.5"], "--gamma must be below 1"),
+    (["--tau", "2"], "--tau must be at most 1"), (["--lr-actor", "0"], "--lr-actor"),
+    (["--lr-critic", "nan"], "--lr-critic"), (["--target-noise", "-0.1"], "--target-noise"),
+    (["--coop", "I", "--pairs", "1"], "--pairs"), (["--pairs", "0"], "--pairs"), (["--actor-delay", "0"], "--actor-delay"),
+    (["--checkpoint-every", "-1"], "--checkpoint-every"), (["--seed-batching", "fast"], "--seed-batching"),
+    (["--seeds", "3-1"], "--seeds"), (["--seeds", "0,0"], "--seeds"), (["--hidden", "0,16"], "--hidden"),
+    (["--value-hidden", "-1"], "--value-hidden"), (["--hidden", "abc"], "--hidden"),
+    (["--algo", "darc", "--method-arg", "lambda=abc"], "lambda=abc"),
+    (["--algo", "darc", "--method-arg", "foo=1"], "foo"),
+    (["--algo", "gd3", "--method-arg", "activation=nope"], "activation"),
+    (["--method-arg", "noequals"], "NAME=VALUE"), (["--env", "HalfCheetah-v2"], "HalfCheetah-v5"),
+    (["--env", "NoSuchEnv-v0"], "NoSuchEnv-v0"), (["--env", "coopac-test/Discrete-v0"], "Box"),
+    (["--eval-every", "0"], "--eval-every"), (["--eval-episodes", "0"], "--eval-episodes"),
+    (["--resume", "/nonexistent/seed0"], "--resume"),
+]
+BAD_CONFIG = [  # (config file fields, text)
+    ({"hidden": "abc"}, "hidden"), ({"seeds": 3}, "seeds"), ({"env": None}, "env"), ({"bogus": 1}, "bogus"),
+    ({}, "--config"), ({"gamma": "0.9"}, "gamma"), ({"method_args": {"lambda": [1]}}, "--method-arg"),
+    ({"steps": True}, "steps"),
+]
+BAD_OTHER = [  # (full argv with {out} and {runs}, text)
+    (["sweep", "--envs", "Pendulum-v1", "--algos", "td3", "--workers", "0", "--out", "{out}"], "--workers"),
+    (["sweep", "--envs", "Pendulum-v1", "--algos", "td3", "--threads", "0", "--out", "{out}"], "--threads"),
+    (["sweep", "--envs", "", "--algos", "td3", "--out", "{out}"], "--envs is empty"),
+    (["sweep", "--envs", "Pendulum-v1", "--algos", ",", "--out", "{out}"], "--algos is empty"),
+    (["sweep", "--envs", "Pendulum-v1", "--algos", "td3,nope", "--out", "{out}"], "--algo"),
+    (["sweep", "--envs", "Pendulum-v1", "--algos", "darc", "--method-arg", "lambda=x", "--out", "{out}"], "lambda"),
+    (["sweep", "--envs", "Pendulum-v1", "--algos", "td3", "--retries", "-1", "--out", "{out}"], "--retries"),
+    (["report", "{runs}", "--reps", "0", "--out", "{out}"], "--reps"),
+    (["report", "{runs}", "--min-seeds", "0", "--out", "{out}"], "--min-seeds"),
+    (["report", "{runs}", "--normalise", "zscore", "--out", "{out}"], "--normalise"),
+    (["report", "{runs}/nothing-here", "--out", "{out}"], "nothing-here"),
+    (["eval", "{runs}/nothing-here"], "nothing-here"),
+    (["eval", "{runs}", "--episodes", "0"], "--episodes"),
+    (["export", "{runs}", "--out", "{out}/p.txt"], ".npz"),
+]
+
+
+@pytest.fixture(scope="module")
+def a_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("a_run")
+    assert train(out) == 0
+    return str(out / "Pendulum-v1" / "td3")
+
+
+def _assert_one_line_and_nothing_written(capsys, rc, message, root, before):
+    captured = capsys.readouterr()
+    err = captured.err.strip()
+    assert rc == 2, (message, err)
+    assert len(err.splitlines()) == 1 and err.startswith("coopac: error:"), err
+    assert "Traceback" not in err and message in err, (message, err)
+    assert tree_digest(root) == before
+
+
+@pytest.mark.parametrize("extra, message", BAD_TRAIN)
+def test_bad_train_flag(tmp_path, capsys, extra, message):
+    out = tmp_path / "out"
+    rc = main(["train", "--env", "Pendulum-v1", *SMALL, "--out", str(out), *extra])
+    _assert_one_line_and_nothing_written(capsys, rc, message, tmp_path, {})
+
+
+@pytest.mark.parametrize("fields, message", BAD_CONFIG)
+def test_bad_config_file(tmp_path, capsys, fields, message):
+    path = _config_file(tmp_path, **fields)
+    before = tree_digest(tmp_path)
+    rc = main(["train", "--config", path, "--out", str(tmp_path / "out"), "--no-progress"])
+    _assert_one_line_and_nothing_written(capsys, rc, message, tmp_path, before)
+
+
+@pytest.mark.parametrize("argv, message", BAD_OTHER)
+def test_bad_sweep_report_eval_input(tmp_path, capsys, a_run, argv, message):
+    out = tmp_path / "out"
+    argv = [a.replace("{out}", str(out)).replace("{runs}", a_run) for a in argv]
+    before = tree_digest(a_run)
+    rc = main(argv)
+    _assert_one_line_and_nothing_written(capsys, rc, message, tmp_path, {})
+    assert tree_digest(a_run) == before
+
+
+def test_run_subdirectory_that_cannot_be_created(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "Pendulum-v1").write_text("a file where the env directory goes")
+    rc = main(["train", "--env", "Pendulum-v1", *SMALL, "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "cannot create the run directory" in err and len(err.splitlines()) == 1
+
+
+def test_method_arg_on_an_env_without_constants_warns_with_the_values_used(tmp_path, capsys):
+    from coopac.methods.constants import resolve
+
+    with pytest.warns(UserWarning, match=r"--method-arg sets lambda.*'lambda': 5\.0"):
+        assert resolve("darc", "Pendulum-v1", {"lambda": "5"})["lambda"] == 5.0
+
+
+def test_at_least_forty_bad_inputs():
+    assert len(BAD_TRAIN) + len(BAD_CONFIG) + len(BAD_OTHER) >= 40
+
+
+# -- memory estimate ------------------------------------------------------------------------------------
+def test_memory_estimate_refuses_a_layout_past_the_limit(tmp_path, capsys):
+    out = tmp_path / "out"
+    argv = ["train", "--algo", "td3", "--coop", "II", "--pairs", "64", "--env", "HalfCheetah-v5", "--out", str(out)]
+    rc = main(argv + ["--max-memory", "0.5G"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "needs about" in err and "replay" in err and "temporaries" in err and "--max-memory 0.5 GB" in err
+    lines = [line for line in err.splitlines() if "MuJoCo warning" not in line]  # printed once per process
+    assert len(lines) == 1 and not out.exists()
+    assert main(argv + ["--max-memory", "lots"]) == 2
+    assert "--max-memory must be a size" in capsys.readouterr().err
+
+
+def test_memory_estimate_grows_with_pairs_seeds_and_replay():
+    from coopac import methods
+    from coopac.config import Config
+    from coopac.learner import Learner
+    from coopac.methods.constants import resolve
+    from coopac.resources import estimate_memory
+
+    def est(pairs, seeds=1, capacity=1000, coop="II"):
+        cfg = Config(algo="td3", coop=coop, pairs=pairs, env="HalfCheetah-v5")
+        lrn = Learner(methods.get("td3"), coop, cfg, 17, 6, resolve("td3", "HalfCheetah-v5"))
+        return estimate_memory(lrn, cfg, seeds, capacity)
+
+    small, big = est(2), est(64)
+    assert big["parameters"] == 32 * small["parameters"] and big["temporaries"] > 30 * small["temporaries"]
+    assert est(2, capacity=10**6)["replay"] == 10**6 * 42 * 4  # HalfCheetah rows: 17 + 6 + 1 + 17 + 1 floats
+    assert est(2, seeds=5)["parameters"] == 5 * small["parameters"]
+    assert est(2, coop="I")["temporaries"] < small["temporaries"]
