@@ -68,6 +68,7 @@ def test_sigkill_and_resume_is_bit_exact(tmp_path):
     assert os.path.exists(os.path.join(seed_dir, "done.json"))
 
 
+@pytest.mark.slow
 def test_resume_in_process_with_nstep_staging(make_config, tmp_path):
     """N-Step keeps a half-finished episode outside the buffer: it must survive the checkpoint too."""
     from coopac.train import Trainer
