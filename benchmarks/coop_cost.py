@@ -63,7 +63,7 @@ class Variant:
         schedule = [self.learner.flags(i) for i in range(1, 13)]
         flops = {}
         for flags in set(schedule):
-            fn = self.learner._step_fn(flags)
+            fn = self.learner.jitted_step(flags)
             cost = fn.lower(self.state, self.rows[0], self.obs[0]).compile().cost_analysis()
             cost = cost[0] if isinstance(cost, list) else cost
             flops[flags] = float(cost.get("flops", 0.0))

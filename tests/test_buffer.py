@@ -79,4 +79,4 @@ def test_field_files_of_older_runs_are_migrated(tmp_path):
     buf = ReplayBuffer(6, OBS, ACT, directory=str(d))
     for name, arr in old.items():
         np.testing.assert_array_equal(buf.data[name], arr.astype(np.float32))
-    assert sorted(os.listdir(d)) == ["transitions.npy"]
+    assert sorted(os.listdir(d)) == ["transitions.npy", "undo.bin"]  # the per-field files are gone

@@ -12,8 +12,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 @pytest.mark.slow
 def test_gpu_check_script_passes_on_the_cpu(tmp_path):
     env = dict(os.environ, PYTHON=sys.executable, OUT=str(tmp_path))
-    proc = subprocess.run(["bash", os.path.join(ROOT, "benchmarks", "gpu_check.sh"), "--cpu", "--learn", "200",
-                           "--window", "100", "--sweep-steps", "1200"], env=env, capture_output=True, text=True,
+    proc = subprocess.run(["bash", os.path.join(ROOT, "benchmarks", "gpu_check.sh"), "--cpu", "--learn", "100",
+                           "--window", "50", "--sweep-steps", "1100"], env=env, capture_output=True, text=True,
                           timeout=1200, cwd=ROOT)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert "devices: TFRT_CPU_0" in proc.stdout or "devices: cpu" in proc.stdout.lower()

@@ -361,13 +361,18 @@ class Learner:
         """(actor update?, target update?) of 1-based training iteration ``iteration``."""
         return iteration % self.actor_delay == 0, iteration % self.cfg.target_period == 0
 
+    def jitted_step(self, flags):
+        """The jitted fused step ``(state, rows, obs) -> (state, action, pick)`` for (actor?, target?) flags
+        (``.lower(...)`` gives XLA's cost analysis; benchmarks use it)."""
+        def step(state, rows, obs):  # the replay rows are unpacked inside: one transfer per call
+            return self.train_step(state, self.layout.unpack(rows), obs, flags[0], flags[1])
+
+        return jax.jit(jax.vmap(step) if self.seed_batching == "vmap" else step, donate_argnums=0)
+
     def _step_fn(self, flags):
         fn = self._steps.get(flags)
         if fn is None:
-            def step(state, rows, obs):  # the replay rows are unpacked inside: one transfer per call
-                return self.train_step(state, self.layout.unpack(rows), obs, flags[0], flags[1])
-
-            jitted = jax.jit(jax.vmap(step) if self.seed_batching == "vmap" else step, donate_argnums=0)
+            jitted = self.jitted_step(flags)
 
             def fn(*args, jitted=jitted):  # the first call compiles: let Ctrl-C end the process right away
                 with _interruptible():

@@ -501,8 +501,8 @@ def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
         ax.set_ylabel("evaluation return")
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)
-    fig.suptitle(f"{TITLES.get(algo, algo)}: mean over seeds, band = 95% bootstrap interval of the mean; "
-                 "squares = published mean ± std", fontsize=9)
+    fig.suptitle(f"{TITLES.get(algo, algo)}: mean over seeds; band: 95% bootstrap interval of the mean;\n"
+                 "squares: published mean ± std", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
