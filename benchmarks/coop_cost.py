@@ -7,8 +7,10 @@ Variants per method: ``alone`` (``--coop none``, the method's own layout), ``wra
 the framework's n pairs), ``I``, ``II`` (``--value-net skip``, the default) and ``II-train`` (``--value-net
 train``). For each it reports
 
-* FLOPs of one call by XLA's cost analysis, averaged over the method's delay schedule (deterministic: the
-  work each variant adds, free of the machine's noise);
+* FLOPs of one call by XLA's cost analysis, averaged over the method's delay schedule (deterministic, free
+  of the machine's noise). XLA counts a while loop's body once, so for pair-by-pair methods (a ``lax.scan``
+  over the pairs) this is one pair step plus the per-iteration work outside the loop (Implementation II's
+  value step): their FLOP ratios over-weight that outside work, and the times are the measure;
 * the mean time of ``--calls`` calls on the schedule, after ``--skip`` warm-up calls. Every round times all
   variants of a method back to back, in one process, so the machine's drift hits them alike; the figure is
   the median over ``--rounds`` rounds, and each ratio (II / I, I / wrapped, II-train / I) is the median of
@@ -106,8 +108,9 @@ def main():
         print(f"{algo}: " + ", ".join(f"{v} {ms[v]:.2f} ms" for v in VARIANTS) + " | " +
               ", ".join(f"{k} {ratios[k]:.2f}x (FLOPs {flop_ratios[k]:.2f}x, goal {GOALS[k]})" for k in RATIOS),
               flush=True)
-    print("saved", save(args.name, {"rounds": args.rounds, "calls": args.calls, "skip": args.skip,
-                                    "results": results}))
+        path = save(args.name, {"rounds": args.rounds, "calls": args.calls, "skip": args.skip,
+                                "results": results})  # after every method: a stopped run keeps what it measured
+    print("saved", path)
 
 
 if __name__ == "__main__":

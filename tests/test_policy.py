@@ -158,3 +158,21 @@ def test_missing_render_backend_is_one_clear_line(tmp_path, capsys, monkeypatch)
     assert main(["eval", random_mujoco_policy(tmp_path), "--env-seed", "0", "--video", str(tmp_path / "v.mp4")]) == 2
     err = capsys.readouterr().err
     assert "cannot render" in err and "MUJOCO_GL" in err and len(err.strip().splitlines()) == 1
+
+
+def test_train_films_an_evaluation_episode_every_k_steps(tmp_path, monkeypatch):
+    """--video-every K: an MP4 of the evaluation's first episode at every K-th step, metrics unchanged."""
+    imageio = pytest.importorskip("imageio.v2")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    args = ["train", "--env", "InvertedPendulum-v5", "--steps", "400", "--warmup", "200", "--eval-every", "200",
+            "--eval-episodes", "2", "--batch-size", "16", "--hidden", "8,8", "--no-progress", "--no-tensorboard"]
+    assert main(args + ["--out", str(tmp_path / "plain")]) == 0
+    assert main(args + ["--out", str(tmp_path / "filmed"), "--video-every", "400"]) == 0
+    seed_dir = tmp_path / "filmed" / "InvertedPendulum-v5" / "td3" / "seed0"
+    assert sorted(os.listdir(seed_dir / "videos")) == ["step-400.mp4"]
+    last = read_csv(str(seed_dir / "metrics.csv"))[-1]
+    frames = imageio.mimread(str(seed_dir / "videos" / "step-400.mp4"), memtest=False)
+    assert 2 <= len(frames) <= 1 + 1000 and frames[0].ndim == 3  # the reset, then one frame per step
+    assert float(last["return_min"]) <= len(frames) - 1  # the filmed episode is one of the evaluated ones
+    plain = open(tmp_path / "plain" / "InvertedPendulum-v5" / "td3" / "seed0" / "metrics.csv").read()
+    assert open(seed_dir / "metrics.csv").read() == plain

@@ -116,6 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard events")
     train.add_argument("--track", default="none", help="also log the scalars and the config to: none (default) "
                        "or wandb (extra 'wandb'; offline unless WANDB_MODE or WANDB_API_KEY says otherwise)")
+    train.add_argument("--video-every", type=_strict_int, default=0, metavar="K",
+                       help="film the first evaluation episode every K steps to <seed dir>/videos/step-<t>.mp4 "
+                       "(extra 'video'; default 0: never)")
     train.add_argument("--max-memory", default="auto", metavar="SIZE", help="refuse a run whose estimated memory "
                        "(parameters, optimiser, replay, the update's temporaries) exceeds SIZE, e.g. 8G "
                        "(default auto: 85%% of the machine's RAM)")
@@ -224,11 +227,12 @@ def cmd_train(args) -> int:
             raise UserError("--resume takes the configuration from RUN_DIR/config.json; drop the other flags")
         trainer = Trainer(cfg, resume=True, progress=not args.no_progress, tensorboard=not args.no_tensorboard,
                           run_root=os.path.dirname(os.path.abspath(args.resume)), max_memory=max_memory,
-                          track=args.track)
+                          track=args.track, video_every=args.video_every)
     else:
         cfg = config_from_args(args, load_config_file(args.config) if args.config else None)
         trainer = Trainer(cfg, overwrite=args.overwrite, progress=not args.no_progress,
-                          tensorboard=not args.no_tensorboard, max_memory=max_memory, track=args.track)
+                          tensorboard=not args.no_tensorboard, max_memory=max_memory, track=args.track,
+                          video_every=args.video_every)
     records = trainer.run()
     for rec in records:
         print(f"seed {rec['seed']}: final return {rec['final_return']:.2f} (mean of evaluations in the last "

@@ -251,7 +251,7 @@ def evaluate(policy: Policy, episodes: int = 10, env_seed: int | str = "run", vi
     try:
         obs = np.stack([e.reset(seed=s)[0] for e, s in zip(envs_list, seeds)]).astype(np.float32)
         if video:
-            frames.append(_render(envs_list[0]))
+            frames.append(render(envs_list[0]))
         returns, lengths = np.zeros(episodes), np.zeros(episodes, np.int64)
         picks = np.zeros(policy.n_pairs, np.int64)
         active = np.ones(episodes, bool)
@@ -264,7 +264,7 @@ def evaluate(policy: Policy, episodes: int = 10, env_seed: int | str = "run", vi
                 lengths[j] += 1
                 obs[j] = o
                 if video and j == 0:
-                    frames.append(_render(envs_list[0]))
+                    frames.append(render(envs_list[0]))
                 if term or trunc:
                     active[j] = False
         if video:
@@ -287,7 +287,7 @@ def default_render_backend() -> None:
         os.environ["MUJOCO_GL"] = "egl"
 
 
-def _render(env) -> np.ndarray:
+def render(env) -> np.ndarray:
     try:
         frame = env.render()
     except Exception as exc:  # MuJoCo without an OpenGL back-end, pygame missing, ...

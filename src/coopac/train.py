@@ -41,12 +41,15 @@ class Trainer:
 
     def __init__(self, cfg: Config, resume: bool = False, overwrite: bool = False, progress: bool = True,
                  tensorboard: bool = True, run_root: str | None = None, max_memory: int | str | None = "auto",
-                 track: str = "none"):
+                 track: str = "none", video_every: int = 0):
         cfg.validate()
         self.cfg, self.progress, self.tensorboard = cfg, progress, tensorboard
         if track not in tracking.TRACKERS:
             raise UserError(f"unknown --track {track!r}; choose one of {', '.join(tracking.TRACKERS)}")
         self.track = track
+        if not isinstance(video_every, int) or video_every < 0:
+            raise UserError(f"--video-every must be an integer >= 0, got {video_every!r}")
+        self.video_every = video_every
         self.method = methods.get(cfg.algo)
         try:
             with warnings.catch_warnings(record=True) as caught:
@@ -74,6 +77,11 @@ class Trainer:
         self.memory = resources.estimate_memory(self.learner, cfg, self.S, min(cfg.buffer_size, cfg.steps))
         limit = resources.default_limit() if max_memory == "auto" else max_memory
         resources.check_memory(self.memory, resources.parse_size(limit) if isinstance(limit, str) else limit)
+        if self.learner.n_actors > 8 and cfg.coop != "none":  # the cost grows with n^2: say so before compiling
+            print(f"coopac: note: {self.learner.n_actors} pairs with --coop {cfg.coop}: each update evaluates "
+                  f"every pair's networks for every pair ({self.learner.n_actors ** 2} actor and critic passes "
+                  f"and more); estimated memory {self.memory['total'] / 2**30:.1f} GiB; expect minutes of "
+                  "compilation before the first learning step", file=sys.stderr)
         self.moved = run_root is not None
         if run_root is None:
             self.dirs = [rundir.run_path(cfg.out, cfg.env, cfg.algo, cfg.coop, cfg.pairs, s) for s in cfg.seeds]
@@ -283,11 +291,41 @@ class Trainer:
         self.eval_index += 1
         return returns, lengths, picks
 
+    def film(self) -> list[str]:
+        """One greedy episode per seed, rendered, to ``<seed dir>/videos/step-<t>.mp4``: the first episode of
+        the evaluation just run (same reset seed), on envs of its own, so no RNG or metric changes."""
+        from coopac import policy as policy_mod
+
+        policy_mod.default_render_backend()
+        envs = [envs_mod.make_env(self.cfg.env, render_mode="rgb_array") for _ in self.cfg.seeds]
+        try:
+            obs = np.stack([e.reset(seed=envs_mod.eval_reset_seed(seed, self.eval_index - 1, 0))[0]
+                            for e, seed in zip(envs, self.cfg.seeds)]).astype(np.float32)[:, None]
+            frames = [[policy_mod.render(e)] for e in envs]
+            active = np.ones(self.S, bool)
+            while active.any():
+                action, _ = self.learner.act_eval_seeds(self.states, obs)
+                for s in np.flatnonzero(active):
+                    o, _, term, trunc, _ = envs[s].step(self.scaler.to_env(action[s, 0]))
+                    obs[s, 0] = o
+                    frames[s].append(policy_mod.render(envs[s]))
+                    active[s] = not (term or trunc)
+        finally:
+            for e in envs:
+                e.close()
+        paths = []
+        for d, f, e in zip(self.dirs, frames, envs):
+            paths.append(os.path.join(d, "videos", f"step-{self.t}.mp4"))
+            policy_mod.write_video(paths[-1], f, int(e.metadata.get("render_fps") or 30))
+        return paths
+
     def _evaluate_and_log(self, bar) -> None:
         now = time.time()
         # steps/s of training alone: the window ends before this evaluation and began after the last one
         sps = (self.t - self.mark[0]) / max(now - self.mark[1], 1e-9)
         returns, lengths, eval_picks = self.evaluate()
+        if self.video_every and self.t % self.video_every == 0:
+            self.film()
         eval_seconds = time.time() - now
         stats = self.learner.stats(self.states)
         for s in range(self.S):
