@@ -553,8 +553,8 @@ def make_report(root: str, out: str, reps: int = 2000, min_seeds: int = 3, norma
     most_seeds = max(len(v) for v in group(runs).values())
     if most_seeds == 1:
         parts += ["**Single runs.** Every cell of this report holds one seed: the tables and curves show single "
-                  "runs and support no claim that one method is better than another (no differences, intervals "
-                  "or aggregates are computed from one seed).\n", ""]
+                  "runs and support no claim that one method is better than another (differences carry no "
+                  "interval, nothing is bold, and no aggregates are computed from one seed).\n", ""]
     for name, variants, title in (("table1", ("none", "I", "II"), "Table 1 (final return)"),
                                   ("table2", ("I", "actor", "critic"), "Table 2 (ablations, Implementation I)")):
         rows, envs = _table(runs, variants, variants[0], min_seeds=min_seeds, bold=bold, reps=reps)
