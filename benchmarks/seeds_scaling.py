@@ -1,0 +1,93 @@
+"""The protocol's 5 seeds: one process (loop or vmap) against one seed alone and against two one-thread
+processes side by side (what a user of the peers would do on a 2-core machine).
+
+    python benchmarks/seeds_scaling.py [--algo td3] [--coop none] [--rounds 3] [--learn 1200]
+
+Per round, in this order: one seed alone; 5 seeds in one process with ``--seed-batching loop``; the same with
+``vmap``; and 5 seeds as one-thread processes, two at a time (``coopac sweep --split-seeds --workers 2
+--threads 1``). Each figure is aggregate environment steps per second over the learning phase (the
+trainer's timing.csv, first learning window dropped; for the processes, total learning steps over the wall
+time of the sweep's learning phases). The issue's goals: 5 seeds in one process >= 1.8x one seed's steps/s,
+and >= 1.3x the two-process sweep.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+
+from common import save
+
+ENV = "HalfCheetah-v5"
+WARMUP = 1000
+
+
+def one_process(algo: str, coop: str, seeds: list[int], learn: int, window: int, batching: str) -> float:
+    from coopac.config import Config
+    from coopac.train import Trainer
+
+    with tempfile.TemporaryDirectory() as out:
+        cfg = Config(algo=algo, coop=coop, env=ENV, seeds=seeds, steps=WARMUP + learn, warmup=WARMUP,
+                     eval_every=window, eval_episodes=1, checkpoint_every=0, out=out, seed_batching=batching)
+        trainer = Trainer(cfg, progress=False, tensorboard=False)
+        trainer.run()
+        rows = list(csv.DictReader(open(os.path.join(trainer.dirs[0], "timing.csv"))))
+    per_seed = statistics.median(float(r["sps"]) for r in rows if int(r["step"]) > WARMUP + window)
+    return per_seed * len(seeds)
+
+
+def two_processes(algo: str, coop: str, learn: int, window: int) -> float:
+    """Aggregate learning steps/s of 5 one-thread single-seed processes run two at a time."""
+    with tempfile.TemporaryDirectory() as out:
+        cmd = [sys.executable, "-m", "coopac", "sweep", "--envs", ENV, "--algos", algo, "--coop", coop, "--seeds",
+               "0-4", "--split-seeds", "--workers", "2", "--threads", "1", "--steps", str(WARMUP + learn),
+               "--warmup", str(WARMUP), "--eval-every", str(window), "--eval-episodes", "1",
+               "--checkpoint-every", "0", "--out", out, "--no-progress"]
+        subprocess.run(cmd, check=True, capture_output=True)
+        label = algo if coop == "none" else f"{algo}-{coop}"
+        # each job's learning-phase rate, summed over the two that run at a time: 2 x the median job rate
+        rates = []
+        for seed in range(5):
+            rows = list(csv.DictReader(open(os.path.join(out, ENV, label, f"seed{seed}", "timing.csv"))))
+            rates.append(statistics.median(float(r["sps"]) for r in rows if int(r["step"]) > WARMUP + window))
+    return 2 * statistics.median(rates)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--algo", default="td3")
+    ap.add_argument("--coop", default="none")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--learn", type=int, default=1200)
+    ap.add_argument("--window", type=int, default=300)
+    args = ap.parse_args()
+    variants = {
+        "1 seed": lambda: one_process(args.algo, args.coop, [0], args.learn, args.window, "loop"),
+        "5 seeds loop": lambda: one_process(args.algo, args.coop, [0, 1, 2, 3, 4], args.learn // 2, args.window // 2,
+                                            "loop"),
+        "5 seeds vmap": lambda: one_process(args.algo, args.coop, [0, 1, 2, 3, 4], args.learn // 2, args.window // 2,
+                                            "vmap"),
+        "2 x 1-thread processes": lambda: two_processes(args.algo, args.coop, args.learn, args.window),
+    }
+    runs = {k: [] for k in variants}
+    for r in range(args.rounds):
+        for name, fn in variants.items():
+            runs[name].append(fn())
+            print(f"round {r + 1}: {name}: {runs[name][-1]:.1f} env steps/s in all", flush=True)
+    res = {"algo": args.algo, "coop": args.coop, "learn": args.learn, "rounds": args.rounds, "runs": runs,
+           "median": {k: statistics.median(v) for k, v in runs.items()}}
+    for best in ("5 seeds loop", "5 seeds vmap"):
+        res[f"{best} / 1 seed"] = statistics.median(a / b for a, b in zip(runs[best], runs["1 seed"]))
+        res[f"{best} / 2 processes"] = statistics.median(a / b for a, b in zip(runs[best],
+                                                                                  runs["2 x 1-thread processes"]))
+        print(f"{best}: {res[f'{best} / 1 seed']:.2f}x one seed (goal 1.8), "
+              f"{res[f'{best} / 2 processes']:.2f}x two one-thread processes (goal 1.3)")
+    print("saved", save(f"seeds_scaling_{args.algo}_{args.coop}", res))
+
+
+if __name__ == "__main__":
+    main()
