@@ -153,6 +153,12 @@ def check_out_dir(out: str) -> None:
         raise UserError(f"--out {out!r} is not writable")
 
 
+def lock_path(seed_dir: str) -> str:
+    """``<method dir>/.seed<k>.lock``: beside the seed directory, so ``--overwrite`` can replace it."""
+    seed_dir = os.path.abspath(seed_dir)
+    return os.path.join(os.path.dirname(seed_dir), f".{os.path.basename(os.path.normpath(seed_dir))}.lock")
+
+
 class RunLock:
     """An exclusive OS lock (``flock``) on a seed directory, held for a training process's life: a second
     writer is refused with the holder's PID, and the kernel releases it when the process ends however it
@@ -162,10 +168,9 @@ class RunLock:
     def __init__(self, seed_dir: str):
         import fcntl
 
-        parent = os.path.dirname(os.path.abspath(seed_dir))
+        self.path = lock_path(seed_dir)
         try:
-            os.makedirs(parent, exist_ok=True)
-            self.path = os.path.join(parent, f".{os.path.basename(os.path.normpath(seed_dir))}.lock")
+            os.makedirs(os.path.dirname(self.path), exist_ok=True)
             self.file = open(self.path, "a+")
         except OSError as exc:
             raise UserError(f"cannot create the run directory {seed_dir!r}: {exc.strerror}") from None
@@ -191,7 +196,7 @@ def lock_holder(seed_dir: str) -> str | None:
     """The PID holding ``seed_dir``'s run lock, or None when no process holds it (probes without keeping it)."""
     import fcntl
 
-    path = os.path.join(os.path.dirname(os.path.abspath(seed_dir)), f".{os.path.basename(os.path.normpath(seed_dir))}.lock")
+    path = lock_path(seed_dir)
     if not os.path.exists(path):
         return None
     with open(path) as f:
