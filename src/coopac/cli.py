@@ -5,102 +5,19 @@ Bad input prints one line ``coopac: error: ...`` and exits with status 2.
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import math
 import os
 import sys
-import typing
 
-from coopac.config import Config, parse_seeds
+from coopac.config import Config
 from coopac.errors import NumericalError, UserError
+from coopac.flags import Parser, add_config_flags, config_from_args, strict_int
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, status 2 (argparse's own default prints the usage too)
-        raise UserError(message)
-
-
-def _int_list(text: str) -> list[int]:
-    try:
-        return [int(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
-
-
-def _finite_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
-    return value
-
-
-def _strict_int(text: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        try:
-            value = float(text)  # accept 1e6 / 1000000.0, not 1.5
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if not value.is_integer():
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}")
-        return int(value)
-
-
-def _key_value(text: str) -> tuple[str, str]:
-    if "=" not in text:
-        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
-    name, value = text.split("=", 1)
-    return name.strip(), value.strip()
-
-
-def add_config_flags(parser: argparse.ArgumentParser, skip: tuple = ()) -> None:
-    hints = typing.get_type_hints(Config)
-    defaults = Config()
-    for f in dataclasses.fields(Config):
-        if f.name in skip:
-            continue
-        flag = "--" + f.name.replace("_", "-")
-        help_text = f.metadata.get("help", "")
-        default = getattr(defaults, f.name)
-        kind = hints[f.name]
-        if f.name == "seeds":
-            parser.add_argument(flag, type=parse_seeds, default=None, help=f"{help_text} (default: 0)")
-        elif f.name == "method_args":
-            parser.add_argument("--method-arg", dest="method_args", type=_key_value, action="append",
-                                default=None, metavar="NAME=VALUE", help=help_text)
-        elif kind is bool:
-            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None,
-                                help=f"{help_text} (default: {default})")
-        elif f.name in ("hidden", "value_hidden"):
-            parser.add_argument(flag, type=_int_list, default=None,
-                                help=f"{help_text} (default: {','.join(map(str, default))})")
-        else:
-            base = kind if kind in (int, float, str) else typing.get_args(kind)[0]
-            conv = {int: _strict_int, float: _finite_float, str: str}[base]
-            parser.add_argument(flag, type=conv, default=None, help=f"{help_text} (default: {default})")
-
-
-def config_from_args(args: argparse.Namespace, base: Config | None = None) -> Config:
-    cfg = base or Config()
-    for f in dataclasses.fields(Config):
-        value = getattr(args, f.name, None)
-        if value is None:
-            continue
-        if f.name == "method_args":
-            value = dict(value)
-        setattr(cfg, f.name, value)
-    return cfg
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="coopac", description="Competitive-cooperative actor-critic reinforcement learning "
+def build_parser() -> Parser:
+    parser = Parser(prog="coopac", description="Competitive-cooperative actor-critic reinforcement learning "
                      "(double-actor and multi-critic off-policy methods in JAX).")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
     train = sub.add_parser("train", help="train one configuration (all its seeds in one process)",
                            description="Train one configuration; every seed of --seeds runs in this process, "
@@ -116,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard events")
     train.add_argument("--track", default="none", help="also log the scalars and the config to: none (default) "
                        "or wandb (extra 'wandb'; offline unless WANDB_MODE or WANDB_API_KEY says otherwise)")
-    train.add_argument("--video-every", type=_strict_int, default=0, metavar="K",
+    train.add_argument("--video-every", type=strict_int, default=0, metavar="K",
                        help="film the first evaluation episode every K steps to <seed dir>/videos/step-<t>.mp4 "
                        "(extra 'video'; default 0: never)")
     train.add_argument("--max-memory", default="auto", metavar="SIZE", help="refuse a run whose estimated memory "

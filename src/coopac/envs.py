@@ -94,6 +94,39 @@ def eval_reset_seed(seed: int, evaluation: int, episode: int) -> int:
     return int(np.random.SeedSequence([seed + 100, evaluation, episode]).generate_state(1)[0])
 
 
+def run_episodes(act, envs: list[list[gym.Env]], reset_seeds: list[list[int]], to_env, n_pairs: int,
+                 render=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """Greedy episodes stepped together, one per env of the grid ``envs[s][j]`` (S groups of E), each reset with
+    ``reset_seeds[s][j]``: the one episode loop behind the training's evaluation, its videos and ``coopac eval``.
+
+    ``act(obs [S, E, obs_dim])`` gives ``(action [S, E, m], pick [S, E])`` (which pair acted); ``to_env`` maps
+    an action to the env's bounds. Returns returns and lengths ``[S, E]``, pick counts ``[S, n_pairs]`` and,
+    where ``render`` is given, ``{(s, j): frames}`` for the envs made with ``render_mode``: ``render(env)`` after
+    the reset and after every step. An env that ended is not stepped again."""
+    S, E = len(envs), len(envs[0])
+    first = [[env.reset(seed=seed)[0] for env, seed in zip(group, seeds)] for group, seeds in zip(envs, reset_seeds)]
+    obs = np.asarray(first, np.float32).reshape(S, E, -1)
+    filmed = [(s, j) for s in range(S) for j in range(E) if envs[s][j].render_mode is not None]
+    frames = {sj: [render(envs[sj[0]][sj[1]])] for sj in filmed} if render else {}
+    returns, lengths = np.zeros((S, E)), np.zeros((S, E), np.int64)
+    picks = np.zeros((S, n_pairs), np.int64)
+    active = np.ones((S, E), bool)
+    while active.any():
+        action, pick = act(obs)
+        for s in range(S):
+            for j in np.flatnonzero(active[s]):
+                picks[s, pick[s, j]] += 1
+                o, r, term, trunc, _ = envs[s][j].step(to_env(action[s, j]))
+                returns[s, j] += r
+                lengths[s, j] += 1
+                obs[s, j] = o
+                if (s, j) in frames:
+                    frames[s, j].append(render(envs[s][j]))
+                if term or trunc:
+                    active[s, j] = False
+    return returns, lengths, picks, frames
+
+
 def dims(env: gym.Env) -> tuple[int, int]:
     return int(env.observation_space.shape[0]), int(env.action_space.shape[0])
 

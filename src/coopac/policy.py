@@ -247,26 +247,15 @@ def evaluate(policy: Policy, episodes: int = 10, env_seed: int | str = "run", vi
         default_render_backend()
     kwargs = [{"render_mode": "rgb_array"} if video and j == 0 else {} for j in range(episodes)]
     envs_list = [envs.make_env(policy.env_id, **kw) for kw in kwargs]
-    frames: list = []
     try:
-        obs = np.stack([e.reset(seed=s)[0] for e, s in zip(envs_list, seeds)]).astype(np.float32)
-        if video:
-            frames.append(render(envs_list[0]))
-        returns, lengths = np.zeros(episodes), np.zeros(episodes, np.int64)
-        picks = np.zeros(policy.n_pairs, np.int64)
-        active = np.ones(episodes, bool)
-        while active.any():
-            action, pick = policy.act(obs)
-            for j in np.flatnonzero(active):
-                picks[pick[j]] += 1
-                o, r, term, trunc, _ = envs_list[j].step(policy.to_env(action[j]))
-                returns[j] += r
-                lengths[j] += 1
-                obs[j] = o
-                if video and j == 0:
-                    frames.append(render(envs_list[0]))
-                if term or trunc:
-                    active[j] = False
+        def act(obs):
+            action, pick = policy.act(obs[0])
+            return action[None], pick[None]
+
+        returns, lengths, picks, filmed = envs.run_episodes(act, [envs_list], [seeds], policy.to_env,
+                                                            policy.n_pairs, render if video else None)
+        returns, lengths, picks = returns[0], lengths[0], picks[0]
+        frames = filmed.get((0, 0), [])
         if video:
             write_video(video, frames, fps or _fps(envs_list[0]))
     finally:

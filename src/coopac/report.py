@@ -377,9 +377,6 @@ def score_matrix(norm: dict, coop: str, tasks: list[tuple[str, str]]) -> np.ndar
 def aggregates(runs: list[Run], reps: int = 2000, seed: int = 0, min_seeds: int = 3, normalise: str = "base") -> dict:
     """IQM per coop variant, probability of improvement over the base, performance profiles (rliable), on the
     normalised final returns of the cells with at least ``min_seeds`` seeds; ``left_out`` lists the others."""
-    from rliable import library as rly
-    from rliable import metrics
-
     norm, refs, few = normalised_finals(runs, normalise, min_seeds)
     coops = sorted({k[2] for k in norm}, key=lambda c: list(VARIANT_NAMES).index(c) if c in VARIANT_NAMES else 9)
     base_tasks = sorted({(k[0], k[1]) for k in norm if k[2] == "none"})

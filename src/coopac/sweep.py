@@ -21,6 +21,7 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from coopac import rundir
 from coopac.config import Config
 from coopac.errors import UserError
+from coopac.flags import add_config_flags, config_from_args
 
 SWEEP_DIR = ".sweep"
 
@@ -206,8 +207,6 @@ def parse_list(text: str) -> list[str]:
 
 
 def add_parser(sub) -> None:
-    from coopac.cli import add_config_flags
-
     p = sub.add_parser("sweep", help="run a grid of envs x algos x coop variants x seeds",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--envs", required=True, type=parse_list, help="comma-separated Gymnasium ids")
@@ -227,8 +226,6 @@ def add_parser(sub) -> None:
 
 
 def cmd_sweep(args) -> int:
-    from coopac.cli import config_from_args
-
     base = config_from_args(args)
     for flag, values in (("--envs", args.envs), ("--algos", args.algos), ("--coop", args.coops)):
         if not values:

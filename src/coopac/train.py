@@ -7,7 +7,6 @@ which seeds share the process.
 """
 from __future__ import annotations
 
-import math
 import os
 import shutil
 import sys
@@ -21,6 +20,7 @@ import coopac
 from coopac import checkpoint as ckpt
 from coopac import envs as envs_mod
 from coopac import methods, resources, rundir, tracking
+from coopac import resume as resume_mod
 from coopac.buffer import ReplayBuffer
 from coopac.config import Config
 from coopac.errors import NumericalError, UserError
@@ -169,19 +169,9 @@ class Trainer:
         if self.resuming:
             self._restore()
         else:
-            for d in self.dirs:
-                for name in ("metrics.csv", "timing.csv"):
-                    if os.path.exists(os.path.join(d, name)):
-                        os.unlink(os.path.join(d, name))
-        n = self.learner.n_actors
-        self.metric_columns = (["step", "return_mean", "return_std", "return_min", "return_max", "length_mean",
-                                "train_episodes", "train_return"]
-                               + [f"pick_train_{i}" for i in range(n)] + [f"pick_eval_{i}" for i in range(n)]
-                               + ["critic_loss", "actor_loss", "coop_loss", "value_loss", "q"])
-        self.metrics = [rundir.CsvLog(os.path.join(d, "metrics.csv"), self.metric_columns) for d in self.dirs]
-        self.timing = [rundir.CsvLog(os.path.join(d, "timing.csv"), ["step", "sps", "eval_seconds", "wall_time"]) for d in self.dirs]
+            tracking.RunLog.remove(self.dirs)
         records = [rundir.read_json(os.path.join(d, "config.json")) for d in self.dirs] if self.track != "none" else None
-        self.sinks = tracking.Sinks(self.dirs, self.t, self.tensorboard, self.track, records)
+        self.log = tracking.RunLog(self.dirs, self.learner.n_actors, self.t, self.tensorboard, self.track, records)
 
     # -- main loop ------------------------------------------------------------------------------------
     def run(self) -> list[dict]:
@@ -269,25 +259,11 @@ class Trainer:
     def evaluate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``eval_episodes`` noiseless episodes per seed, stepped together: returns, lengths [S, E] and
         pick counts [S, n]. Episode j of evaluation k resets with a seed drawn from (seed + 100, k, j)."""
-        cfg, S, E = self.cfg, self.S, self.cfg.eval_episodes
-        obs = np.zeros((S, E, self.obs_dim), np.float32)
-        for s, seed in enumerate(cfg.seeds):
-            for j, env in enumerate(self.eval_envs[s]):
-                obs[s, j] = env.reset(seed=envs_mod.eval_reset_seed(seed, self.eval_index, j))[0]
-        returns, lengths = np.zeros((S, E)), np.zeros((S, E), np.int64)
-        active = np.ones((S, E), bool)
-        picks = np.zeros((S, self.learner.n_actors), np.int64)
-        while active.any():
-            action, pick = self.learner.act_eval_seeds(self.states, obs)
-            for s in range(S):
-                for j in np.flatnonzero(active[s]):
-                    picks[s, pick[s, j]] += 1
-                    o, r, term, trunc, _ = self.eval_envs[s][j].step(self.scaler.to_env(action[s, j]))
-                    returns[s, j] += r
-                    lengths[s, j] += 1
-                    obs[s, j] = o
-                    if term or trunc:
-                        active[s, j] = False
+        seeds = [[envs_mod.eval_reset_seed(seed, self.eval_index, j) for j in range(self.cfg.eval_episodes)]
+                 for seed in self.cfg.seeds]
+        returns, lengths, picks, _ = envs_mod.run_episodes(
+            lambda obs: self.learner.act_eval_seeds(self.states, obs), self.eval_envs, seeds, self.scaler.to_env,
+            self.learner.n_actors)
         self.eval_index += 1
         return returns, lengths, picks
 
@@ -297,26 +273,18 @@ class Trainer:
         from coopac import policy as policy_mod
 
         policy_mod.default_render_backend()
-        envs = [envs_mod.make_env(self.cfg.env, render_mode="rgb_array") for _ in self.cfg.seeds]
+        envs = [[envs_mod.make_env(self.cfg.env, render_mode="rgb_array")] for _ in self.cfg.seeds]
         try:
-            obs = np.stack([e.reset(seed=envs_mod.eval_reset_seed(seed, self.eval_index - 1, 0))[0]
-                            for e, seed in zip(envs, self.cfg.seeds)]).astype(np.float32)[:, None]
-            frames = [[policy_mod.render(e)] for e in envs]
-            active = np.ones(self.S, bool)
-            while active.any():
-                action, _ = self.learner.act_eval_seeds(self.states, obs)
-                for s in np.flatnonzero(active):
-                    o, _, term, trunc, _ = envs[s].step(self.scaler.to_env(action[s, 0]))
-                    obs[s, 0] = o
-                    frames[s].append(policy_mod.render(envs[s]))
-                    active[s] = not (term or trunc)
+            seeds = [[envs_mod.eval_reset_seed(seed, self.eval_index - 1, 0)] for seed in self.cfg.seeds]
+            *_, frames = envs_mod.run_episodes(lambda obs: self.learner.act_eval_seeds(self.states, obs), envs,
+                                               seeds, self.scaler.to_env, self.learner.n_actors, policy_mod.render)
         finally:
-            for e in envs:
-                e.close()
+            for group in envs:
+                group[0].close()
         paths = []
-        for d, f, e in zip(self.dirs, frames, envs):
+        for s, (d, group) in enumerate(zip(self.dirs, envs)):
             paths.append(os.path.join(d, "videos", f"step-{self.t}.mp4"))
-            policy_mod.write_video(paths[-1], f, int(e.metadata.get("render_fps") or 30))
+            policy_mod.write_video(paths[-1], frames[s, 0], int(group[0].metadata.get("render_fps") or 30))
         return paths
 
     def _evaluate_and_log(self, bar) -> None:
@@ -329,30 +297,10 @@ class Trainer:
         eval_seconds = time.time() - now
         stats = self.learner.stats(self.states)
         for s in range(self.S):
-            row = {"step": self.t, "return_mean": float(returns[s].mean()), "return_std": float(returns[s].std()),
-                   "return_min": float(returns[s].min()), "return_max": float(returns[s].max()),
-                   "length_mean": float(lengths[s].mean()), "train_episodes": len(self.window_returns[s]),
-                   "train_return": float(np.mean(self.window_returns[s])) if self.window_returns[s] else ""}
-            total_train, total_eval = self.picks[s].sum(), eval_picks[s].sum()
-            for i in range(self.learner.n_actors):
-                row[f"pick_train_{i}"] = float(self.picks[s, i] / total_train) if total_train else ""
-                row[f"pick_eval_{i}"] = float(eval_picks[s, i] / total_eval) if total_eval else ""
-            critic_n, actor_n = float(stats["critic_updates"][s]), float(stats["actor_updates"][s])
-            for name in ("critic_loss", "q", "value_loss"):
-                row[name] = float(stats[name][s] / critic_n) if critic_n else ""
-            for name in ("actor_loss", "coop_loss"):
-                row[name] = float(stats[name][s] / actor_n) if actor_n else ""
-            if not self.learner.train_value:
-                row["value_loss"] = ""
-            for name in ("critic_loss", "actor_loss", "coop_loss", "value_loss", "q"):
-                if row[name] != "" and not math.isfinite(row[name]):
-                    raise NumericalError(f"seed {self.cfg.seeds[s]}: {name} is {row[name]} in the "
-                                         f"{int(critic_n)} updates before step {self.t}; the last good "
-                                         "checkpoint is kept")
-            self.metrics[s].append(row)
-            self.timing[s].append({"step": self.t, "sps": sps, "eval_seconds": eval_seconds,
-                                   "wall_time": time.time() - self.wall0})
-            self.sinks.log(s, row, sps, self.t)
+            row = tracking.metrics_row(self.t, returns[s], lengths[s], self.window_returns[s], self.picks[s],
+                                       eval_picks[s], {k: v[s] for k, v in stats.items()},
+                                       self.learner.train_value, self.cfg.seeds[s])
+            self.log.append(s, row, sps, eval_seconds, time.time() - self.wall0)
         self.window_returns = [[] for _ in self.cfg.seeds]
         self.picks[:] = 0
         self.states = self.learner.reset_stats(self.states)
@@ -374,83 +322,43 @@ class Trainer:
         for s, d in enumerate(self.dirs):
             self.buffers[s].flush()
             state = ckpt.flatten(trees[s])
-            staged = self.staged[s]
             host = {"obs": self.obs[s], "pending": self.pending[s], "pending_pick": self.pending_pick[s],
                     "picks": self.picks[s], "ep_return": self.ep_return[s], "ep_length": self.ep_length[s],
                     "window_returns": np.array(self.window_returns[s], np.float64),
-                    # float64 holds the env's float64 observations and rewards exactly
-                    **{f"staged_{i}": np.array([tr[i] for tr in staged], np.float64).reshape(len(staged), width)
-                       for i, width in enumerate((self.obs_dim, self.act_dim, 1, self.obs_dim, 1))}}
+                    **resume_mod.staged_arrays(self.staged[s], self.obs_dim, self.act_dim)}
             meta = {"t": self.t, "iteration": self.iteration, "eval_index": self.eval_index,
                     "rng": self.rngs[s].bit_generator.state, "buffer": self.buffers[s].state(),
-                    "env": _jsonable(envs_mod.get_env_state(self.envs[s])),
+                    "env": resume_mod.jsonable(envs_mod.get_env_state(self.envs[s])),
                     "config": self.cfg.run_key(), "version": coopac.__version__}
             root = os.path.join(d, "checkpoint")
             ckpt.save(root, self.t, state, host, meta)
             self.buffers[s].prune_undo(ckpt.oldest_buffer_added(root))
 
-    def _intact_checkpoints(self, roots: list[str]) -> list[dict]:
-        """Per seed, {step: (arrays, host, meta)} of the checkpoints that load; a damaged one is reported and
-        passed over (the older one kept beside it is there for exactly that)."""
-        found = []
-        for seed, r in zip(self.cfg.seeds, roots):
-            ckpt.clean_temporaries(r)
-            loaded = {}
-            for step in reversed(ckpt.steps(r)):
-                try:
-                    loaded[step] = ckpt.load(r, step)
-                except UserError as exc:
-                    print(f"coopac: warning: seed {seed}: {exc}; falling back to an older checkpoint",
-                          file=sys.stderr)
-            found.append(loaded)
-        return found
-
     def _restore(self) -> None:
         roots = [os.path.join(d, "checkpoint") for d in self.dirs]
-        intact = self._intact_checkpoints(roots)
-        common = set.intersection(*[set(x) for x in intact])
-        if not common:
-            if any(ckpt.steps(r) for r in roots):  # there is (or was) work to keep: never restart from step 0
-                have = "; ".join(f"seed {s}: {', '.join(f'step-{t}' for t in sorted(x)) or 'none intact'}"
-                                 for s, x in zip(self.cfg.seeds, intact))
-                raise UserError(f"cannot resume: no checkpoint that every seed has intact ({have}); nothing was "
-                                "changed; start again with --overwrite")
-            # killed before the first checkpoint: start again in the same directories
-            for d in self.dirs:
-                for name in ("metrics.csv", "timing.csv"):
-                    rundir.truncate_csv(os.path.join(d, name), 0)
+        intact = resume_mod.intact_checkpoints(self.cfg.seeds, roots)
+        step = resume_mod.resume_step(self.cfg.seeds, roots, intact)
+        if step is None:  # killed before the first checkpoint: start again in the same directories
+            tracking.RunLog.truncate(self.dirs, 0)
             return
-        step = max(common)
-        for seed, x in zip(self.cfg.seeds, intact):
-            if max(x) > step:  # a kill between two seeds' checkpoint writes: recomputed bit for bit
-                print(f"coopac: note: seed {seed} has a checkpoint at step {max(x)}, the other seeds only up to "
-                      f"{step}; every seed continues from {step} (seed {seed} recomputes its later steps exactly)",
-                      file=sys.stderr)
         template = jax.device_get(self.learner.seed_trees(self.states)[0])
         per_seed = []
         for s, r in enumerate(roots):
             arrays, host, meta = intact[s][step]
-            if Config.stored_run_key(meta.get("config") or {}) != self.cfg.run_key():
-                raise UserError(f"checkpoint in {r} was written by a different config; use --overwrite")
-            if meta.get("version") != coopac.__version__:
-                raise UserError(f"checkpoint in {r} was written by coopac {meta.get('version')}, this is "
-                                f"{coopac.__version__}; use --overwrite to start again")
+            resume_mod.check_written_by(meta, self.cfg.run_key(), r)
             per_seed.append(ckpt.unflatten_like(template, arrays, r))
             self.obs[s] = host["obs"]
             self.pending[s], self.pending_pick[s] = host["pending"], int(host["pending_pick"])
             self.picks[s], self.ep_return[s], self.ep_length[s] = host["picks"], host["ep_return"], host["ep_length"]
             self.window_returns[s] = [float(x) for x in host["window_returns"]]
-            n_staged = host["staged_0"].shape[0]
-            self.staged[s] = [(host["staged_0"][i], host["staged_1"][i], float(host["staged_2"][i, 0]),
-                               host["staged_3"][i], bool(host["staged_4"][i, 0])) for i in range(n_staged)]
+            self.staged[s] = resume_mod.staged_from(host)
             self.rngs[s].bit_generator.state = meta["rng"]
             self.buffers[s].restore(meta["buffer"])
-            envs_mod.set_env_state(self.envs[s], _from_jsonable(meta["env"]))
+            envs_mod.set_env_state(self.envs[s], resume_mod.from_jsonable(meta["env"]))
             self.t, self.iteration, self.eval_index = meta["t"], meta["iteration"], meta["eval_index"]
         self.states = self.learner.from_seed_trees(per_seed)
+        tracking.RunLog.truncate(self.dirs, step)
         for d in self.dirs:
-            for name in ("metrics.csv", "timing.csv"):
-                rundir.truncate_csv(os.path.join(d, name), step)
             done = os.path.join(d, "done.json")
             if os.path.exists(done):
                 os.unlink(done)
@@ -459,10 +367,8 @@ class Trainer:
     def _close(self) -> None:
         for buffer in getattr(self, "buffers", []):
             buffer.close()
-        for log in getattr(self, "metrics", []) + getattr(self, "timing", []):
-            log.close()
-        if getattr(self, "sinks", None) is not None:
-            self.sinks.close()
+        if getattr(self, "log", None) is not None:
+            self.log.close()
         for env in getattr(self, "envs", []):
             env.close()
         for group in getattr(self, "eval_envs", []):
@@ -482,24 +388,3 @@ class Trainer:
             records.append(record)
         return records
 
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return {"__array__": obj.tolist(), "dtype": str(obj.dtype), "shape": list(obj.shape)}
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
-
-
-def _from_jsonable(obj):
-    if isinstance(obj, dict):
-        if "__array__" in obj:
-            return np.array(obj["__array__"], dtype=obj["dtype"]).reshape(obj["shape"])
-        return {k: _from_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_from_jsonable(v) for v in obj]
-    return obj

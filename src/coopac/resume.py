@@ -1,0 +1,99 @@
+"""Resuming a trainer: which checkpoint step every seed continues from, and the host-side pieces of a seed's
+checkpoint that are not the learner's parameter tree (N-Step's staged episode, the env's state as JSON).
+
+A seed keeps its two newest checkpoints (``checkpoint.save``). A resume loads every intact one, says which
+it passed over, and continues all seeds from the newest step that each of them has intact; a seed whose own
+newest is later (a kill between two seeds' writes) recomputes those steps bit for bit. Where checkpoints
+exist but no step is common to every seed, nothing is changed and the resume refuses.
+"""
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+
+import coopac
+from coopac import checkpoint as ckpt
+from coopac.config import Config
+from coopac.errors import UserError
+
+
+def intact_checkpoints(seeds: list[int], roots: list[str]) -> list[dict]:
+    """Per seed, ``{step: (arrays, host, meta)}`` of the checkpoints under ``roots[s]`` that load; a damaged
+    one is reported and passed over (the older one kept beside it is there for exactly that)."""
+    found = []
+    for seed, root in zip(seeds, roots):
+        ckpt.clean_temporaries(root)
+        loaded = {}
+        for step in reversed(ckpt.steps(root)):
+            try:
+                loaded[step] = ckpt.load(root, step)
+            except UserError as exc:
+                print(f"coopac: warning: seed {seed}: {exc}; falling back to an older checkpoint", file=sys.stderr)
+        found.append(loaded)
+    return found
+
+
+def resume_step(seeds: list[int], roots: list[str], intact: list[dict]) -> int | None:
+    """The newest step every seed has intact, or None for a run killed before its first checkpoint (it starts
+    again in the same directories). Refuses, changing nothing, where there is work but no common step."""
+    common = set.intersection(*[set(x) for x in intact])
+    if not common:
+        if any(ckpt.steps(r) for r in roots):  # there is (or was) work to keep: never restart from step 0
+            have = "; ".join(f"seed {s}: {', '.join(f'step-{t}' for t in sorted(x)) or 'none intact'}"
+                             for s, x in zip(seeds, intact))
+            raise UserError(f"cannot resume: no checkpoint that every seed has intact ({have}); nothing was "
+                            "changed; start again with --overwrite")
+        return None
+    step = max(common)
+    for seed, x in zip(seeds, intact):
+        if max(x) > step:
+            print(f"coopac: note: seed {seed} has a checkpoint at step {max(x)}, the other seeds only up to "
+                  f"{step}; every seed continues from {step} (seed {seed} recomputes its later steps exactly)",
+                  file=sys.stderr)
+    return step
+
+
+def check_written_by(meta: dict, run_key: dict, root: str) -> None:
+    """The checkpoint's own record of its config and coopac version must match this run's."""
+    if Config.stored_run_key(meta.get("config") or {}) != run_key:
+        raise UserError(f"checkpoint in {root} was written by a different config; use --overwrite")
+    if meta.get("version") != coopac.__version__:
+        raise UserError(f"checkpoint in {root} was written by coopac {meta.get('version')}, this is "
+                        f"{coopac.__version__}; use --overwrite to start again")
+
+
+def staged_arrays(staged: list[tuple], obs_dim: int, act_dim: int) -> dict[str, np.ndarray]:
+    """N-Step's current episode (obs, action, reward, next obs, terminal) as five float64 arrays (float64
+    holds the env's float64 observations and rewards exactly)."""
+    widths = (obs_dim, act_dim, 1, obs_dim, 1)
+    return {f"staged_{i}": np.array([tr[i] for tr in staged], np.float64).reshape(len(staged), width)
+            for i, width in enumerate(widths)}
+
+
+def staged_from(host: dict) -> list[tuple]:
+    return [(host["staged_0"][i], host["staged_1"][i], float(host["staged_2"][i, 0]), host["staged_3"][i],
+             bool(host["staged_4"][i, 0])) for i in range(host["staged_0"].shape[0])]
+
+
+def jsonable(obj):
+    """An env state (nested dicts, lists, NumPy arrays and scalars) as JSON, arrays tagged with their dtype."""
+    if isinstance(obj, dict):
+        return {k: jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return {"__array__": obj.tolist(), "dtype": str(obj.dtype), "shape": list(obj.shape)}
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def from_jsonable(obj):
+    if isinstance(obj, dict):
+        if "__array__" in obj:
+            return np.array(obj["__array__"], dtype=obj["dtype"]).reshape(obj["shape"])
+        return {k: from_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [from_jsonable(v) for v in obj]
+    return obj
