@@ -9,6 +9,11 @@ Per round, in this order: one seed alone; 5 seeds in one process with ``--seed-b
 trainer's timing.csv, first learning window dropped; for the processes, total learning steps over the wall
 time of the sweep's learning phases). The issue's goals: 5 seeds in one process >= 1.8x one seed's steps/s,
 and >= 1.3x the two-process sweep.
+
+``--compute-only`` times the compiled update alone (random replay rows, no env), ms per call for 5 seeds: one
+seed's step five times in a row, the same from two threads at once (two independent computations on the two
+cores: the machine's parallel ceiling for this program), the five dispatched back to back (``loop``), and one
+vmapped call (``vmap``). Medians of ``--rounds`` x 30 calls, interleaved.
 """
 from __future__ import annotations
 
@@ -57,6 +62,68 @@ def two_processes(algo: str, coop: str, learn: int, window: int) -> float:
     return 2 * statistics.median(rates)
 
 
+def compute_only(algo: str, coop: str, rounds: int, calls: int = 30, seeds: int = 5) -> dict:
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    import numpy as np
+
+    from coopac import methods
+    from coopac.config import Config
+    from coopac.learner import Learner
+    from coopac.methods.constants import resolve
+
+    learners = {}
+    for batching in ("loop", "vmap"):
+        cfg = Config(algo=algo, coop=coop, env=ENV, seed_batching=batching)
+        method = methods.get(algo)
+        learners[batching] = Learner(method, coop, cfg, 17, 6, resolve(algo, ENV, {}, method.choices))
+    loop, vmap = learners["loop"], learners["vmap"]
+    rng = np.random.default_rng(0)
+    rows = rng.normal(size=(seeds, loop.n_batches, 256, loop.layout.width)).astype(np.float32)
+    obs = rng.normal(size=(seeds, 17)).astype(np.float32)
+    step_l, step_v = loop.jitted_step((True, True)), vmap.jitted_step((True, True))
+    state = {"loop": loop.init_seeds(range(seeds)), "vmap": vmap.init_seeds(range(seeds))}
+    pool = ThreadPoolExecutor(2)
+
+    def one(s, st):
+        out = step_l(st, rows[s], obs[s])
+        np.asarray(out[1])
+        return out[0]
+
+    def in_a_row(states):
+        return [one(s, st) for s, st in enumerate(states)]
+
+    def two_threads(states):
+        return list(pool.map(one, range(seeds), states))
+
+    def loop_dispatch(states):
+        outs = [step_l(st, rows[s], obs[s]) for s, st in enumerate(states)]
+        [np.asarray(o[1]) for o in outs]
+        return [o[0] for o in outs]
+
+    def vmapped(states):
+        out = step_v(states, rows, obs)
+        np.asarray(out[1])
+        return out[0]
+
+    variants = {"5 x one seed, in a row": ("loop", in_a_row), "5 x one seed, two threads": ("loop", two_threads),
+                "5 seeds loop": ("loop", loop_dispatch), "5 seeds vmap": ("vmap", vmapped)}
+    times = {k: [] for k in variants}
+    for r in range(rounds + 1):  # round 0 compiles and warms up
+        for name, (which, fn) in variants.items():
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                state[which] = fn(state[which])
+            if r:
+                times[name].append((time.perf_counter() - t0) / calls * 1e3)
+    med = {k: statistics.median(v) for k, v in times.items()}
+    base = med["5 x one seed, in a row"]
+    for name, ms in med.items():
+        print(f"compute only, {algo} {coop}: {name}: {ms:.2f} ms per 5 seeds ({base / ms:.2f}x in a row)", flush=True)
+    return {"ms": times, "median_ms": med, "speedup_over_in_a_row": {k: base / v for k, v in med.items()}}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--algo", default="td3")
@@ -64,7 +131,12 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--learn", type=int, default=1200)
     ap.add_argument("--window", type=int, default=300)
+    ap.add_argument("--compute-only", action="store_true", help="time the compiled update alone (see above)")
     args = ap.parse_args()
+    if args.compute_only:
+        res = compute_only(args.algo, args.coop, args.rounds)
+        print("saved", save(f"seeds_compute_{args.algo}_{args.coop}", dict(res, algo=args.algo, coop=args.coop)))
+        return
     variants = {
         "1 seed": lambda: one_process(args.algo, args.coop, [0], args.learn, args.window, "loop"),
         "5 seeds loop": lambda: one_process(args.algo, args.coop, [0, 1, 2, 3, 4], args.learn // 2, args.window // 2,

@@ -2,11 +2,12 @@
 # Run the test suite. Creates .venv (if missing) and installs coopac with its test extras first.
 #   ./scripts/test.sh          the full suite (what CI runs)
 #   ./scripts/test.sh --fast   everything but the tests marked slow (learning to thresholds, crash/resume in
-#                              subprocesses, sweeps): the edit-test loop; other arguments go to pytest
+#                              subprocesses, sweeps), on one pytest-xdist worker per core
+#                              (COOPAC_TEST_WORKERS=N to choose): the edit-test loop; other arguments go to pytest
 set -euo pipefail
 source "$(dirname "$0")/_venv.sh" test,ray
 if [ "${1:-}" = "--fast" ]; then
   shift
-  exec "$VENV/bin/python" -m pytest -q -m "not slow" "$@"
+  exec "$VENV/bin/python" -m pytest -q -m "not slow" -n "${COOPAC_TEST_WORKERS:-auto}" "$@"
 fi
 exec "$VENV/bin/python" -m pytest -q "$@"

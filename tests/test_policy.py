@@ -176,3 +176,31 @@ def test_train_films_an_evaluation_episode_every_k_steps(tmp_path, monkeypatch):
     assert float(last["return_min"]) <= len(frames) - 1  # the filmed episode is one of the evaluated ones
     plain = open(tmp_path / "plain" / "InvertedPendulum-v5" / "td3" / "seed0" / "metrics.csv").read()
     assert open(seed_dir / "metrics.csv").read() == plain
+
+
+def test_run_episodes_steps_every_env_until_it_ends_and_counts_the_acting_pairs():
+    """The one episode loop (training's evaluation, its videos, coopac eval): every env is reset with its own
+    seed, stepped until it ends and never after, and each step's acting pair is counted for its group."""
+    import gymnasium as gym
+
+    from coopac.envs import run_episodes
+
+    lengths_wanted = [[3, 7], [5, 2]]  # S = 2 groups of E = 2 envs, each pays 1 per step
+    envs = [[gym.make("coopac-test/ConstantReward-v0", max_episode_steps=k) for k in row] for row in lengths_wanted]
+    calls = []
+
+    def act(obs):
+        assert obs.shape == (2, 2, 2) and obs.dtype == np.float32
+        calls.append(len(calls))
+        pick = np.full((2, 2), len(calls) % 2)  # pair 1 on odd calls, pair 0 on even ones
+        return np.zeros((2, 2, 1), np.float32), pick
+
+    returns, lengths, picks, frames = run_episodes(act, envs, [[10, 11], [12, 13]], lambda a: a, 3)
+    assert [env.np_random_seed for row in envs for env in row] == [10, 11, 12, 13]
+    np.testing.assert_array_equal(lengths, lengths_wanted)
+    np.testing.assert_array_equal(returns, lengths_wanted)
+    assert len(calls) == 7  # the longest episode
+    # group 0: env (0,0) acts on calls 1-3 (pair 1 twice, pair 0 once), env (0,1) on 1-7 (4 and 3);
+    # group 1: env (1,0) on calls 1-5 (3 and 2), env (1,1) on 1-2 (1 and 1)
+    np.testing.assert_array_equal(picks, [[4, 6, 0], [3, 4, 0]])
+    assert frames == {}
