@@ -272,3 +272,21 @@ def test_coop_reduction_reaches_the_collaborative_loss(algo):
         losses[reduction] = float(metrics["coop_loss"])
     assert losses["sum"] > 0
     assert losses["mean"] == pytest.approx(losses["sum"] / ACT, rel=1e-5)
+
+
+@pytest.mark.parametrize("pairs", [2, 3])
+def test_cross_values_are_every_critic_on_every_action(pairs):
+    """II's cross values Q_i(s, a_k) (critic i on its partners' actions, the diagonal taken from the self-values)
+    equal each critic evaluated on each actor's action, written out, for one pair and for all at once."""
+    lrn = make("td3", "II", pairs=pairs)
+    state = lrn.init(jax.random.PRNGKey(5))
+    obs = batch_for(lrn)["obs"][0]
+    actions = [nets.actor_apply(nets.index(state["actor"], k), obs) for k in range(pairs)]
+    literal = np.array([[np.asarray(nets.critic_apply(nets.index(state["critic"], i), obs, a)) for a in actions]
+                        for i in range(pairs)])  # [i, k, B]
+    _, self_q, every = jax.jit(lambda st: lrn._coop_inputs(st, obs))(state)
+    np.testing.assert_allclose(every, literal, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(self_q, np.array([literal[k, k] for k in range(pairs)]), rtol=1e-5, atol=1e-6)
+    for i in range(pairs):
+        _, _, row = jax.jit(lambda st, i: lrn._coop_inputs(st, obs, i=i))(state, jnp.int32(i))
+        np.testing.assert_allclose(row, literal[i], rtol=1e-5, atol=1e-6)

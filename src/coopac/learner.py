@@ -199,15 +199,25 @@ class Learner:
         st["value"] = optax.apply_updates(st["value"], updates)
         return st, loss
 
-    def _coop_inputs(self, st, obs, critic_i=None):
+    def _coop_inputs(self, st, obs, i=None):
         """Detached inputs of the collaborative loss: every actor's action and self-value (and, for II,
-        critic i on every action: [n, B], or [n, n, B] for all i when ``critic_i`` is None)."""
+        critic i on every action: [n, B] for pair ``i``, or [n, n, B] for all i when ``i`` is None).
+
+        Q_i(s, a_i), the diagonal of II's cross values, is the self-value q_i already computed (``st``'s
+        critic i is the one the actor step reads), so critic i is evaluated on its n - 1 partners' actions
+        only: n(n - 1) passes instead of n^2."""
+        n = self.n_actors
         actions = nets.actors_apply(st["actor"], obs)
         self_q = nets.critics_apply_paired(st["critic"], obs, actions)
         cross = None
         if self.coop == "II":
-            on_all = lambda cp: jax.vmap(lambda a: nets.critic_apply(cp, obs, a))(actions)  # noqa: E731
-            cross = on_all(critic_i) if critic_i is not None else jax.vmap(on_all)(st["critic"])
+            def row(j):  # [n, B]: critic j on every action, Q_j(s, a_j) taken from self_q
+                partners = (j + 1 + jnp.arange(n - 1)) % n
+                cj = nets.index(st["critic"], j)
+                q = jax.vmap(lambda a: nets.critic_apply(cj, obs, a))(actions[partners])
+                return jnp.zeros((n, obs.shape[0]), q.dtype).at[partners].set(q).at[j].set(self_q[j])
+
+            cross = row(i) if i is not None else jax.vmap(row)(jnp.arange(n))
         return sg(actions), sg(self_q), cross
 
     def _joint_step(self, st, b, key, do_actor, do_target):
@@ -279,7 +289,7 @@ class Learner:
             if do_actor:
                 weight = m.actor_weight(ctx.replace(critic=st["critic"]), p)
                 if self.coop != "none":
-                    actions, self_q, cross = self._coop_inputs(st, b["obs"], critic_i=cp)
+                    actions, self_q, cross = self._coop_inputs(st, b["obs"], i=p)
                 ap, aopt = nets.index(st["actor"], p), nets.index(st["actor_opt"], p)
 
                 def actor_loss_fn(aparams):

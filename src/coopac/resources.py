@@ -17,7 +17,7 @@ Measured against it (peak RSS of ``coopac train --algo td3 --coop II --pairs n -
 (0.69), 32: 0.91 (0.80), 64: 1.24 (1.20; 6 min 20 s for the 30 updates and one evaluation, beside two
 campaign jobs). The estimate leaves out XLA's compiler, so it is a floor. So ``--pairs 64 --coop II`` fits this
 24 GB machine and is not refused by default (``--max-memory 1G`` refuses it); what it costs is time: every
-update evaluates every critic on every actor's action (n^2 = 4096 passes), and ``Trainer`` says so before it
+update evaluates every critic on every other actor's action (n(n - 1) = 4032 passes), and ``Trainer`` says so before it
 compiles.
 """
 from __future__ import annotations
