@@ -4,7 +4,7 @@ processes side by side (what a user of the peers would do on a 2-core machine).
     python benchmarks/seeds_scaling.py [--algo td3] [--coop none] [--rounds 3] [--learn 1200]
 
 Per round, in this order: one seed alone; 5 seeds in one process with ``--seed-batching loop``; the same with
-``vmap``; and 5 seeds as one-thread processes, two at a time (``coopac sweep --split-seeds --workers 2
+``vmap`` and with ``threads``; and 5 seeds as one-thread processes, two at a time (``coopac sweep --split-seeds --workers 2
 --threads 1``). Each figure is aggregate environment steps per second over the learning phase (the
 trainer's timing.csv, first learning window dropped; for the processes, total learning steps over the wall
 time of the sweep's learning phases). The issue's goals: 5 seeds in one process >= 1.8x one seed's steps/s,
@@ -132,6 +132,7 @@ def main() -> None:
     ap.add_argument("--learn", type=int, default=1200)
     ap.add_argument("--window", type=int, default=300)
     ap.add_argument("--compute-only", action="store_true", help="time the compiled update alone (see above)")
+    ap.add_argument("--skip-processes", action="store_true", help="leave out the two-process sweep")
     args = ap.parse_args()
     if args.compute_only:
         res = compute_only(args.algo, args.coop, args.rounds)
@@ -143,8 +144,12 @@ def main() -> None:
                                             "loop"),
         "5 seeds vmap": lambda: one_process(args.algo, args.coop, [0, 1, 2, 3, 4], args.learn // 2, args.window // 2,
                                             "vmap"),
+        "5 seeds threads": lambda: one_process(args.algo, args.coop, [0, 1, 2, 3, 4], args.learn // 2,
+                                               args.window // 2, "threads"),
         "2 x 1-thread processes": lambda: two_processes(args.algo, args.coop, args.learn, args.window),
     }
+    if args.skip_processes:
+        del variants["2 x 1-thread processes"]
     runs = {k: [] for k in variants}
     for r in range(args.rounds):
         for name, fn in variants.items():
@@ -152,12 +157,13 @@ def main() -> None:
             print(f"round {r + 1}: {name}: {runs[name][-1]:.1f} env steps/s in all", flush=True)
     res = {"algo": args.algo, "coop": args.coop, "learn": args.learn, "rounds": args.rounds, "runs": runs,
            "median": {k: statistics.median(v) for k, v in runs.items()}}
-    for best in ("5 seeds loop", "5 seeds vmap"):
+    for best in ("5 seeds loop", "5 seeds vmap", "5 seeds threads"):
         res[f"{best} / 1 seed"] = statistics.median(a / b for a, b in zip(runs[best], runs["1 seed"]))
-        res[f"{best} / 2 processes"] = statistics.median(a / b for a, b in zip(runs[best],
-                                                                                  runs["2 x 1-thread processes"]))
-        print(f"{best}: {res[f'{best} / 1 seed']:.2f}x one seed (goal 1.8), "
-              f"{res[f'{best} / 2 processes']:.2f}x two one-thread processes (goal 1.3)")
+        print(f"{best}: {res[f'{best} / 1 seed']:.2f}x one seed (goal 1.8)")
+        if "2 x 1-thread processes" in runs:
+            res[f"{best} / 2 processes"] = statistics.median(a / b for a, b in zip(runs[best],
+                                                                                      runs["2 x 1-thread processes"]))
+            print(f"{best}: {res[f'{best} / 2 processes']:.2f}x two one-thread processes (goal 1.3)")
     print("saved", save(f"seeds_scaling_{args.algo}_{args.coop}", res))
 
 

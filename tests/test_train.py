@@ -55,6 +55,21 @@ def test_seeds_together_equal_seeds_alone(make_config, tmp_path, algo, coop):
             assert np.array_equal(np.asarray(x), np.asarray(y))
 
 
+@pytest.mark.parametrize("algo,coop", [("td3", "none"), ("darc", "II")])
+def test_threaded_seeds_equal_the_loop_bit_for_bit(make_config, tmp_path, algo, coop):
+    """--seed-batching threads runs loop's per-seed program from several threads at once: same numbers."""
+    loop, _ = run(make_config(algo=algo, coop=coop, seeds=[0, 1, 2], out=str(tmp_path / "loop"), seed_batching="loop"))
+    threads, _ = run(make_config(algo=algo, coop=coop, seeds=[0, 1, 2], out=str(tmp_path / "threads"),
+                                 seed_batching="threads"))
+    assert threads.learner._pool is not None  # the pool did the stepping
+    for k in range(3):
+        assert filecmp.cmp(os.path.join(loop.dirs[k], "metrics.csv"), os.path.join(threads.dirs[k], "metrics.csv"),
+                           shallow=False)
+        for x, y in zip(jax.tree.leaves(loop.learner.seed_trees(loop.states)[k]),
+                        jax.tree.leaves(threads.learner.seed_trees(threads.states)[k])):
+            assert np.array_equal(np.asarray(x), np.asarray(y))
+
+
 def _start_q(trainer):
     obs = jnp.array([[0.5, -0.5]])
     st = trainer.learner.seed_trees(trainer.states)[0]

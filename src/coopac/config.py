@@ -60,8 +60,10 @@ class Config:
     checkpoint_every: int | None = _f(None, "checkpoint every this many steps; default: every evaluation; "
                                       "0 disables checkpoints")
     seed_batching: str = _f("auto", "how the seeds of a run are stepped: vmap (one batched call; best on "
-                             "a GPU), loop (one call per seed; bit-identical to running each seed alone) or "
-                             "auto (loop on the CPU, vmap elsewhere)")
+                             "a GPU), loop (one call per seed; bit-identical to running each seed alone), "
+                             "threads (loop's calls from one thread per core at once: the same numbers, "
+                             "faster with several seeds on a multi-core CPU) or auto (loop on the CPU, vmap "
+                             "elsewhere)")
     method_args: dict = _f({}, "method constants, NAME=VALUE, repeatable (e.g. lambda=0.2 for darc)")
     out: str = _f("runs", "root of the run directories")
 
@@ -108,8 +110,8 @@ class Config:
             _positive_int("actor_delay", self.actor_delay)
         if self.checkpoint_every is not None and (self.checkpoint_every < 0):
             raise UserError(f"--checkpoint-every must be >= 0, got {self.checkpoint_every}")
-        if self.seed_batching not in ("auto", "loop", "vmap"):
-            raise UserError(f"unknown --seed-batching {self.seed_batching!r}; choose auto, loop or vmap")
+        if self.seed_batching not in ("auto", "loop", "threads", "vmap"):
+            raise UserError(f"unknown --seed-batching {self.seed_batching!r}; choose auto, loop, threads or vmap")
         if not self.seeds:
             raise UserError("--seeds is empty")
         if len(set(self.seeds)) != len(self.seeds):

@@ -22,6 +22,7 @@ one compiled call per environment step.
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import threading
 from functools import partial
@@ -72,8 +73,8 @@ def _interruptible():
 def _seed_batching(choice: str) -> str:
     if choice == "auto":
         return "loop" if jax.default_backend() == "cpu" else "vmap"
-    if choice not in ("loop", "vmap"):
-        raise ValueError(f"seed_batching must be auto, loop or vmap, got {choice!r}")
+    if choice not in ("loop", "threads", "vmap"):
+        raise ValueError(f"seed_batching must be auto, loop, threads or vmap, got {choice!r}")
     return choice
 
 
@@ -400,9 +401,32 @@ class Learner:
         if self.seed_batching == "vmap":
             states, action, pick = fn(states, rows, obs)
             return states, np.asarray(action), np.asarray(pick)
-        outs = [fn(st, rows[s], obs[s]) for s, st in enumerate(states)]
+        if self.seed_batching == "threads" and len(states) > 1:
+            outs = self._threaded(fn, states, rows, obs)
+        else:
+            outs = [fn(st, rows[s], obs[s]) for s, st in enumerate(states)]
         return ([o[0] for o in outs], np.stack([np.asarray(o[1]) for o in outs]),
                 np.array([int(o[2]) for o in outs]))
+
+    def _threaded(self, fn, states, rows, obs):
+        """``threads``: the seeds' calls (loop's compiled program, one per seed) from a pool of one thread per
+        core, each waiting for its own result, so XLA runs several seeds' updates at once (it releases the GIL
+        while computing); on a 2-core CPU the update alone ran 1.24x (TD3) and 1.47x (Our DARC (II)) faster
+        for 5 seeds than in a row (``benchmarks/seeds_scaling.py --compute-only``). Seed 0 is dispatched from
+        this thread, so a first call compiles here. Each seed's numbers are those of ``loop``: the same
+        program on the same inputs."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        if getattr(self, "_pool", None) is None:
+            self._pool = ThreadPoolExecutor(max_workers=max(1, min(len(states), os.cpu_count() or 1)),
+                                            thread_name_prefix="coopac-seed")
+        first = fn(states[0], rows[0], obs[0])  # here: a first call compiles on the main thread
+
+        def run(s):
+            return jax.block_until_ready(fn(states[s], rows[s], obs[s]))
+
+        rest = list(self._pool.map(run, range(1, len(states))))
+        return [jax.block_until_ready(first)] + rest
 
     def act_seeds(self, states, obs):
         """Exploratory action for one observation per seed: obs [S, o] -> (states, action [S, m], pick [S])."""
