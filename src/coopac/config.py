@@ -62,8 +62,8 @@ class Config:
     seed_batching: str = _f("auto", "how the seeds of a run are stepped: vmap (one batched call; best on "
                              "a GPU), loop (one call per seed; bit-identical to running each seed alone), "
                              "threads (loop's calls from one thread per core at once: the same numbers, "
-                             "faster with several seeds on a multi-core CPU) or auto (loop on the CPU, vmap "
-                             "elsewhere)")
+                             "faster with several seeds on a multi-core CPU) or auto (threads on a multi-core "
+                             "CPU, else loop; vmap on an accelerator)")
     method_args: dict = _f({}, "method constants, NAME=VALUE, repeatable (e.g. lambda=0.2 for darc)")
     out: str = _f("runs", "root of the run directories")
 

@@ -71,8 +71,10 @@ def _interruptible():
 
 
 def _seed_batching(choice: str) -> str:
-    if choice == "auto":
-        return "loop" if jax.default_backend() == "cpu" else "vmap"
+    if choice == "auto":  # threads gives loop's numbers; with one core it is loop
+        if jax.default_backend() != "cpu":
+            return "vmap"
+        return "threads" if (os.cpu_count() or 1) > 1 else "loop"
     if choice not in ("loop", "threads", "vmap"):
         raise ValueError(f"seed_batching must be auto, loop, threads or vmap, got {choice!r}")
     return choice
