@@ -164,7 +164,8 @@ def main() -> None:
             res[f"{best} / 2 processes"] = statistics.median(a / b for a, b in zip(runs[best],
                                                                                       runs["2 x 1-thread processes"]))
             print(f"{best}: {res[f'{best} / 2 processes']:.2f}x two one-thread processes (goal 1.3)")
-    print("saved", save(f"seeds_scaling_{args.algo}_{args.coop}", res))
+    suffix = "_no_processes" if args.skip_processes else ""
+    print("saved", save(f"seeds_scaling_{args.algo}_{args.coop}{suffix}", res))
 
 
 if __name__ == "__main__":
