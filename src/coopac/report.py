@@ -472,13 +472,19 @@ def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
     envs = sorted({r.env for r in mine})
     if not envs:
         return False
+    def order(label):  # the base method first, then the variants in the paper's order
+        coop, pairs = label
+        return (list(VARIANT_NAMES).index(coop) if coop in VARIANT_NAMES else len(VARIANT_NAMES), pairs or 0, coop)
+
+    # one colour per variant in every panel, so a variant missing from one env does not shift the others
+    colours = {label: f"C{k % 10}" for k, label in enumerate(sorted({(r.coop, r.pairs) for r in mine}, key=order))}
     fig, axes = plt.subplots(1, len(envs), figsize=(4.2 * len(envs), 3.4), squeeze=False)
     for ax, env in zip(axes[0], envs):
         by_label = defaultdict(list)
         for r in mine:
             if r.env == env:
                 by_label[(r.coop, r.pairs)].append(r)
-        for (coop, pairs), members in sorted(by_label.items(), key=lambda kv: str(kv[0])):
+        for (coop, pairs), members in sorted(by_label.items(), key=lambda kv: order(kv[0])):
             steps = sorted(set.intersection(*[{s for s, _ in r.evals} for r in members]))
             if not steps:
                 continue
@@ -486,7 +492,7 @@ def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
             mean, lo, hi = stats.bootstrap_mean_band(curves)
             name = VARIANT_NAMES.get(coop, coop).format(X=TITLES.get(algo, algo)) + ("" if pairs is None else f" n={pairs}")
             seeds = f"{len(members)} seed" + ("s" if len(members) > 1 else "")
-            (line,) = ax.plot(steps, mean, label=f"{name} ({seeds})")
+            (line,) = ax.plot(steps, mean, label=f"{name} ({seeds})", color=colours[coop, pairs])
             if len(members) > 1:
                 ax.fill_between(steps, lo, hi, alpha=0.2, color=line.get_color())
             budget = max(r.steps for r in members)
