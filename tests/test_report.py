@@ -291,3 +291,24 @@ def test_report_flags_are_validated(tmp_path, capsys, argv, message):
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
     assert not os.path.exists(tmp_path / "rep")
+
+
+def test_a_variant_keeps_its_colour_in_every_panel(tmp_path, monkeypatch):
+    """Hopper has only DARC and Our DARC (II), HalfCheetah DARC, I and II: each keeps one colour."""
+    import matplotlib.figure
+
+    root = str(tmp_path / "runs")
+    for seed in (0, 1):
+        write_run(root, "HalfCheetah-v5", "darc", "darc", "none", seed, 100, 50, [1.0, 2.0])
+        write_run(root, "HalfCheetah-v5", "darc-I", "darc", "I", seed, 100, 50, [3.0, 4.0])
+        write_run(root, "HalfCheetah-v5", "darc-II", "darc", "II", seed, 100, 50, [3.0, 5.0])
+        write_run(root, "Hopper-v5", "darc", "darc", "none", seed, 100, 50, [5.0, 6.0])
+        write_run(root, "Hopper-v5", "darc-II", "darc", "II", seed, 100, 50, [5.0, 7.0])
+    saved = []
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda fig, *a, **k: saved.append(fig))
+    assert report.learning_curves(report.scan(root), str(tmp_path / "c.png"), "darc")
+    cheetah, hopper = saved[0].axes
+    colour = {line.get_label().rsplit(" (", 1)[0]: line.get_color() for line in cheetah.get_lines()}
+    assert len(set(colour.values())) == 3
+    assert {line.get_label().rsplit(" (", 1)[0]: line.get_color() for line in hopper.get_lines()} == {
+        "DARC": colour["DARC"], "Our DARC (II)": colour["Our DARC (II)"]}
