@@ -290,3 +290,16 @@ def test_cross_values_are_every_critic_on_every_action(pairs):
     for i in range(pairs):
         _, _, row = jax.jit(lambda st, i: lrn._coop_inputs(st, obs, i=i))(state, jnp.int32(i))
         np.testing.assert_allclose(row, literal[i], rtol=1e-5, atol=1e-6)
+
+
+def test_auto_seed_batching_follows_the_threads_a_process_may_use(monkeypatch):
+    """On the CPU, auto is threads where more than one thread is allowed (a sweep job's --threads sets
+    COOPAC_SEED_THREADS) and loop where one is."""
+    from coopac.sweep import thread_env
+
+    assert thread_env(1)["COOPAC_SEED_THREADS"] == "1"
+    monkeypatch.setenv("COOPAC_SEED_THREADS", "1")
+    assert learner_mod.seed_threads() == 1 and make().seed_batching == "loop"
+    monkeypatch.setenv("COOPAC_SEED_THREADS", "2")
+    assert learner_mod.seed_threads() == 2 and make().seed_batching == "threads"
+    assert make(seed_batching="loop").seed_batching == "loop"

@@ -70,11 +70,22 @@ def _interruptible():
         signal.signal(signal.SIGINT, previous)
 
 
+def seed_threads() -> int:
+    """Threads for ``--seed-batching threads``: ``COOPAC_SEED_THREADS`` (a sweep job sets it to its
+    ``--threads``), else the cores this process may run on."""
+    if os.environ.get("COOPAC_SEED_THREADS", "").strip():
+        return max(1, int(os.environ["COOPAC_SEED_THREADS"]))
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
 def _seed_batching(choice: str) -> str:
     if choice == "auto":  # threads gives loop's numbers; with one core it is loop
         if jax.default_backend() != "cpu":
             return "vmap"
-        return "threads" if (os.cpu_count() or 1) > 1 else "loop"
+        return "threads" if seed_threads() > 1 else "loop"
     if choice not in ("loop", "threads", "vmap"):
         raise ValueError(f"seed_batching must be auto, loop, threads or vmap, got {choice!r}")
     return choice
@@ -411,16 +422,16 @@ class Learner:
                 np.array([int(o[2]) for o in outs]))
 
     def _threaded(self, fn, states, rows, obs):
-        """``threads``: the seeds' calls (loop's compiled program, one per seed) from a pool of one thread per
-        core, each waiting for its own result, so XLA runs several seeds' updates at once (it releases the GIL
-        while computing); on a 2-core CPU the update alone ran 1.24x (TD3) and 1.47x (Our DARC (II)) faster
+        """``threads``: the seeds' calls (loop's compiled program, one per seed) from a pool of
+        ``seed_threads()`` threads, each waiting for its own result, so XLA runs several seeds' updates at
+        once (it releases the GIL while computing); on a 2-core CPU the update alone ran 1.24x (TD3) and 1.47x (Our DARC (II)) faster
         for 5 seeds than in a row (``benchmarks/seeds_scaling.py --compute-only``). Seed 0 is dispatched from
         this thread, so a first call compiles here. Each seed's numbers are those of ``loop``: the same
         program on the same inputs."""
         from concurrent.futures import ThreadPoolExecutor
 
         if getattr(self, "_pool", None) is None:
-            self._pool = ThreadPoolExecutor(max_workers=max(1, min(len(states), os.cpu_count() or 1)),
+            self._pool = ThreadPoolExecutor(max_workers=max(1, min(len(states), seed_threads())),
                                             thread_name_prefix="coopac-seed")
         first = fn(states[0], rows[0], obs[0])  # here: a first call compiles on the main thread
 

@@ -78,7 +78,9 @@ def estimate_memory(learner, cfg, seeds: int, capacity: int) -> dict:
     else:
         evaluated = 2 * n + (n if learner.coop == "II" else 0)
     temporaries = 3 * 4 * cfg.batch_size * learner.n_batches * width * evaluated
-    batched = {"vmap": seeds, "threads": min(seeds, os.cpu_count() or 1)}.get(learner.seed_batching, 1)
+    from coopac.learner import seed_threads
+
+    batched = {"vmap": seeds, "threads": min(seeds, seed_threads())}.get(learner.seed_batching, 1)
     out = {"runtime": RUNTIME_BYTES, "parameters": seeds * params,
            "replay": seeds * capacity * learner.layout.width * 4, "temporaries": batched * temporaries}
     out["total"] = sum(out.values())

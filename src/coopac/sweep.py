@@ -94,7 +94,7 @@ def thread_env(threads: int) -> dict:
     env = dict(os.environ)
     if threads == 1:  # XLA's CPU dots (Eigen and YNNPACK) then run on the calling thread only
         env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "COOPAC_SEED_THREADS"):
         env[var] = str(threads)
     return env
 
