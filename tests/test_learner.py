@@ -7,7 +7,7 @@ import pytest
 
 from coopac import coop as coop_mod
 from coopac import learner as learner_mod
-from coopac import methods, nets
+from coopac import methods, nets, resources
 from coopac.config import Config
 from coopac.learner import Learner
 from coopac.methods.constants import resolve
@@ -299,7 +299,7 @@ def test_auto_seed_batching_follows_the_threads_a_process_may_use(monkeypatch):
 
     assert thread_env(1)["COOPAC_SEED_THREADS"] == "1"
     monkeypatch.setenv("COOPAC_SEED_THREADS", "1")
-    assert learner_mod.seed_threads() == 1 and make().seed_batching == "loop"
+    assert resources.seed_threads() == 1 and make().seed_batching == "loop"
     monkeypatch.setenv("COOPAC_SEED_THREADS", "2")
-    assert learner_mod.seed_threads() == 2 and make().seed_batching == "threads"
+    assert resources.seed_threads() == 2 and make().seed_batching == "threads"
     assert make(seed_batching="loop").seed_batching == "loop"

@@ -22,7 +22,6 @@ one compiled call per environment step.
 from __future__ import annotations
 
 import contextlib
-import os
 import signal
 import threading
 from functools import partial
@@ -36,6 +35,7 @@ from coopac import nets
 from coopac.buffer import Layout
 from coopac.coop import coop_loss
 from coopac.methods.base import Ctx, Method
+from coopac.resources import seed_threads
 
 sg = jax.lax.stop_gradient
 STAT_KEYS = ("critic_loss", "actor_loss", "coop_loss", "value_loss", "q", "critic_updates", "actor_updates")
@@ -68,17 +68,6 @@ def _interruptible():
         yield
     finally:
         signal.signal(signal.SIGINT, previous)
-
-
-def seed_threads() -> int:
-    """Threads for ``--seed-batching threads``: ``COOPAC_SEED_THREADS`` (a sweep job sets it to its
-    ``--threads``), else the cores this process may run on."""
-    if os.environ.get("COOPAC_SEED_THREADS", "").strip():
-        return max(1, int(os.environ["COOPAC_SEED_THREADS"]))
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
 
 
 def _seed_batching(choice: str) -> str:
@@ -126,6 +115,7 @@ class Learner:
         self.critic_opt = optax.adam(cfg.lr_critic)
         self.value_opt = optax.adam(cfg.lr_value)
         self._steps: dict = {}
+        self._pool = None  # --seed-batching threads: made on the first multi-seed step
         self.seed_batching = _seed_batching(getattr(cfg, "seed_batching", "auto"))
         if self.seed_batching == "vmap":
             self._act = jax.jit(jax.vmap(partial(self.act, explore=True)), donate_argnums=0)
@@ -424,13 +414,13 @@ class Learner:
     def _threaded(self, fn, states, rows, obs):
         """``threads``: the seeds' calls (loop's compiled program, one per seed) from a pool of
         ``seed_threads()`` threads, each waiting for its own result, so XLA runs several seeds' updates at
-        once (it releases the GIL while computing); on a 2-core CPU the update alone ran 1.24x (TD3) and 1.47x (Our DARC (II)) faster
-        for 5 seeds than in a row (``benchmarks/seeds_scaling.py --compute-only``). Seed 0 is dispatched from
-        this thread, so a first call compiles here. Each seed's numbers are those of ``loop``: the same
-        program on the same inputs."""
+        once (it releases the GIL while computing); on a 2-core CPU the update alone ran 1.24x (TD3) and 1.47x
+        (Our DARC (II)) faster for 5 seeds than in a row (``benchmarks/seeds_scaling.py --compute-only``). Seed
+        0 is dispatched from this thread, so a first call compiles here. Each seed's numbers are those of
+        ``loop``: the same program on the same inputs."""
         from concurrent.futures import ThreadPoolExecutor
 
-        if getattr(self, "_pool", None) is None:
+        if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=max(1, min(len(states), seed_threads())),
                                             thread_name_prefix="coopac-seed")
         first = fn(states[0], rows[0], obs[0])  # here: a first call compiles on the main thread

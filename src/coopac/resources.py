@@ -51,6 +51,17 @@ def machine_memory() -> int | None:
         return None
 
 
+def seed_threads() -> int:
+    """Threads for ``--seed-batching threads``: ``COOPAC_SEED_THREADS`` (a sweep job sets it to its
+    ``--threads``), else the cores this process may run on."""
+    if os.environ.get("COOPAC_SEED_THREADS", "").strip():
+        return max(1, int(os.environ["COOPAC_SEED_THREADS"]))
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
 def default_limit() -> int | None:
     """Most of the machine's RAM: 85%."""
     total = machine_memory()
@@ -78,8 +89,6 @@ def estimate_memory(learner, cfg, seeds: int, capacity: int) -> dict:
     else:
         evaluated = 2 * n + (n if learner.coop == "II" else 0)
     temporaries = 3 * 4 * cfg.batch_size * learner.n_batches * width * evaluated
-    from coopac.learner import seed_threads
-
     batched = {"vmap": seeds, "threads": min(seeds, seed_threads())}.get(learner.seed_batching, 1)
     out = {"runtime": RUNTIME_BYTES, "parameters": seeds * params,
            "replay": seeds * capacity * learner.layout.width * 4, "temporaries": batched * temporaries}
