@@ -42,17 +42,20 @@ def test_same_seed_same_metrics(make_config, tmp_path):
     assert open(os.path.join(a.dirs[0], "metrics.csv")).read() != open(os.path.join(c.dirs[0], "metrics.csv")).read()
 
 
+def assert_same_seed(a, k, b, j):
+    """Seed k of trainer a and seed j of trainer b: byte-identical metrics.csv, bit-identical state."""
+    assert filecmp.cmp(os.path.join(a.dirs[k], "metrics.csv"), os.path.join(b.dirs[j], "metrics.csv"), shallow=False)
+    for x, y in zip(jax.tree.leaves(a.learner.seed_trees(a.states)[k]),
+                    jax.tree.leaves(b.learner.seed_trees(b.states)[j])):
+        assert np.array_equal(np.asarray(x), np.asarray(y))
+
+
 @pytest.mark.parametrize("algo,coop", [("td3", "none"), ("darc", "II")])
 def test_seeds_together_equal_seeds_alone(make_config, tmp_path, algo, coop):
     together, _ = run(make_config(algo=algo, coop=coop, seeds=[0, 1], out=str(tmp_path / "together")))
     for k, seed in enumerate([0, 1]):
         alone, _ = run(make_config(algo=algo, coop=coop, seeds=[seed], out=str(tmp_path / f"alone{seed}")))
-        assert filecmp.cmp(os.path.join(together.dirs[k], "metrics.csv"),
-                           os.path.join(alone.dirs[0], "metrics.csv"), shallow=False)
-        mine = together.learner.seed_trees(together.states)[k]
-        solo = alone.learner.seed_trees(alone.states)[0]
-        for x, y in zip(jax.tree.leaves(mine), jax.tree.leaves(solo)):
-            assert np.array_equal(np.asarray(x), np.asarray(y))
+        assert_same_seed(together, k, alone, 0)
 
 
 @pytest.mark.parametrize("algo,coop", [("td3", "none"), ("darc", "II")])
@@ -61,13 +64,9 @@ def test_threaded_seeds_equal_the_loop_bit_for_bit(make_config, tmp_path, algo, 
     loop, _ = run(make_config(algo=algo, coop=coop, seeds=[0, 1, 2], out=str(tmp_path / "loop"), seed_batching="loop"))
     threads, _ = run(make_config(algo=algo, coop=coop, seeds=[0, 1, 2], out=str(tmp_path / "threads"),
                                  seed_batching="threads"))
-    assert threads.learner._pool is not None  # the pool did the stepping
+    assert loop.learner._pool is None and threads.learner._pool is not None  # the pool did the stepping
     for k in range(3):
-        assert filecmp.cmp(os.path.join(loop.dirs[k], "metrics.csv"), os.path.join(threads.dirs[k], "metrics.csv"),
-                           shallow=False)
-        for x, y in zip(jax.tree.leaves(loop.learner.seed_trees(loop.states)[k]),
-                        jax.tree.leaves(threads.learner.seed_trees(threads.states)[k])):
-            assert np.array_equal(np.asarray(x), np.asarray(y))
+        assert_same_seed(loop, k, threads, k)
 
 
 def _start_q(trainer):
