@@ -160,6 +160,27 @@ def test_value_target_reuses_the_critic_targets():
     assert not tree_equal(new["value"], state["value"])
 
 
+def test_value_net_fits_the_first_pairs_minibatch_where_each_pair_draws_its_own():
+    """DARC draws a minibatch per pair: V takes its one step per iteration on pair 0's minibatch, against
+    min(Q~_0, Q^_0), pair 0's target rule with the target critics and with the critics it saw (the initial
+    ones), pair 0's key; pair 1's minibatch does not enter."""
+    lrn = make("darc", "II", value_net="train")
+    assert lrn.n_batches == 2
+    state = lrn.init(jax.random.PRNGKey(4))
+    batch = batch_for(lrn)
+    _, metrics = lrn.update(state, batch, False, False)
+    keys = jax.random.split(jax.random.split(state["key"], 4)[3], 2)
+    ctx = lrn.ctx(state, {k: v[0] for k, v in batch.items()})
+    q_hat = lrn.method.target(ctx, 0, keys[0])
+    q_tilde = lrn.method.target(ctx.replace(critic_target=ctx.critic), 0, keys[0])
+    expected = jnp.mean((nets.value_apply(state["value"], batch["obs"][0]) - jnp.minimum(q_hat, q_tilde)) ** 2)
+    np.testing.assert_allclose(float(metrics["value_loss"]), float(expected), rtol=1e-5)
+    other = dict(batch, obs=batch["obs"].copy(), next_obs=batch["next_obs"].copy())
+    other["obs"][1] += 1.0
+    other["next_obs"][1] += 1.0
+    assert float(lrn.update(state, other, False, False)[1]["value_loss"]) == float(metrics["value_loss"])
+
+
 @pytest.mark.parametrize("algo", ["td3", "darc", "sd3", "cal"])
 def test_value_net_train_and_skip_give_bit_identical_pairs(algo):
     """V is never read (it cancels from Eq. 8), so training it changes no actor, critic or target: a few
@@ -275,21 +296,57 @@ def test_coop_reduction_reaches_the_collaborative_loss(algo):
 
 
 @pytest.mark.parametrize("pairs", [2, 3])
-def test_cross_values_are_every_critic_on_every_action(pairs):
-    """II's cross values Q_i(s, a_k) (critic i on its partners' actions, the diagonal taken from the self-values)
-    equal each critic evaluated on each actor's action, written out, for one pair and for all at once."""
+def test_collaborative_inputs_are_every_critic_on_every_action(pairs):
+    """What a pair step evaluates for its collaborative loss: the partners k = p+1, ..., p+n-1 (mod n), their
+    actions, self-values Q_k(s, a_k) and (II) critic p on their actions; and II's cross values for the joint
+    step, Q_i(s, a_k) for every k with the diagonal taken from the self-values. All against each critic on
+    each actor's action, written out."""
     lrn = make("td3", "II", pairs=pairs)
     state = lrn.init(jax.random.PRNGKey(5))
     obs = batch_for(lrn)["obs"][0]
     actions = [nets.actor_apply(nets.index(state["actor"], k), obs) for k in range(pairs)]
     literal = np.array([[np.asarray(nets.critic_apply(nets.index(state["critic"], i), obs, a)) for a in actions]
                         for i in range(pairs)])  # [i, k, B]
-    _, self_q, every = jax.jit(lambda st: lrn._coop_inputs(st, obs))(state)
-    np.testing.assert_allclose(every, literal, rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(self_q, np.array([literal[k, k] for k in range(pairs)]), rtol=1e-5, atol=1e-6)
-    for i in range(pairs):
-        _, _, row = jax.jit(lambda st, i: lrn._coop_inputs(st, obs, i=i))(state, jnp.int32(i))
-        np.testing.assert_allclose(row, literal[i], rtol=1e-5, atol=1e-6)
+    self_q = np.array([literal[k, k] for k in range(pairs)])
+    for p in range(pairs):
+        partners = [(p + j) % pairs for j in range(1, pairs)]
+        got_a, got_q, got_cross = jax.jit(lambda st, p: lrn._partner_inputs(st, obs, p))(state, jnp.int32(p))
+        np.testing.assert_allclose(got_a, np.array(actions)[partners], rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(got_q, self_q[partners], rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(got_cross, literal[p, partners], rtol=1e-5, atol=1e-6)
+        row = jax.jit(lambda st, i: lrn._cross_values(st["critic"], obs, jnp.array(actions), jnp.asarray(self_q), i))(
+            state, jnp.int32(p))
+        np.testing.assert_allclose(row, literal[p], rtol=1e-5, atol=1e-6)
+
+
+def test_pair_step_collaborative_loss_is_coop_loss_on_every_pairs_values():
+    """The first pair step of Our TD3 (II) with three pairs: its collaborative loss (pair 0 goes first, so its
+    critic has had one step and every actor is still the initial one) equals ``coop_loss`` given the literal
+    actions, self-values and cross values of all three pairs, in pair order."""
+    lrn = make("td3", "II", pairs=3)
+    state = lrn.init(jax.random.PRNGKey(2))
+    batch = batch_for(lrn)
+    real, got = coop_mod.coop_loss, []
+
+    def spy(*args, **kw):  # the value of every call, as the compiled update computes it
+        out = real(*args, **kw)
+        jax.debug.callback(lambda v: got.append(float(v)), out)
+        return out
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(learner_mod, "coop_loss", spy)
+        jax.block_until_ready(jax.jit(lambda s, b: lrn.update(s, b, True, False))(state, batch))
+    assert len(got) == 3  # one call per pair step, pair 0 first
+    # Critic 0 after its step: an update without actor steps makes the same critic steps.
+    after, _ = jax.jit(lambda s, b: lrn.update(s, b, False, False))(state, batch)
+    obs = batch["obs"][0]
+    critics = [nets.index(after["critic"], 0)] + [nets.index(state["critic"], k) for k in (1, 2)]
+    actions = jnp.stack([nets.actor_apply(nets.index(state["actor"], k), obs) for k in range(3)])
+    self_q = jnp.stack([nets.critic_apply(critics[k], obs, actions[k]) for k in range(3)])
+    cross = jnp.stack([nets.critic_apply(critics[0], obs, actions[k]) for k in range(3)])
+    expected = float(real("II", 0, actions[0], actions, self_q, cross))
+    assert expected > 0
+    assert got[0] == pytest.approx(expected, rel=1e-5)
 
 
 def test_auto_seed_batching_follows_the_threads_a_process_may_use(monkeypatch):

@@ -8,8 +8,13 @@ This is the one place that knows the update order (spec 4.3). Per training itera
    parameters (Gauss-Seidel, no Python loop at run time): critic p on its target, then (on actor iterations)
    actor p on ``base actor loss + collaborative loss``, then (on target iterations) pair p's targets;
 3. with ``--coop II --value-net train``, Implementation II's value net V (Eq. 10) on min(Q~, Q^): Q^ is the
-   critic targets step 2 computed (reused, not evaluated again), Q~ the same rule with the current critics;
+   critic targets step 2 computed (reused, not evaluated again), Q~ the same rule with the current critics,
+   on one minibatch (the first pair's where each pair draws its own);
 4. the iteration counter.
+
+The collaborative loss reuses what the actor step computes anyway: pair p's own action and self-value are
+its live mu_p(s) and Q_p(s, mu_p(s)), so only the partners are evaluated for it (2(n - 1) actor and critic
+passes per pair step; none at all in the simultaneous step, whose live pass holds every pair's).
 
 V is never read (it cancels from Eq. 8, see ``coop.py``), so where it sits in the order changes nothing, and
 ``--value-net skip`` (the default), which builds no V, computes the same actors, critics and targets.
@@ -192,9 +197,11 @@ class Learner:
         return jnp.minimum(y, sg(q_tilde))
 
     def _value_step(self, st, obs, v_hat):
-        """Eq. 10: one Adam step of V on MSE(V(s), min(Q~, Q^)). ``obs [k, B, o]``, ``v_hat [k, B]``: k = 1 with
-        one shared minibatch (the min over pairs, spec A13), k = n where each pair drew its own (DARC, SD3,
-        GD3), each pair's batch then regressing on that pair's target."""
+        """Eq. 10: one Adam step of V on MSE(V(s), min(Q~, Q^)), ``obs [1, B, o]``, ``v_hat [1, B]``: once per
+        iteration on one minibatch, the one forward and backward spec 3.3 prices in. With one shared minibatch
+        the target is the min over pairs (spec A13). Where each pair draws its own (DARC, SD3, GD3), V fits
+        the first pair's minibatch and that pair's min(Q~, Q^): the min over pairs would need every other
+        pair's target on it (K = 50 samples each for SD3 and GD3), and V is never read."""
         def loss_fn(vp):
             return jnp.mean((nets.value_apply(vp, obs) - v_hat) ** 2)
 
@@ -203,25 +210,27 @@ class Learner:
         st["value"] = optax.apply_updates(st["value"], updates)
         return st, loss
 
-    def _coop_inputs(self, st, obs, i=None):
-        """Detached inputs of the collaborative loss: every actor's action and self-value (and, for II,
-        critic i on every action: [n, B] for pair ``i``, or [n, n, B] for all i when ``i`` is None).
-
-        Q_i(s, a_i), the diagonal of II's cross values, is the self-value q_i already computed (``st``'s
-        critic i is the one the actor step reads), so critic i is evaluated on its n - 1 partners' actions
-        only: n(n - 1) passes instead of n^2."""
+    def _cross_values(self, critic, obs, actions, self_q, i):
+        """II's Q_i(s, a_k) for every k, [n, B]: critic ``i`` on its n - 1 partners' actions; Q_i(s, a_i) is the
+        self-value q_i, already computed, so n(n - 1) critic passes per iteration instead of n^2."""
         n = self.n_actors
-        actions = nets.actors_apply(st["actor"], obs)
-        self_q = nets.critics_apply_paired(st["critic"], obs, actions)
+        partners = (i + 1 + jnp.arange(n - 1)) % n
+        ci = nets.index(critic, i)
+        q = jax.vmap(lambda a: nets.critic_apply(ci, obs, a))(actions[partners])
+        return jnp.zeros((n, obs.shape[0]), q.dtype).at[partners].set(q).at[i].set(self_q[i])
+
+    def _partner_inputs(self, st, obs, p):
+        """What pair ``p``'s collaborative loss needs of its n - 1 partners k = p+1, ..., p+n-1 (mod n), in that
+        order: their actions a_k [n-1, B, m], self-values q_k = Q_k(s, a_k) [n-1, B] and, for II, critic p
+        on their actions [n-1, B]. Pair p's own a_p and q_p are not evaluated here: the actor loss computes
+        them anyway (its live mu_p(s) and Q_p(s, mu_p(s)), with the critic p the gate must read)."""
+        partners = (p + 1 + jnp.arange(self.n_actors - 1)) % self.n_actors
+        actions = nets.actors_apply(nets.index(st["actor"], partners), obs)
+        self_q = nets.critics_apply_paired(nets.index(st["critic"], partners), obs, actions)
         cross = None
         if self.coop == "II":
-            def row(j):  # [n, B]: critic j on every action, Q_j(s, a_j) taken from self_q
-                partners = (j + 1 + jnp.arange(n - 1)) % n
-                cj = nets.index(st["critic"], j)
-                q = jax.vmap(lambda a: nets.critic_apply(cj, obs, a))(actions[partners])
-                return jnp.zeros((n, obs.shape[0]), q.dtype).at[partners].set(q).at[j].set(self_q[j])
-
-            cross = row(i) if i is not None else jax.vmap(row)(jnp.arange(n))
+            cp = nets.index(st["critic"], p)
+            cross = jax.vmap(lambda a: nets.critic_apply(cp, obs, a))(actions)
         return sg(actions), sg(self_q), cross
 
     def _joint_step(self, st, b, key, do_actor, do_target):
@@ -245,8 +254,6 @@ class Learner:
             ctx_now = ctx.replace(critic=st["critic"])
             weights = jax.vmap(lambda p: m.actor_weight(ctx_now, p))(pairs)
             own_critics = nets.index(st["critic"], pairs)
-            if self.coop != "none":
-                actions, self_q, cross = self._coop_inputs(st, b["obs"])
 
             def actor_loss_fn(aparams):
                 a = nets.actors_apply(aparams, b["obs"])  # [n, B, m]: live
@@ -254,9 +261,17 @@ class Learner:
                 base = -jnp.sum(weights * q.mean(axis=1))
                 if self.coop == "none":
                     return base, (base, jnp.zeros(()))
-                coop = jax.vmap(lambda i: coop_loss(
-                    self.coop, i, a[i], actions, self_q,
-                    None if cross is None else cross[i], q_live=q[i], reduction=self.coop_reduction))(pairs).sum()
+                # The gate's a_k and q_k are this pass's values, detached: no second evaluation.
+                actions, self_q = sg(a), sg(q)
+
+                def loss_i(i):
+                    cross = None
+                    if self.coop == "II":
+                        cross = self._cross_values(own_critics, b["obs"], actions, self_q, i)
+                    return coop_loss(self.coop, i, a[i], actions, self_q, cross, q_live=q[i],
+                                     reduction=self.coop_reduction)
+
+                coop = jax.vmap(loss_i)(pairs).sum()
                 return base + coop, (base, coop)
 
             (_, (a_loss, co_loss)), grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(st["actor"])
@@ -289,11 +304,14 @@ class Learner:
                       critic_opt=nets.set_index(st["critic_opt"], p, copt))
             out = {"critic_loss": c_loss, "q": y.mean()}
             if self.train_value:  # before critic p's update: Q~ with the critics this pair's target saw
-                out["v_hat"] = self._value_target(ctx, p, k, y)
+                if self.n_batches == 1:
+                    out["v_hat"] = self._value_target(ctx, p, k, y)
+                else:  # each pair its own minibatch: V fits the first pair's, Q~ after the loop
+                    out["y"] = y
             if do_actor:
                 weight = m.actor_weight(ctx.replace(critic=st["critic"]), p)
                 if self.coop != "none":
-                    actions, self_q, cross = self._coop_inputs(st, b["obs"], i=p)
+                    partner_actions, partner_q, partner_cross = self._partner_inputs(st, b["obs"], p)
                 ap, aopt = nets.index(st["actor"], p), nets.index(st["actor_opt"], p)
 
                 def actor_loss_fn(aparams):
@@ -302,7 +320,13 @@ class Learner:
                     base = -weight * q.mean()
                     if self.coop == "none":
                         return base, (base, jnp.zeros(()))
-                    coop = coop_loss(self.coop, p, a, actions, self_q, cross, q_live=q,
+                    # Pairs in the order p, p+1, ..., p+n-1 (mod n), so pair p is index 0: its a_p and q_p are
+                    # this pass's values (detached inside coop_loss), the partners' those computed above.
+                    own_q = sg(q)[None]
+                    actions = jnp.concatenate([sg(a)[None], partner_actions])
+                    self_q = jnp.concatenate([own_q, partner_q])
+                    cross = None if partner_cross is None else jnp.concatenate([own_q, partner_cross])
+                    coop = coop_loss(self.coop, 0, a, actions, self_q, cross, q_live=q,
                                      reduction=self.coop_reduction)
                     return base + coop, (base, coop)
 
@@ -322,10 +346,14 @@ class Learner:
             return st, out
 
         keys = jax.random.split(key, self.n_actors)
+        first = st  # pair 0's target saw these critics
         st, per_pair = jax.lax.scan(pair_step, st, (jnp.arange(self.n_actors), keys))
         v_hat = per_pair.pop("v_hat", None)  # [n, B]
-        if v_hat is not None and self.n_batches == 1:  # one shared minibatch: the min over pairs (A13)
+        if v_hat is not None:  # one shared minibatch: the min over pairs (A13)
             v_hat = v_hat.min(axis=0)[None]
+        elif self.train_value:  # each pair its own: pair 0's minibatch and target (see _value_step)
+            y0 = per_pair.pop("y")[0]
+            v_hat = self._value_target(self.ctx(first, nets.index(batch, 0)), 0, keys[0], y0)[None]
         return st, jax.tree.map(jnp.mean, per_pair), v_hat
 
     # ------------------------------------------------------------------------------------------------
