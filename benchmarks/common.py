@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import statistics
 import time
 
 
@@ -17,3 +18,28 @@ def save(name: str, data: dict) -> str:
     with open(path, "w") as f:
         json.dump(dict(data, machine=machine(), date=time.strftime("%Y-%m-%d %H:%M")), f, indent=2)
     return path
+
+
+def matmul_gflops(reps: int = 20) -> dict:
+    """The machine's f32 matmul rate, all cores allowed, in GFLOP/s: ``"chained_256"``, 100 dependent
+    256 x 256 x 256 matmuls in one call (the networks' layer size with no dispatch or small ops: the
+    practical ceiling of an update), and ``"dense_1024"``, one 1024 x 1024 x 1024 matmul (what the CPU can
+    do at all). A step's FLOP count (XLA's cost analysis) over its time, set against these, says how much
+    of the machine it already uses."""
+    import jax
+    import jax.numpy as jnp
+
+    def rate(fn, args, flops):
+        fn(*args).block_until_ready()
+        runs = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            fn(*args).block_until_ready()
+            runs.append(time.perf_counter() - t0)
+        return flops / statistics.median(runs) / 1e9
+
+    x, w = jnp.ones((256, 256)), jnp.full((256, 256), 1.0 / 256)
+    chain = jax.jit(lambda x, w: jax.lax.fori_loop(0, 100, lambda _, y: jnp.tanh(y @ w), x))
+    big = jnp.ones((1024, 1024))
+    return {"chained_256": rate(chain, (x, w), 100 * 2 * 256**3),
+            "dense_1024": rate(jax.jit(jnp.matmul), (big, big), 2 * 1024**3)}

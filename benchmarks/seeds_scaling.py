@@ -14,7 +14,7 @@ one seed's steps/s, and >= 1.3x the two-process sweep.
 seed's step five times in a row, the same from two threads at once (two independent computations on the two
 cores: the machine's parallel ceiling for this program), the five dispatched back to back (``loop``), and one
 vmapped call (``vmap``). Medians of ``--rounds`` x 30 calls, interleaved. It also prints the FLOP rate
-each reaches (XLA's count of one call) beside the machine's dense-matmul rate (``matmul_ceiling``): how much
+each reaches (XLA's count of one call) beside the machine's matmul rates (``common.matmul_gflops``): how much
 of the CPU one seed already uses, so how much any way of batching seeds could add.
 """
 from __future__ import annotations
@@ -27,7 +27,7 @@ import subprocess
 import sys
 import tempfile
 
-from common import save
+from common import matmul_gflops, save
 
 ENV = "HalfCheetah-v5"
 WARMUP = 1000
@@ -124,44 +124,13 @@ def compute_only(algo: str, coop: str, rounds: int, calls: int = 30, seeds: int 
     cost = step_l.lower(state["loop"][0], rows[0], obs[0]).compile().cost_analysis()
     flops = float((cost[0] if isinstance(cost, list) else cost).get("flops", 0.0))  # one seed's call
     achieved = {k: seeds * flops / (ms * 1e-3) / 1e9 for k, ms in med.items()}
-    ceiling = matmul_ceiling()
+    ceiling = matmul_gflops()
     for name, ms in med.items():
         print(f"compute only, {algo} {coop}: {name}: {ms:.2f} ms per 5 seeds ({base / ms:.2f}x in a row), "
               f"{achieved[name]:.0f} GFLOP/s", flush=True)
     print("dense f32 matmul on this machine: " + ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in ceiling.items()))
     return {"ms": times, "median_ms": med, "speedup_over_in_a_row": {k: base / v for k, v in med.items()},
             "gflop_per_seed_call": flops / 1e9, "achieved_gflops": achieved, "matmul_gflops": ceiling}
-
-
-def matmul_ceiling(reps: int = 30) -> dict:
-    """GFLOP/s of plain f32 matmuls on this machine, all cores: a large one (what the CPU can do) and the
-    networks' own shape (batch 256 through a 256-wide layer, ten in a chain so one call is not all overhead).
-    XLA's FLOP count of an update against these says how much any batching of seeds could still gain.
-    The count is exact only without loops: for a pair-by-pair method XLA counts the pair loop's body once."""
-    import time
-
-    import jax
-    import jax.numpy as jnp
-
-    out = {}
-    shapes = {"1024 x 1024 x 1024": (1024, 1024, 1), "256 x 256 x 256, ten in a chain": (256, 256, 10)}
-    for name, (m, k, chain) in shapes.items():
-        x, w = jnp.ones((m, k), jnp.float32), jnp.full((k, k), 1.0 / k, jnp.float32)
-
-        @jax.jit
-        def f(x, w, chain=chain):
-            for _ in range(chain):
-                x = x @ w
-            return x
-
-        f(x, w).block_until_ready()
-        ts = []
-        for _ in range(reps):
-            t0 = time.perf_counter()
-            f(x, w).block_until_ready()
-            ts.append(time.perf_counter() - t0)
-        out[name] = 2.0 * m * k * k * chain / statistics.median(ts) / 1e9
-    return out
 
 
 def main() -> None:

@@ -26,12 +26,11 @@ import subprocess
 import sys
 import time
 
-from common import save
+from common import matmul_gflops, save
 
 
 def measure(algo: str, coop: str, obs_dim: int, act_dim: int, calls: int, skip: int) -> dict:
     import jax
-    import jax.numpy as jnp
     import numpy as np
 
     from coopac import methods
@@ -71,16 +70,7 @@ def measure(algo: str, coop: str, obs_dim: int, act_dim: int, calls: int, skip: 
             total.append(t2 - t0)
             gflop.append(flops[f"actor={flags[0]},target={flags[1]}"] / 1e9)
 
-    x = jnp.ones((256, 256))
-    w = jnp.full((256, 256), 1.0 / 256)
-    chain = jax.jit(lambda x, w: jax.lax.fori_loop(0, 100, lambda _, y: jnp.tanh(y @ w), x))
-    chain(x, w).block_until_ready()
-    runs = []
-    for _ in range(20):
-        t0 = time.perf_counter()
-        chain(x, w).block_until_ready()
-        runs.append(time.perf_counter() - t0)
-    ceiling = 100 * 2 * 256**3 / statistics.median(runs) / 1e9
+    ceiling = matmul_gflops()["chained_256"]
     mean_total = statistics.fmean(total)
     return {
         "algo": algo, "coop": coop, "obs_dim": obs_dim, "act_dim": act_dim, "calls": calls,
