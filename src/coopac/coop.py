@@ -16,8 +16,9 @@ Implementation II and its value net. Eq. 8 imitates a_k when A_ik > A_ii, with A
 A_ii = Q_i(s, a_i) - V(s): the same V(s) on both sides, so the comparison is Q_i(s, a_k) > Q_i(s, a_i) and V
 has no influence on any action, loss or gradient (spec 3.3, A12). ``coop_loss`` therefore evaluates the
 indicator on the Q-values alone. The learner's ``--value-net`` chooses what else happens: ``skip`` (default)
-builds no V at all; ``train`` trains V on Eq. 10 every iteration, as the paper does, and logs its loss, but
-never reads it, so both modes compute the same actors, critics and targets (a test checks it bit for bit).
+builds no V at all; ``train`` trains V on Eq. 10 every iteration (one step on one minibatch), as the paper
+does, and logs its loss, but never reads it, so both modes compute the same actors, critics and targets (a
+test checks it bit for bit).
 Passing ``value`` here evaluates the paper's literal A_ik > A_ii instead; it differs from the V-free form
 only where float rounding of the two subtractions flips a near-tie.
 """
