@@ -43,3 +43,18 @@ def matmul_gflops(reps: int = 20) -> dict:
     big = jnp.ones((1024, 1024))
     return {"chained_256": rate(chain, (x, w), 100 * 2 * 256**3),
             "dense_1024": rate(jax.jit(jnp.matmul), (big, big), 2 * 1024**3)}
+
+
+def learner(algo: str, coop: str = "none", env: str = "HalfCheetah-v5", obs_dim: int = 17, act_dim: int = 6,
+            **config):
+    """A ``Learner`` for ``algo`` x ``coop`` at an environment's sizes (HalfCheetah-v5's by default), with the
+    method's constants for that environment and any other ``Config`` fields in ``config``: how every
+    benchmark that times the compiled update builds one, without an environment."""
+    from coopac import methods
+    from coopac.config import Config
+    from coopac.learner import Learner
+    from coopac.methods.constants import resolve
+
+    method = methods.get(algo)
+    cfg = Config(algo=algo, coop=coop, env=env, **config)
+    return Learner(method, coop, cfg, obs_dim, act_dim, resolve(algo, env, {}, method.choices))

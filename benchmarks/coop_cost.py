@@ -27,11 +27,9 @@ import time
 
 import jax
 import numpy as np
-from common import save
+from common import learner, save
 
 from coopac import methods
-from coopac.config import Config
-from coopac.learner import Learner
 from coopac.methods.constants import resolve
 
 VARIANTS = {  # name -> (coop, pairs from wrapped_pairs?, value_net)
@@ -50,11 +48,10 @@ class Variant:
 
     def __init__(self, algo: str, variant: str, obs_dim: int = 17, act_dim: int = 6):
         coop, wrapped, value_net = VARIANTS[variant]
-        env = "HalfCheetah-v5"
-        consts = resolve(algo, env, {})
-        pairs = methods.get(algo).resolved(consts).wrapped_pairs if wrapped else None
-        cfg = Config(algo=algo, env=env, coop=coop, pairs=pairs, value_net=value_net, seed_batching="loop")
-        self.learner = Learner(methods.get(algo), coop, cfg, obs_dim, act_dim, consts)
+        pairs = methods.get(algo).resolved(resolve(algo, "HalfCheetah-v5", {})).wrapped_pairs if wrapped else None
+        self.learner = learner(algo, coop, obs_dim=obs_dim, act_dim=act_dim, pairs=pairs, value_net=value_net,
+                               seed_batching="loop")
+        cfg = self.learner.cfg
         self.state = self.learner.init(jax.random.PRNGKey(0))
         rng = np.random.default_rng(0)
         self.rows = rng.normal(size=(1, self.learner.n_batches, cfg.batch_size, self.learner.layout.width))

@@ -45,14 +45,9 @@ def update_matches_cpu(algo: str, coop: str) -> float:
     """Largest scaled difference between one update on the default device and on the CPU."""
     import jax
     import numpy as np
+    from common import learner as make_learner
 
-    from coopac import methods
-    from coopac.config import Config
-    from coopac.learner import Learner
-    from coopac.methods.constants import resolve
-
-    cfg = Config(algo=algo, coop=coop, env=ENV)
-    learner = Learner(methods.get(algo), coop, cfg, 17, 6, resolve(algo, ENV, {}))
+    learner = make_learner(algo, coop, env=ENV)
     rng = np.random.default_rng(0)
     nb = learner.n_batches
     batch = {"obs": rng.normal(size=(nb, 256, 17)), "action": rng.uniform(-1, 1, (nb, 256, 6)),

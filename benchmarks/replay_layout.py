@@ -31,23 +31,19 @@ def main():
 
     import jax
     import numpy as np
+    from common import learner as make_learner
 
-    from coopac import methods
     from coopac.buffer import ReplayBuffer
-    from coopac.config import Config
-    from coopac.learner import Learner
-    from coopac.methods.constants import resolve
 
-    obs_dim, act_dim, env = 17, 6, "HalfCheetah-v5"
-    cfg = Config(algo="td3", env=env, seeds=[0], seed_batching="loop")
-    learner = Learner(methods.get("td3"), "none", cfg, obs_dim, act_dim, resolve("td3", env, {}))
+    obs_dim, act_dim = 17, 6
+    learner = make_learner("td3", seeds=[0], seed_batching="loop")
     rng = np.random.default_rng(0)
     buf = ReplayBuffer(args.size, obs_dim, act_dim)
     buf.rows[:] = rng.normal(size=buf.rows.shape).astype(np.float32)
     buf.data["terminated"][:] = 0.0
     buf.size = args.size
     fields = {k: np.ascontiguousarray(v) for k, v in buf.data.items()}
-    nb, b = learner.n_batches, cfg.batch_size
+    nb, b = learner.n_batches, learner.cfg.batch_size
     obs = rng.normal(size=obs_dim).astype(np.float32)
     flag_sets = sorted({learner.flags(i) for i in range(1, 7)})
     field_steps = {f: jax.jit(lambda st, bt, o, f=f: learner.train_step(st, bt, o, f[0], f[1]), donate_argnums=0)

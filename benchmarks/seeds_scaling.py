@@ -27,6 +27,7 @@ import subprocess
 import sys
 import tempfile
 
+from common import learner as make_learner
 from common import matmul_gflops, save
 
 ENV = "HalfCheetah-v5"
@@ -70,16 +71,7 @@ def compute_only(algo: str, coop: str, rounds: int, calls: int = 30, seeds: int 
 
     import numpy as np
 
-    from coopac import methods
-    from coopac.config import Config
-    from coopac.learner import Learner
-    from coopac.methods.constants import resolve
-
-    learners = {}
-    for batching in ("loop", "vmap"):
-        cfg = Config(algo=algo, coop=coop, env=ENV, seed_batching=batching)
-        method = methods.get(algo)
-        learners[batching] = Learner(method, coop, cfg, 17, 6, resolve(algo, ENV, {}, method.choices))
+    learners = {batching: make_learner(algo, coop, env=ENV, seed_batching=batching) for batching in ("loop", "vmap")}
     loop, vmap = learners["loop"], learners["vmap"]
     rng = np.random.default_rng(0)
     rows = rng.normal(size=(seeds, loop.n_batches, 256, loop.layout.width)).astype(np.float32)

@@ -26,6 +26,7 @@ import subprocess
 import sys
 import time
 
+from common import learner as make_learner
 from common import matmul_gflops, save
 
 
@@ -33,17 +34,10 @@ def measure(algo: str, coop: str, obs_dim: int, act_dim: int, calls: int, skip: 
     import jax
     import numpy as np
 
-    from coopac import methods
-    from coopac.config import Config
-    from coopac.learner import Learner
-    from coopac.methods.constants import resolve
-
-    env = "HalfCheetah-v5"
-    cfg = Config(algo=algo, env=env, seeds=[0], coop=coop, seed_batching="loop")
-    learner = Learner(methods.get(algo), coop, cfg, obs_dim, act_dim, resolve(algo, env, {}))
+    learner = make_learner(algo, coop, obs_dim=obs_dim, act_dim=act_dim, seeds=[0], seed_batching="loop")
     state = learner.init(jax.random.PRNGKey(0))
     rng = np.random.default_rng(0)
-    nb, b = learner.n_batches, cfg.batch_size
+    nb, b = learner.n_batches, learner.cfg.batch_size
     rows = rng.normal(size=(nb, b, learner.layout.width)).astype(np.float32)  # replay rows, as the trainer's
     learner.layout.unpack(rows)["terminated"][:] = 0.0
     obs = rng.normal(size=obs_dim).astype(np.float32)
