@@ -210,27 +210,32 @@ class Learner:
         st["value"] = optax.apply_updates(st["value"], updates)
         return st, loss
 
+    def _partners(self, p):
+        """Pair ``p``'s partners k = p+1, ..., p+n-1 (mod n), in that order."""
+        return (p + 1 + jnp.arange(self.n_actors - 1)) % self.n_actors
+
+    @staticmethod
+    def _critic_on(critic, i, obs, actions):
+        """Critic ``i`` of the stack on each of ``actions [k, B, m]``: [k, B]."""
+        ci = nets.index(critic, i)
+        return jax.vmap(lambda a: nets.critic_apply(ci, obs, a))(actions)
+
     def _cross_values(self, critic, obs, actions, self_q, i):
         """II's Q_i(s, a_k) for every k, [n, B]: critic ``i`` on its n - 1 partners' actions; Q_i(s, a_i) is the
         self-value q_i, already computed, so n(n - 1) critic passes per iteration instead of n^2."""
-        n = self.n_actors
-        partners = (i + 1 + jnp.arange(n - 1)) % n
-        ci = nets.index(critic, i)
-        q = jax.vmap(lambda a: nets.critic_apply(ci, obs, a))(actions[partners])
-        return jnp.zeros((n, obs.shape[0]), q.dtype).at[partners].set(q).at[i].set(self_q[i])
+        partners = self._partners(i)
+        q = self._critic_on(critic, i, obs, actions[partners])
+        return jnp.zeros((self.n_actors, obs.shape[0]), q.dtype).at[partners].set(q).at[i].set(self_q[i])
 
     def _partner_inputs(self, st, obs, p):
-        """What pair ``p``'s collaborative loss needs of its n - 1 partners k = p+1, ..., p+n-1 (mod n), in that
-        order: their actions a_k [n-1, B, m], self-values q_k = Q_k(s, a_k) [n-1, B] and, for II, critic p
-        on their actions [n-1, B]. Pair p's own a_p and q_p are not evaluated here: the actor loss computes
-        them anyway (its live mu_p(s) and Q_p(s, mu_p(s)), with the critic p the gate must read)."""
-        partners = (p + 1 + jnp.arange(self.n_actors - 1)) % self.n_actors
+        """What pair ``p``'s collaborative loss needs of its n - 1 partners (``_partners``, in that order):
+        their actions a_k [n-1, B, m], self-values q_k = Q_k(s, a_k) [n-1, B] and, for II, critic p on their
+        actions [n-1, B]. Pair p's own a_p and q_p are not evaluated here: the actor loss computes them
+        anyway (its live mu_p(s) and Q_p(s, mu_p(s)), with the critic p the gate must read)."""
+        partners = self._partners(p)
         actions = nets.actors_apply(nets.index(st["actor"], partners), obs)
         self_q = nets.critics_apply_paired(nets.index(st["critic"], partners), obs, actions)
-        cross = None
-        if self.coop == "II":
-            cp = nets.index(st["critic"], p)
-            cross = jax.vmap(lambda a: nets.critic_apply(cp, obs, a))(actions)
+        cross = self._critic_on(st["critic"], p, obs, actions) if self.coop == "II" else None
         return sg(actions), sg(self_q), cross
 
     def _joint_step(self, st, b, key, do_actor, do_target):
