@@ -11,10 +11,11 @@ from coopac import report
 HEADER = "step,return_mean,return_std\n"
 
 
-def write_run(root, env, label, algo, coop, seed, steps, eval_every, returns, done=True):
+def write_run(root, env, label, algo, coop, seed, steps, eval_every, returns, done=True, **settings):
     d = os.path.join(root, env, label, f"seed{seed}")
     os.makedirs(d)
-    cfg = {"env": env, "algo": algo, "coop": coop, "pairs": None, "steps": steps, "eval_every": eval_every}
+    cfg = {"env": env, "algo": algo, "coop": coop, "pairs": None, "steps": steps, "eval_every": eval_every,
+           "out": f"/somewhere/{label}", "seeds": [seed], **settings}
     json.dump({"config": cfg, "seed": seed}, open(os.path.join(d, "config.json"), "w"))
     with open(os.path.join(d, "metrics.csv"), "w") as f:
         f.write(HEADER)
@@ -46,17 +47,17 @@ def runs(tmp_path):
 def test_table_cells_by_hand(runs):
     rows, envs = report._table(report.scan(runs), ("none", "I", "II"), "none", bold="mean")
     assert envs == ["HalfCheetah-v5", "Hopper-v5"]
-    cells = {(name, env): c for name, _, _, cs, _, _ in rows for env, c in cs.items()}
+    cells = {(row.name, env): c for row in rows for env, c in row.cells.items()}
     base = cells[("DARC", "HalfCheetah-v5")]
     assert base.mean == pytest.approx(25.0)
     assert base.std == pytest.approx(math.sqrt((15**2 + 5**2 + 5**2 + 15**2) / 4))  # pooled, population std
     assert base.seed_std == pytest.approx(10.0)  # finals 15 and 35
     assert cells[("Our DARC (I)", "HalfCheetah-v5")].mean == pytest.approx(57.5)
-    better = {(name): b for name, _, _, _, b, _ in rows}
+    better = {row.name: row.better for row in rows}
     assert better["Our DARC (I)"] == {"HalfCheetah-v5": True, "Hopper-v5": False}  # 3 < 4 on Hopper
     # two seeds per cell: a difference, but no interval below --min-seeds 3, so no bold by interval
     rows, _ = report._table(report.scan(runs), ("none", "I", "II"), "none")
-    name, _, _, _, better, diffs = rows[1]
+    name, better, diffs = rows[1].name, rows[1].better, rows[1].diffs
     assert name == "Our DARC (I)" and better == {"HalfCheetah-v5": False, "Hopper-v5": False}
     assert diffs["HalfCheetah-v5"].diff == pytest.approx(32.5) and diffs["HalfCheetah-v5"].lo is None
 
@@ -110,7 +111,7 @@ def test_partial_runs_and_torn_lines(tmp_path):
     written = report.make_report(root, str(tmp_path / "rep"), reps=100)
     md = open(written["table1.md"]).read()
     # the torn row is ignored; window = last 10% of the 500 steps reached = the evaluation at 500
-    assert "| TD3 | 3.00 ± 0.00* |" in md and "still going" in md
+    assert "| TD3 | 3.00 (1 evaluation)* |" in md and "still going" in md and "± 0.00" not in md
 
 
 def test_paper_numbers_beside_ours_at_one_million(tmp_path):
@@ -245,11 +246,11 @@ def test_bold_follows_the_interval(tmp_path):
     three_seed_runs(root, env="Hopper-v5", base=(10.0, 20.0, 30.0), coop=(40.0, 50.0, 60.0))  # clearly above
     three_seed_runs(root, env="Walker2d-v5", base=(10.0, 20.0, 30.0), coop=(0.0, 25.0, 50.0))  # above, not clearly
     rows, envs = report._table(report.scan(root), ("none", "I", "II"), "none", reps=2000)
-    name, _, _, _, better, diffs = rows[1]
+    name, better, diffs = rows[1].name, rows[1].better, rows[1].diffs
     assert better == {"Hopper-v5": True, "Walker2d-v5": False}
     assert diffs["Hopper-v5"].lo > 0 and diffs["Walker2d-v5"].lo < 0 < diffs["Walker2d-v5"].diff
     rows, _ = report._table(report.scan(root), ("none", "I", "II"), "none", bold="mean")
-    assert rows[1][4] == {"Hopper-v5": True, "Walker2d-v5": True}
+    assert rows[1].better == {"Hopper-v5": True, "Walker2d-v5": True}
     written = report.make_report(root, str(tmp_path / "rep"), reps=500)
     md = open(written["table1.md"]).read()
     assert "interval of the difference to the base method lies above 0" in md
@@ -271,7 +272,7 @@ def test_report_lists_what_it_skipped(tmp_path):
     written = report.make_report(root, str(tmp_path / "rep"), reps=100)
     text = open(written["report.md"]).read()
     skipped = text.split("**Skipped**")[1]
-    assert "1 unreadable row(s)" in skipped and "non-finite return_mean at step 1000" in skipped
+    assert "1 row(s) ignored (line 22: unreadable)" in skipped and "non-finite return_mean at step 1000" in skipped
     assert os.path.join(bad, "metrics.csv") in skipped and "missing" in skipped
     assert "nan" not in open(written["table1.md"]).read().lower()
 
@@ -312,3 +313,83 @@ def test_a_variant_keeps_its_colour_in_every_panel(tmp_path, monkeypatch):
     assert len(set(colour.values())) == 3
     assert {line.get_label().rsplit(" (", 1)[0]: line.get_color() for line in hopper.get_lines()} == {
         "DARC": colour["DARC"], "Our DARC (II)": colour["Our DARC (II)"]}
+
+
+def test_runs_of_different_configurations_are_never_pooled(tmp_path):
+    """Two TD3 experiments (different nets and batch) under one root: two labelled rows, never one pooled
+    cell; each coop variant is compared only with the base run the same way."""
+    root = str(tmp_path / "runs")
+    pre = [0.0] * 18
+    paper = {"hidden": [400, 300], "batch_size": 100}
+    ours = {"hidden": [256, 256], "batch_size": 256}
+    for seed in range(3):
+        write_run(root, "HalfCheetah-v5", f"a/td3", "td3", "none", seed, 1000, 50, pre + [10.0, 10.0 + seed], **paper)
+        write_run(root, "HalfCheetah-v5", f"b/td3", "td3", "none", seed, 1000, 50, pre + [100.0, 100.0 + seed], **ours)
+        write_run(root, "HalfCheetah-v5", f"b/td3-I", "td3", "I", seed, 1000, 50, pre + [130.0, 130.0 + seed], **ours)
+    rows, _ = report._table(report.scan(root), ("none", "I", "II"), "none", min_seeds=3, reps=200)
+    by_name = {r.name: r for r in rows}
+    assert sorted(by_name) == ["Our TD3 (I) [batch 256, hidden 256-256]", "TD3 [batch 100, hidden 400-300]",
+                               "TD3 [batch 256, hidden 256-256]"]
+    assert by_name["TD3 [batch 100, hidden 400-300]"].cells["HalfCheetah-v5"].mean == pytest.approx(10.5)  # (6 x 10 + 0 + 1 + 2) / 6
+    assert by_name["TD3 [batch 256, hidden 256-256]"].cells["HalfCheetah-v5"].seeds == 3
+    d = by_name["Our TD3 (I) [batch 256, hidden 256-256]"].diffs["HalfCheetah-v5"]
+    assert d.diff == pytest.approx(30.0) and (d.seeds, d.base_seeds) == (3, 3)  # against its own base only
+    # budgets: a 300-step and a 1000-step run of one method are two rows too
+    root2 = str(tmp_path / "runs2")
+    write_run(root2, "Hopper-v5", "short", "td3", "none", 0, 300, 50, [1.0] * 6)
+    write_run(root2, "Hopper-v5", "long", "td3", "none", 0, 1000, 50, [2.0] * 20)
+    names = [r.name for r in report._table(report.scan(root2), ("none", "I", "II"), "none")[0]]
+    assert names == ["TD3 [steps 1000]", "TD3 [steps 300]"]
+    # a variant without a base run the same way gets no difference
+    root3 = str(tmp_path / "runs3")
+    for seed in range(3):
+        write_run(root3, "Hopper-v5", "td3", "td3", "none", seed, 1000, 50, pre + [1.0, 1.0], batch_size=100)
+        write_run(root3, "Hopper-v5", "td3-I", "td3", "I", seed, 1000, 50, pre + [5.0, 5.0], batch_size=256)
+    rows, _ = report._table(report.scan(root3), ("none", "I", "II"), "none", min_seeds=3, reps=200)
+    assert [(r.name, r.diffs) for r in rows] == [("TD3 [batch 100]", {}), ("Our TD3 (I) [batch 256]", {})]
+
+
+def test_output_paths_seeds_and_batching_do_not_split_a_cell(tmp_path):
+    root = str(tmp_path / "runs")
+    for seed, batching in ((0, "loop"), (1, "threads")):
+        write_run(root, "Hopper-v5", f"x{seed}/td3", "td3", "none", seed, 1000, 50, [1.0] * 20,
+                  seed_batching=batching, checkpoint_every=seed * 100)
+    rows, _ = report._table(report.scan(root), ("none", "I", "II"), "none")
+    assert [(r.name, r.cells["Hopper-v5"].seeds) for r in rows] == [("TD3", 2)]
+
+
+def test_same_configuration_and_seed_twice_is_one_seed(tmp_path):
+    root = str(tmp_path / "runs")
+    for copy in ("a", "b", "c"):
+        write_run(root, "Hopper-v5", f"{copy}/td3", "td3", "none", 0, 1000, 50, [1.0] * 20)
+    skipped = []
+    runs = report.scan(root, skipped)
+    assert len(runs) == 1 and runs[0].path.endswith(os.path.join("a", "td3", "seed0"))
+    assert [reason.split(" (")[0] for _, reason in skipped] == [f"duplicate of {runs[0].path}"] * 2
+
+
+def test_rows_off_the_evaluation_grid_are_skipped(tmp_path):
+    root = str(tmp_path / "runs")
+    d = write_run(root, "Hopper-v5", "td3", "td3", "none", 0, 1000, 50, [7.0] * 20)
+    with open(os.path.join(d, "metrics.csv"), "a") as f:
+        f.write("1,2,3\n")  # not an evaluation of this run
+        f.write("1000,2,3\n")  # a second row for the last step
+    skipped = []
+    (run,) = report.scan(root, skipped)
+    assert run.final == 7.0 and not run.partial and len(run.evals) == 20
+    assert "2 row(s) ignored" in skipped[0][1] and "step 1 is not on the run's evaluation grid" in skipped[0][1]
+    assert "step 1000 does not follow step 1000" in skipped[0][1]
+
+
+def test_a_finished_run_without_metrics_is_damaged(tmp_path):
+    root = str(tmp_path / "runs")
+    d = write_run(root, "Hopper-v5", "td3", "td3", "none", 0, 1000, 50, [1.0] * 20)
+    os.remove(os.path.join(d, "metrics.csv"))
+    skipped = []
+    assert report.scan(root, skipped) == [] and "damaged" in skipped[0][1]
+
+
+def test_profile_range_covers_scores_above_the_base():
+    taus = report.profile_taus({"none": np.array([[0.9, 1.1]]), "I": np.array([[1.6, 2.0]])})
+    assert taus[0] < 0.0 and taus[-1] > 2.0
+    assert report.profile_taus({"none": np.array([[0.2, 0.5]])})[-1] > 1.0  # never narrower than [0, 1]

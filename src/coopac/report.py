@@ -58,6 +58,9 @@ class Run:
     evals: list[tuple[int, float]] = field(default_factory=list)
     done: bool = False
     error: str = ""  # why the run is left out of every table, figure and aggregate
+    settings: dict = field(default_factory=dict)  # the config keys that define the experiment (SETTING_KEYS)
+    tag: str = ""  # what sets this run's experiment apart from the others of its method (label_settings)
+    coop_tag: str = ""  # likewise among the collaborative-loss settings of its variant
 
     @property
     def reached(self) -> int:
@@ -81,11 +84,71 @@ class Run:
     def label(self) -> str:
         return rundir.method_label(self.algo, self.coop, self.pairs)
 
+    @property
+    def key(self) -> tuple:
+        """The cell this run belongs to: one configuration, differing from its cell-mates only in the seed."""
+        return (self.env, self.algo, self.coop, self.pairs, self.tag, self.coop_tag)
+
+    @property
+    def base_key(self) -> tuple:
+        """The cell of the base method run with the same non-coop settings."""
+        return (self.env, self.algo, "none", None, self.tag, "")
+
+
+# Config keys that do not change what is measured: where a run is written, how its seeds are batched (the
+# same numbers, tested) and how often it checkpoints. Every other key defines the experiment.
+NOT_SETTINGS = ("env", "algo", "seeds", "out", "seed_batching", "checkpoint_every")
+# The collaborative-loss keys: they tell variants of one base method apart and mean nothing for coop none.
+COOP_SETTINGS = ("coop", "pairs", "coop_reduction", "value_net", "value_hidden")
+SETTING_NAMES = {"batch_size": "batch", "lr_actor": "lr actor", "lr_critic": "lr critic", "method_args": "args",
+                 "actor_delay": "actor delay", "target_period": "target period", "eval_every": "eval every"}
+
+
+def _setting_text(key: str, value) -> str:
+    if value is None:
+        value = "default"
+    elif isinstance(value, list):
+        value = "-".join(map(str, value))
+    elif isinstance(value, dict):
+        value = ",".join(f"{k}={v}" for k, v in sorted(value.items())) or "default"
+    return f"{SETTING_NAMES.get(key, key)} {value}"
+
+
+def _differing(runs: list["Run"], keys) -> list[str]:
+    values = defaultdict(set)
+    for r in runs:
+        for k in keys:
+            values[k].add(repr(r.settings.get(k)))
+    return sorted(k for k, v in values.items() if len(v) > 1)
+
+
+def label_settings(runs: list[Run]) -> None:
+    """Set each run's ``tag`` (and ``coop_tag``) from the settings in which the runs of its method differ, so
+    that runs of different configurations land in different cells ("TD3 [hidden 400-300, batch 100]") and a
+    variant is compared only with the base method run the same way. Seeds and output paths never differ."""
+    by_algo = defaultdict(list)
+    for r in runs:
+        by_algo[r.algo].append(r)
+    for members in by_algo.values():
+        plain = sorted({k for r in members for k in r.settings} - set(COOP_SETTINGS))
+        differing = _differing(members, plain)
+        for r in members:
+            r.tag = ", ".join(_setting_text(k, r.settings.get(k)) for k in differing)
+        variants = defaultdict(list)
+        for r in members:
+            if r.coop != "none":
+                variants[(r.coop, r.pairs, r.tag)].append(r)
+        for same in variants.values():
+            extra = [k for k in _differing(same, COOP_SETTINGS) if k not in ("coop", "pairs")]
+            for r in same:
+                r.coop_tag = ", ".join(_setting_text(k, r.settings.get(k)) for k in extra)
+
 
 def scan(root: str, skipped: list | None = None) -> list[Run]:
     """Every usable seed directory below ``root`` that has a config.json (metrics may be partial). What is
-    left out is appended to ``skipped`` as (path, reason): unreadable configs, runs without metrics.csv,
-    torn or garbage rows, and runs with a non-finite evaluation return (an error for that run)."""
+    left out is appended to ``skipped`` as (path, reason): unreadable configs, finished runs without metrics
+    (damaged), rows that are not evaluations of the run (unreadable, off the run's evaluation grid, out of
+    order), runs with a non-finite evaluation return, and a second copy of a (configuration, seed)."""
     if not os.path.isdir(root):
         raise UserError(f"{root!r} is not a directory")
     skipped = [] if skipped is None else skipped
@@ -98,32 +161,53 @@ def scan(root: str, skipped: list | None = None) -> list[Run]:
             record = rundir.read_json(os.path.join(dirpath, "config.json"))
             cfg = record["config"]
             run = Run(dirpath, cfg["env"], cfg["algo"], cfg["coop"], cfg.get("pairs"), int(record["seed"]),
-                      int(cfg["steps"]), int(cfg["eval_every"]))
+                      int(cfg["steps"]), int(cfg["eval_every"]),
+                      settings={k: v for k, v in cfg.items() if k not in NOT_SETTINGS})
+            if run.eval_every < 1 or run.steps < 1:
+                raise ValueError
         except (UserError, KeyError, TypeError, ValueError):
             skipped.append((os.path.join(dirpath, "config.json"), "unreadable config.json; run left out"))
             continue
+        run.done = os.path.exists(os.path.join(dirpath, "done.json"))
         metrics_path = os.path.join(dirpath, "metrics.csv")
         if not os.path.exists(metrics_path):
+            if run.done:
+                skipped.append((metrics_path, "missing although the run finished (done.json): damaged; run left out"))
+                continue
             skipped.append((metrics_path, "missing: the run has no evaluations yet"))
-        bad_rows, non_finite = 0, []
-        for row in rundir.read_csv(metrics_path):
+        bad, non_finite = [], []
+        for line, row in enumerate(rundir.read_csv(metrics_path), start=2):
             try:
                 step, ret = int(row["step"]), float(row["return_mean"])
             except (KeyError, TypeError, ValueError):
-                bad_rows += 1  # a garbage row; a torn last line is already dropped by read_csv
+                bad.append(f"line {line}: unreadable")  # a torn last line is already dropped by read_csv
+                continue
+            if None in row or not (0 < step <= run.steps) or (step % run.eval_every and step != run.steps):
+                bad.append(f"line {line}: step {step} is not on the run's evaluation grid")
+                continue
+            if run.evals and step <= run.evals[-1][0]:
+                bad.append(f"line {line}: step {step} does not follow step {run.evals[-1][0]}")
                 continue
             if not np.isfinite(ret):
                 non_finite.append(step)
             run.evals.append((step, ret))
-        if bad_rows:
-            skipped.append((metrics_path, f"{bad_rows} unreadable row(s) ignored"))
+        if bad:
+            skipped.append((metrics_path, f"{len(bad)} row(s) ignored ({'; '.join(bad[:3])})"))
         if non_finite:
             run.error = f"non-finite return_mean at step {', '.join(map(str, non_finite[:3]))}; run left out"
             skipped.append((metrics_path, run.error))
             continue
-        run.done = os.path.exists(os.path.join(dirpath, "done.json"))
         runs.append(run)
-    return runs
+    label_settings(runs)
+    unique, seen = [], {}
+    for r in runs:  # os.walk order is sorted, so the first copy kept is the same every time
+        first = seen.setdefault(r.key + (r.seed,), r)
+        if first is not r:
+            skipped.append((r.path, f"duplicate of {first.path} (same configuration and seed {r.seed}); "
+                                    "counted once"))
+            continue
+        unique.append(r)
+    return unique
 
 
 # -- tables -------------------------------------------------------------------------------------------
@@ -134,11 +218,13 @@ class Cell:
     seed_std: float
     seeds: int
     partial: bool
+    evals: int = 0  # evaluations pooled
 
     def text(self) -> str:
         if not np.isfinite(self.mean):
             return "—"
-        return f"{self.mean:.2f} ± {self.std:.2f}" + ("*" if self.partial else "")
+        spread = " (1 evaluation)" if self.evals == 1 else f" ± {self.std:.2f}"
+        return f"{self.mean:.2f}{spread}" + ("*" if self.partial else "")
 
 
 def cell(runs: list[Run]) -> Cell | None:
@@ -147,14 +233,36 @@ def cell(runs: list[Run]) -> Cell | None:
         return None
     pooled = np.concatenate([r.window_values() for r in runs])
     finals = np.array([r.final for r in runs])
-    return Cell(float(pooled.mean()), float(pooled.std()), float(finals.std()), len(runs), any(r.partial for r in runs))
+    return Cell(float(pooled.mean()), float(pooled.std()), float(finals.std()), len(runs), any(r.partial for r in runs),
+                len(pooled))
 
 
 def group(runs: list[Run]) -> dict:
+    """{cell key (Run.key): runs}: one configuration per cell."""
     out = defaultdict(list)
     for r in runs:
-        out[(r.env, r.algo, r.coop, r.pairs)].append(r)
+        out[r.key].append(r)
     return out
+
+
+def variant_name(algo: str, coop: str, pairs: int | None = None, tag: str = "", coop_tag: str = "") -> str:
+    """"Our DARC (II)", with the pair count and the settings that set the run apart, e.g. "TD3 [batch 100]"."""
+    name = VARIANT_NAMES.get(coop, "{X} " + coop).format(X=TITLES.get(algo, algo))
+    name += "" if pairs is None else f" n={pairs}"
+    extra = ", ".join(t for t in (tag, coop_tag) if t)
+    return name + (f" [{extra}]" if extra else "")
+
+
+@dataclass
+class Row:
+    """One row of a table: a method variant in one configuration, with its cells per env."""
+
+    name: str
+    algo: str
+    coop: str
+    cells: dict  # env -> Cell
+    better: dict  # env -> bold?
+    diffs: dict  # env -> Difference to the base method run the same way
 
 
 @contextlib.contextmanager
@@ -219,41 +327,51 @@ def difference(runs: list[Run], base_runs: list[Run], min_seeds: int, reps: int)
 
 
 def _table(runs: list[Run], variants: tuple[str, ...], base_variant: str, min_seeds: int = 3,
-           bold: str = "interval", reps: int = 2000):
-    """Rows (title, algo, coop, {env: Cell}, {env: bold?}, {env: Difference}), env order. Bold: the
-    difference's interval lies above 0 (``bold="interval"``) or the mean is above the base's (``"mean"``)."""
+           bold: str = "interval", reps: int = 2000) -> tuple[list[Row], list[str]]:
+    """The rows, and the envs in the paper's order. A row is one configuration (``Run.key`` less the env);
+    its differences are to the base method with the same non-coop settings. Bold: the difference's interval
+    lies above 0 (``bold="interval"``) or the mean is above the base's (``"mean"``)."""
     groups = group(runs)
     envs = sorted({r.env for r in runs}, key=lambda e: (paper.ENVS.index(env_family(e)) if env_family(e) in paper.ENVS else 99, e))
     algos = [a for a in TITLES if any(r.algo == a for r in runs)] + sorted({r.algo for r in runs} - set(TITLES))
     rows = []
     for algo in algos:
-        present = [v for v in variants if any(k[1] == algo and k[2] == v for k in groups)]
-        if not present or (variants[0] != "none" and len(present) < 2):
-            continue
-        for v in variants:
-            for pairs in sorted({k[3] for k in groups if k[1:3] == (algo, v)}, key=lambda x: -1 if x is None else x):
-                cells = {}
-                for env in envs:
-                    c = cell(groups.get((env, algo, v, pairs), []))
-                    if c is not None:
-                        cells[env] = c
-                if not cells:
-                    continue
-                is_base = (v, pairs) == (base_variant, None)
-                diffs, better = {}, {}
-                for env, c in cells.items():
-                    base_runs = groups.get((env, algo, base_variant, None), [])
-                    d = None if is_base else difference(groups[(env, algo, v, pairs)], base_runs, min_seeds, reps)
-                    if d is not None:
-                        diffs[env] = d
-                    if bold == "mean":
-                        base = cell(base_runs)
-                        better[env] = not is_base and base is not None and c.mean > base.mean
-                    else:
-                        better[env] = d is not None and d.lo is not None and d.lo > 0
-                name = VARIANT_NAMES[v].format(X=TITLES.get(algo, algo)) + ("" if pairs is None else f" n={pairs}")
-                rows.append((name, algo, v, cells, better, diffs))
+        for tag in sorted({k[4] for k in groups if k[1] == algo}):
+            mine = {k: v for k, v in groups.items() if k[1] == algo and k[4] == tag}
+            present = [v for v in variants if any(k[2] == v for k in mine)]
+            if not present or (variants[0] != "none" and len(present) < 2):
+                continue
+            for v in variants:
+                labels = sorted({(k[3], k[5]) for k in mine if k[2] == v}, key=lambda x: (x[0] or -1, x[1]))
+                for pairs, coop_tag in labels:
+                    row = _row(groups, envs, algo, v, pairs, tag, coop_tag, base_variant, min_seeds, bold, reps)
+                    if row is not None:
+                        rows.append(row)
     return rows, envs
+
+
+def _row(groups, envs, algo, v, pairs, tag, coop_tag, base_variant, min_seeds, bold, reps) -> Row | None:
+    cells = {}
+    for env in envs:
+        c = cell(groups.get((env, algo, v, pairs, tag, coop_tag), []))
+        if c is not None:
+            cells[env] = c
+    if not cells:
+        return None
+    is_base = (v, pairs, coop_tag) == (base_variant, None, "")
+    diffs, better = {}, {}
+    for env, c in cells.items():
+        base_runs = groups.get((env, algo, base_variant, None, tag, ""), [])
+        mine = groups[(env, algo, v, pairs, tag, coop_tag)]
+        d = None if is_base else difference(mine, base_runs, min_seeds, reps)
+        if d is not None:
+            diffs[env] = d
+        if bold == "mean":
+            base = cell(base_runs)
+            better[env] = not is_base and base is not None and c.mean > base.mean
+        else:
+            better[env] = d is not None and d.lo is not None and d.lo > 0
+    return Row(variant_name(algo, v, pairs, tag, coop_tag), algo, v, cells, better, diffs)
 
 
 def budget_note(runs: list[Run]) -> str:
@@ -286,18 +404,21 @@ def render(rows, envs, title: str, runs: list[Run], fmt: str, with_paper: bool, 
         cols = header + ([f"paper {env_family(e)} (-v2)" for e in envs] if paper_ok else [])
         lines.append("| " + " | ".join(cols) + " |")
         lines.append("|" + "---|" * len(cols))
-        for name, algo, v, cells, better, _ in rows:
+        for row in rows:
+            cells, better = row.cells, row.better
             vals = [f"**{cells[e].text()}**" if better.get(e) else cells[e].text() if e in cells else "—" for e in envs]
             if paper_ok:
                 for e in envs:
-                    ref = paper.lookup(algo, v, env_family(e))
+                    ref = paper.lookup(row.algo, row.coop, env_family(e))
                     vals.append("—" if ref is None else f"{ref[0]:.2f} ± {ref[1]:.2f}" + (" ?" if ref[2] else ""))
-            lines.append("| " + " | ".join([name] + vals) + " |")
+            lines.append("| " + " | ".join([row.name] + vals) + " |")
+        if any(c.evals == 1 for row in rows for c in row.cells.values()):
+            lines += ["", "(1 evaluation): the cell's final window holds a single evaluation, so it has no spread."]
         if paper_ok:
             lines.append("")
             lines.append("Paper columns: the seed paper's numbers on MuJoCo -v2 (mujoco-py); ours run Gymnasium -v5, "
                          "so they are a rough reference only. `?` = cell the spec marks uncertain.")
-        diff_rows = [(name, diffs) for name, _, _, _, _, diffs in rows if diffs]
+        diff_rows = [(row.name, row.diffs) for row in rows if row.diffs]
         if diff_rows:
             lines += ["", f"Differences to the base method (mean final return over seeds, 95% bootstrap interval, "
                       f"seeds; intervals and P(X>Y) need at least {min_seeds} seeds in both cells):", "",
@@ -311,19 +432,21 @@ def render(rows, envs, title: str, runs: list[Run], fmt: str, with_paper: bool, 
         lines.append("\\toprule")
         lines.append(" & ".join(["Method"] + envs) + " \\\\")
         lines.append("\\midrule")
-        for name, algo, v, cells, better, diffs in rows:
+        for row in rows:
+            cells, better, diffs = row.cells, row.better, row.diffs
             vals = []
             for e in envs:
                 if e not in cells:
                     vals.append("--")
                     continue
                 c = cells[e]
-                text = f"{c.mean:.2f} $\\pm$ {c.std:.2f}" + ("$^*$" if c.partial else "")
+                spread = " (1 evaluation)" if c.evals == 1 else f" $\\pm$ {c.std:.2f}"
+                text = f"{c.mean:.2f}{spread}" + ("$^*$" if c.partial else "")
                 d = diffs.get(e)
                 if d is not None and d.lo is not None:
                     text += f" ({d.diff:+.1f} [{d.lo:+.1f}, {d.hi:+.1f}])"
                 vals.append(f"\\textbf{{{text}}}" if better.get(e) else text)
-            lines.append(" & ".join([name.replace("_", "\\_")] + vals) + " \\\\")
+            lines.append(" & ".join([row.name.replace("_", "\\_")] + vals) + " \\\\")
         lines.append("\\bottomrule")
         lines.append("\\end{tabular}")
         lines.append("% " + BOLD_CAPTIONS[bold].replace("**", "") + "; in parentheses: difference to the base "
@@ -339,14 +462,14 @@ def table_csv(rows) -> str:
                 "partial", "bold", "diff_to_base", "diff_ci_low", "diff_ci_high", "base_seeds", "poi", "poi_ci_low",
                 "poi_ci_high", "paper_mean", "paper_std"])
     opt = lambda x: "" if x is None else repr(x)  # noqa: E731
-    for name, algo, v, cells, better, diffs in rows:
-        for env, c in cells.items():
-            ref = paper.lookup(algo, v, env_family(env))
-            d = diffs.get(env)
+    for row in rows:
+        for env, c in row.cells.items():
+            ref = paper.lookup(row.algo, row.coop, env_family(env))
+            d = row.diffs.get(env)
             diff = ["", "", "", ""] if d is None else [repr(d.diff), opt(d.lo), opt(d.hi), d.base_seeds]
             poi = ["", "", ""] if d is None or d.poi is None else [repr(x) for x in d.poi]
-            w.writerow([name, algo, v, env, repr(c.mean), repr(c.std), repr(c.seed_std), c.seeds, int(c.partial),
-                        int(better.get(env, False)), *diff, *poi,
+            w.writerow([row.name, row.algo, row.coop, env, repr(c.mean), repr(c.std), repr(c.seed_std), c.seeds,
+                        int(c.partial), int(row.better.get(env, False)), *diff, *poi,
                         "" if ref is None else ref[0], "" if ref is None else ref[1]])
     return buf.getvalue()
 
@@ -356,9 +479,11 @@ def normalised_finals(runs: list[Run], mode: str = "base", min_seeds: int = 1) -
     """({(env, algo, coop): per-seed normalised final returns (sorted by seed)}, references, cells left out
     for having fewer than ``min_seeds`` seeds). See ``coopac.stats.normalise`` for ``mode``."""
     finals = defaultdict(list)
-    for r in runs:
+    for r in runs:  # a task is a method in one configuration: the tag joins the algo, the coop tag the variant
         if r.window_values() and r.pairs is None:
-            finals[(r.env, r.algo, r.coop)].append((r.seed, r.final))
+            algo = r.algo + (f" [{r.tag}]" if r.tag else "")
+            coop = r.coop + (f" [{r.coop_tag}]" if r.coop_tag else "")
+            finals[(r.env, algo, coop)].append((r.seed, r.final))
     raw = {k: [v for _, v in sorted(vs)] for k, vs in finals.items()}
     norm, refs = stats.normalise(raw, mode)
     few = sorted(k for k, v in norm.items() if len(v) < min_seeds)
@@ -417,10 +542,19 @@ def _aggregate(result: dict, norm: dict, matrices: dict, rng, reps: int) -> dict
             pairs, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]), reps=reps, random_state=rng)
         for name in pairs:
             result["poi"][name] = (float(point[name][0]), float(interval[name][0][0]), float(interval[name][1][0]))
-    taus = np.linspace(0.0, 1.0, 51)
-    profiles, _ = rly.create_performance_profile(matrices, taus, reps=min(reps, 500))
-    result["profiles"] = {"taus": taus, "curves": profiles}
+    taus = profile_taus(matrices)
+    profiles, bands = rly.create_performance_profile(matrices, taus, reps=min(reps, 500))
+    result["profiles"] = {"taus": taus, "curves": profiles, "bands": bands}
     return result
+
+
+def profile_taus(matrices: dict, points: int = 101) -> np.ndarray:
+    """The thresholds of a performance profile: from below the lowest score to above the highest (and at least
+    [0, 1]), so that a variant scoring above its base (1 with ``--normalise base``) is in the picture."""
+    scores = np.concatenate([np.ravel(m) for m in matrices.values()])
+    lo, hi = min(0.0, float(scores.min())), max(1.0, float(scores.max()))
+    margin = 0.05 * (hi - lo)
+    return np.linspace(lo - margin, hi + margin, points)
 
 
 NORMALISE_TEXT = {
@@ -472,31 +606,38 @@ def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
     envs = sorted({r.env for r in mine})
     if not envs:
         return False
-    def order(label):  # the base method first, then the variants in the paper's order
-        coop, pairs = label
-        return (list(VARIANT_NAMES).index(coop) if coop in VARIANT_NAMES else len(VARIANT_NAMES), pairs or 0, coop)
+    def order(label):  # by configuration, the base method first, then the variants in the paper's order
+        coop, pairs, tag, coop_tag = label
+        return (tag, list(VARIANT_NAMES).index(coop) if coop in VARIANT_NAMES else len(VARIANT_NAMES), pairs or 0,
+                coop, coop_tag)
+
+    def label_of(r):
+        return (r.coop, r.pairs, r.tag, r.coop_tag)
 
     # one colour per variant in every panel, so a variant missing from one env does not shift the others
-    colours = {label: f"C{k % 10}" for k, label in enumerate(sorted({(r.coop, r.pairs) for r in mine}, key=order))}
+    colours = {label: f"C{k % 10}" for k, label in enumerate(sorted({label_of(r) for r in mine}, key=order))}
+    published = False
     fig, axes = plt.subplots(1, len(envs), figsize=(4.2 * len(envs), 3.4), squeeze=False)
     for ax, env in zip(axes[0], envs):
         by_label = defaultdict(list)
         for r in mine:
             if r.env == env:
-                by_label[(r.coop, r.pairs)].append(r)
-        for (coop, pairs), members in sorted(by_label.items(), key=lambda kv: order(kv[0])):
+                by_label[label_of(r)].append(r)
+        for label, members in sorted(by_label.items(), key=lambda kv: order(kv[0])):
+            coop = label[0]
             steps = sorted(set.intersection(*[{s for s, _ in r.evals} for r in members]))
             if not steps:
                 continue
             curves = np.array([[dict(r.evals)[s] for s in steps] for r in members])
             mean, lo, hi = stats.bootstrap_mean_band(curves)
-            name = VARIANT_NAMES.get(coop, coop).format(X=TITLES.get(algo, algo)) + ("" if pairs is None else f" n={pairs}")
+            name = variant_name(algo, *label)
             seeds = f"{len(members)} seed" + ("s" if len(members) > 1 else "")
-            (line,) = ax.plot(steps, mean, label=f"{name} ({seeds})", color=colours[coop, pairs])
+            (line,) = ax.plot(steps, mean, label=f"{name} ({seeds})", color=colours[label])
             if len(members) > 1:
                 ax.fill_between(steps, lo, hi, alpha=0.2, color=line.get_color())
             budget = max(r.steps for r in members)
             for step, ref_mean, ref_std, text in paper.curve_points(algo, coop, env_family(env), budget):
+                published = True
                 ax.errorbar([step], [ref_mean], yerr=[ref_std], fmt="s", ms=4, capsize=3, color=line.get_color(),
                             markerfacecolor="white", label=f"{name}: {text}")
         ax.set_title(env)
@@ -504,8 +645,9 @@ def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
         ax.set_ylabel("evaluation return")
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)
-    fig.suptitle(f"{TITLES.get(algo, algo)}: mean over seeds; band: 95% bootstrap interval of the mean;\n"
-                 "squares: published mean ± std", fontsize=8)
+    squares = "\nsquares: published mean ± std" if published else ""
+    fig.suptitle(f"{TITLES.get(algo, algo)}: mean over seeds; band: 95% bootstrap interval of the mean{squares}",
+                 fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -520,10 +662,18 @@ def profile_plot(agg: dict, path: str) -> bool:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(4.5, 3.4))
+    fig, ax = plt.subplots(figsize=(5.0, 3.6))
+    taus, bands = agg["profiles"]["taus"], agg["profiles"].get("bands", {})
     for coop, curve in agg["profiles"]["curves"].items():
-        ax.plot(agg["profiles"]["taus"], curve, label=coop)
-    ax.set_xlabel("normalised score τ")
+        (line,) = ax.plot(taus, curve, label=VARIANT_NAMES.get(coop, coop).format(X="X"))
+        if coop in bands:
+            ax.fill_between(taus, bands[coop][0], bands[coop][1], alpha=0.2, color=line.get_color())
+    if agg["normalise"] == "base":
+        ax.axvline(1.0, color="grey", lw=0.8, ls="--")
+    ax.set_title("Performance profiles (band: 95% stratified-bootstrap interval)", fontsize=8)
+    xlabel = {"base": "score τ (random policy 0, base method 1)", "minmax": "score τ (min-max per env)",
+              "none": "final return τ"}
+    ax.set_xlabel(xlabel.get(agg["normalise"], "score τ"))
     ax.set_ylabel("fraction of runs with score > τ")
     ax.legend()
     ax.grid(alpha=0.3)
