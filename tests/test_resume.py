@@ -203,3 +203,26 @@ def test_implementation_two_run_recorded_before_value_net_existed_resumes_with_i
     assert Config.from_record(record).value_net == "train"
     assert Config.stored_run_key(record)["value_net"] == "train"
     assert Config.from_record({**record, "value_net": "skip"}).value_net == "skip"
+
+
+@pytest.mark.slow
+def test_a_run_in_chunks_with_stop_at_equals_one_run(tmp_path):
+    """--stop-at ends a run at a checkpoint step, resumable; three chunks equal one uninterrupted run."""
+    ref_out, run_out = str(tmp_path / "ref"), str(tmp_path / "chunks")
+    rc, _, err = coopac(ARGS + ["--out", ref_out])
+    assert rc == 0, err
+    seed_dir = os.path.join(run_out, "Pendulum-v1", "td3", "seed0")
+    rc, out, err = coopac(ARGS + ["--out", run_out, "--stop-at", "600"])
+    assert rc == 0 and f"stopped at step 600 of 1400; continue with: coopac train --resume {seed_dir}" in out, err
+    assert not os.path.exists(os.path.join(seed_dir, "done.json"))
+    rc, _, err = coopac(["train", "--resume", seed_dir, "--stop-at", "1000", "--no-progress", "--no-tensorboard"])
+    assert rc == 0 and max(ckpt.steps(os.path.join(seed_dir, "checkpoint"))) == 1000, err
+    rc, _, err = coopac(["train", "--resume", seed_dir, "--no-progress", "--no-tensorboard"])
+    assert rc == 0, err
+    ref_dir = os.path.join(ref_out, "Pendulum-v1", "td3", "seed0")
+    assert open(os.path.join(seed_dir, "metrics.csv")).read() == open(os.path.join(ref_dir, "metrics.csv")).read()
+    got, want = final_arrays(seed_dir), final_arrays(ref_dir)
+    for name in want:
+        assert np.array_equal(got[name], want[name]), name
+    rc, _, err = coopac(ARGS + ["--out", str(tmp_path / "x"), "--stop-at", "500"])
+    assert rc == 2 and "must be a multiple of the checkpoint period (200)" in err

@@ -9,9 +9,10 @@ import dataclasses
 import os
 import sys
 
+from coopac import plugins
 from coopac.config import Config
 from coopac.errors import NumericalError, UserError
-from coopac.flags import Parser, add_config_flags, config_from_args, strict_int
+from coopac.flags import Parser, add_config_flags, config_from_args, given_fields, strict_int
 
 
 def build_parser() -> Parser:
@@ -30,6 +31,9 @@ def build_parser() -> Parser:
                        help="JSON file of config fields (flags given on the command line override it)")
     train.add_argument("--overwrite", action="store_true", help="replace existing run directories")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.add_argument("--stop-at", type=strict_int, default=None, metavar="STEP",
+                       help="stop after STEP environment steps (a multiple of the checkpoint period); --resume "
+                       "continues bit-exactly: a long run in chunks")
     train.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard events")
     train.add_argument("--track", default="none", help="also log the scalars and the config to: none (default) "
                        "or wandb (extra 'wandb'; offline unless WANDB_MODE or WANDB_API_KEY says otherwise)")
@@ -45,13 +49,15 @@ def build_parser() -> Parser:
                         "selection, no noise) and report the returns and how often each pair acted.")
     ev.add_argument("run_dir", help="a seed directory, or a run root <out>/<env>/<method> with --seed")
     _policy_source_flags(ev)
-    ev.add_argument("--episodes", type=int, default=10, help="episodes (default 10)")
+    ev.add_argument("--episodes", type=int, default=None, help="episodes (default: the run's own "
+                    "--eval-episodes, so that the numbers equal the run's evaluation)")
     ev.add_argument("--env-seed", default="run", help="run (default: the reset seeds of the run's own "
                     "evaluation at that checkpoint, so its numbers are reproduced) or an integer S (episode j "
                     "resets with S + j)")
     ev.add_argument("--video", metavar="FILE.mp4", default=None, help="film episode 0 to an MP4 (extra "
                     "'video'; MuJoCo on a headless machine: MUJOCO_GL=egl)")
     ev.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    plugins.add_flag(ev)
     ev.set_defaults(handler=cmd_eval)
 
     ex = sub.add_parser("export", help="write a checkpoint's policy (actors + selection critics) to .npz",
@@ -59,14 +65,19 @@ def build_parser() -> Parser:
                         "description (shapes, env id, action bounds), loadable by coopac.load_policy.")
     ex.add_argument("run_dir", help="a seed directory, or a run root with --seed")
     _policy_source_flags(ex)
-    ex.add_argument("--out", required=True, metavar="FILE.npz", help="the policy file (a .json beside it)")
+    ex.add_argument("--out", required=True, metavar="FILE.npz", help="the policy file (a .json beside it); "
+                    "never inside a run directory")
+    ex.add_argument("--overwrite", action="store_true", help="replace an existing FILE.npz and its .json")
+    plugins.add_flag(ex)
     ex.set_defaults(handler=cmd_export)
 
     from coopac import report as report_mod
+    from coopac import reproduce as reproduce_mod
     from coopac import sweep as sweep_mod
 
     sweep_mod.add_parser(sub)
     report_mod.add_parser(sub)
+    reproduce_mod.add_parser(sub)
     return parser
 
 
@@ -86,12 +97,13 @@ def cmd_eval(args) -> int:
             env_seed = int(env_seed)
         except ValueError:
             raise UserError(f"--env-seed must be run or an integer, got {args.env_seed!r}") from None
-    if args.episodes < 1:
+    if args.episodes is not None and args.episodes < 1:
         raise UserError(f"--episodes must be a positive integer, got {args.episodes}")
     if args.video is not None and not args.video.lower().endswith(".mp4"):
         raise UserError(f"--video must name an .mp4 file, got {args.video!r}")
     pol = policy_mod.load_policy(args.run_dir, args.checkpoint, args.seed)
-    result = policy_mod.evaluate(pol, args.episodes, env_seed, args.video)
+    episodes = args.episodes if args.episodes is not None else int(pol.info.get("eval_episodes", 10))
+    result = policy_mod.evaluate(pol, episodes, env_seed, args.video)
     if args.json:
         print(json.dumps(result))
         return 0
@@ -107,7 +119,7 @@ def cmd_export(args) -> int:
 
     if not args.out.lower().endswith(".npz"):
         raise UserError(f"--out must name an .npz file, got {args.out!r}")
-    meta = policy_mod.load_policy(args.run_dir, args.checkpoint, args.seed).save(args.out)
+    meta = policy_mod.load_policy(args.run_dir, args.checkpoint, args.seed).save(args.out, overwrite=args.overwrite)
     print(f"wrote {args.out} ({meta['n_pairs']} actor(s), {'critics for selection' if meta['n_pairs'] > 1 else 'no critic'}"
           f", {meta['env_id']}, step {meta.get('step')}) and {args.out[:-4]}.json")
     return 0
@@ -131,6 +143,12 @@ def load_config_file(path: str) -> Config:
         raise UserError(f"--config {path!r}: {exc}") from None
 
 
+def config_file_keys(path: str) -> set:
+    from coopac import rundir
+
+    return set(rundir.read_json(path))
+
+
 def cmd_train(args) -> int:
     from coopac.train import Trainer
 
@@ -144,13 +162,19 @@ def cmd_train(args) -> int:
             raise UserError("--resume takes the configuration from RUN_DIR/config.json; drop the other flags")
         trainer = Trainer(cfg, resume=True, progress=not args.no_progress, tensorboard=not args.no_tensorboard,
                           run_root=os.path.dirname(os.path.abspath(args.resume)), max_memory=max_memory,
-                          track=args.track, video_every=args.video_every)
+                          track=args.track, video_every=args.video_every, stop_at=args.stop_at)
     else:
+        from coopac import presets
+
         cfg = config_from_args(args, load_config_file(args.config) if args.config else None)
+        cfg = presets.apply(cfg, given_fields(args) | (config_file_keys(args.config) if args.config else set()))
         trainer = Trainer(cfg, overwrite=args.overwrite, progress=not args.no_progress,
                           tensorboard=not args.no_tensorboard, max_memory=max_memory, track=args.track,
-                          video_every=args.video_every)
+                          video_every=args.video_every, stop_at=args.stop_at)
     records = trainer.run()
+    if not records:
+        print(f"stopped at step {trainer.t} of {cfg.steps}; continue with: coopac train --resume {trainer.dirs[0]}")
+        return 0
     for rec in records:
         print(f"seed {rec['seed']}: final return {rec['final_return']:.2f} (mean of evaluations in the last "
               f"{rec['final_window']} steps); last evaluation {rec['last_return']:.2f}")
@@ -184,6 +208,7 @@ def resume_config(run_dir: str) -> Config:
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
+        plugins.load(getattr(args, "imports", None) or [])
         handler = {"train": cmd_train}.get(args.command) or args.handler
         return handler(args)
     except UserError as exc:

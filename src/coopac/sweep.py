@@ -21,7 +21,7 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from coopac import rundir
 from coopac.config import Config
 from coopac.errors import UserError
-from coopac.flags import add_config_flags, config_from_args
+from coopac.flags import add_config_flags, config_from_args, given_fields, strict_int
 
 SWEEP_DIR = ".sweep"
 
@@ -29,6 +29,7 @@ SWEEP_DIR = ".sweep"
 @dataclasses.dataclass
 class Job:
     cfg: Config
+    train_flags: tuple = ()  # per-job train flags that are not config (--no-tensorboard, --track, ...)
 
     @property
     def name(self) -> str:
@@ -53,23 +54,29 @@ class Job:
     def argv(self) -> list[str]:
         """The train command for the job's current status (decided when it starts, so retries resume)."""
         if self.status() == "resume":
-            return ["train", "--resume", self.dirs[0], "--no-progress"]
+            return ["train", "--resume", self.dirs[0], "--no-progress", *self.train_flags]
         path = os.path.join(self.cfg.out, SWEEP_DIR, "configs", f"{self.name}.json")
         os.makedirs(os.path.dirname(path), exist_ok=True)
         rundir.write_json(path, self.cfg.to_dict())
-        return ["train", "--config", path, "--overwrite", "--no-progress"]
+        return ["train", "--config", path, "--overwrite", "--no-progress", *self.train_flags]
 
 
-def build_jobs(base: Config, envs: list[str], algos: list[str], coops: list[str], split_seeds: bool) -> list[Job]:
+def build_jobs(base: Config, envs: list[str], algos: list[str], coops: list[str], split_seeds: bool,
+               train_flags: tuple = (), explicit: set = frozenset()) -> list[Job]:
+    """One job per (env, algo, coop) (and seed, with ``split_seeds``); each job's ``--preset`` values are
+    those of its own algo, for the fields not in ``explicit``."""
+    from coopac import presets
+
     jobs = []
     for env, algo, coop in itertools.product(envs, algos, coops):
         groups = [[s] for s in base.seeds] if split_seeds else [list(base.seeds)]
         for seeds in groups:
             cfg = dataclasses.replace(base, env=env, algo=algo, coop=coop, seeds=seeds,
                                       method_args=dict(base.method_args))
+            cfg = presets.apply(cfg, set(explicit))
             cfg.validate()
             check_constants(cfg)
-            jobs.append(Job(cfg))
+            jobs.append(Job(cfg, tuple(train_flags)))
     return jobs
 
 
@@ -84,7 +91,8 @@ def check_constants(cfg: Config) -> None:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            resolve(cfg.algo, cfg.env, cfg.method_args, methods.get(cfg.algo).choices)
+            method = methods.get(cfg.algo)
+            resolve(cfg.algo, cfg.env, cfg.method_args, method.choices, method.constants)
     except ValueError as exc:
         raise UserError(f"{cfg.algo} on {cfg.env}: {exc}") from None
 
@@ -131,7 +139,9 @@ def _todo(jobs: list[Job], backend: str) -> list[Job]:
     return todo
 
 
-def run_local(jobs: list[Job], workers: int, threads: int, progress: bool = True) -> list[tuple[Job, int, str]]:
+def run_local(jobs: list[Job], workers: int, threads: int, progress: bool = True,
+              on_done=None) -> list[tuple[Job, int, str]]:
+    """Run the jobs not done on ``workers`` parallel processes; ``on_done(job, code, log)`` after each."""
     todo = _todo(jobs, "local")
     print(f"coopac sweep: {workers} workers x {threads} threads", flush=True)
     results = []
@@ -147,6 +157,8 @@ def run_local(jobs: list[Job], workers: int, threads: int, progress: bool = True
             code, log = fut.result()
             results.append((job, code, log))
             _report_job(job, code, log)
+            if on_done is not None:
+                on_done(job, code, log)
             if bar is not None:
                 bar.update(1)
     if bar is not None:
@@ -154,7 +166,10 @@ def run_local(jobs: list[Job], workers: int, threads: int, progress: bool = True
     return results
 
 
-def run_ray(jobs: list[Job], address: str | None, threads: int, retries: int) -> list[tuple[Job, int, str]]:
+def run_ray(jobs: list[Job], address: str | None, threads: int, retries: int, workers: int | None = None,
+            on_done=None) -> list[tuple[Job, int, str]]:
+    """The jobs as Ray tasks of ``threads`` CPUs each; without ``address`` a local Ray instance with
+    ``workers * threads`` CPUs (default: every CPU), so at most ``workers`` jobs run at once."""
     try:
         import ray
     except ImportError:
@@ -162,7 +177,8 @@ def run_ray(jobs: list[Job], address: str | None, threads: int, retries: int) ->
     if address:
         ray.init(address=address, log_to_driver=False)
     else:
-        ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False)
+        cpus = os.cpu_count() if workers is None else workers * threads
+        ray.init(num_cpus=cpus, include_dashboard=False, log_to_driver=False)
 
     @ray.remote(num_cpus=threads, max_retries=retries, retry_exceptions=True)
     def trial(job: Job) -> tuple[int, str]:
@@ -184,6 +200,8 @@ def run_ray(jobs: list[Job], address: str | None, threads: int, retries: int) ->
                 code, log = 1, str(exc).splitlines()[-1] if str(exc) else "ray task failed"
             results.append((job, code, log))
             _report_job(job, code, log)
+            if on_done is not None:
+                on_done(job, code, log)
     finally:
         ray.shutdown()
     return results
@@ -214,15 +232,42 @@ def add_parser(sub) -> None:
     p.add_argument("--coop", dest="coops", type=parse_list, default=["none"],
                    help="comma-separated coop variants (default: none)")
     p.add_argument("--split-seeds", action="store_true", help="one process per seed instead of per configuration")
-    p.add_argument("--backend", choices=("local", "ray"), default="local")
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local processes (default) or Ray tasks (a running cluster with --ray-address)")
     p.add_argument("--workers", type=int, default=None, help="local: parallel jobs (default: one per core)")
     p.add_argument("--threads", type=int, default=None, help="compute threads per job (default: 1)")
     p.add_argument("--ray-address", default=None, help="ray: address of a running cluster (default: start a "
                    "local Ray instance)")
     p.add_argument("--retries", type=int, default=3, help="ray: retries of a failed trial (it resumes)")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar over the jobs")
+    add_job_flags(p)
     add_config_flags(p, skip=("algo", "env", "coop"))
     p.set_defaults(handler=cmd_sweep)
+
+
+def add_job_flags(p) -> None:
+    """The train flags that are not config but make sense per job; passed on to every job's train."""
+    p.add_argument("--no-tensorboard", action="store_true", help="jobs write no TensorBoard events")
+    p.add_argument("--track", default=None, help="jobs also log to: none (default) or wandb")
+    p.add_argument("--video-every", type=strict_int, default=None, metavar="K",
+                   help="jobs film an evaluation episode every K steps (extra 'video')")
+    p.add_argument("--max-memory", default=None, metavar="SIZE", help="jobs refuse to start above SIZE, e.g. 8G "
+                   "(default auto: 85%% of the machine's RAM)")
+
+
+def job_flags(args) -> tuple:
+    flags = ["--no-tensorboard"] if args.no_tensorboard else []
+    for name in ("track", "video_every", "max_memory"):
+        value = getattr(args, name)
+        if value is not None:
+            flags += ["--" + name.replace("_", "-"), str(value)]
+    if args.video_every is not None and args.video_every < 0:
+        raise UserError(f"--video-every must be an integer >= 0, got {args.video_every}")
+    if args.max_memory not in (None, "auto", "none", "off"):
+        from coopac.resources import parse_size
+
+        parse_size(args.max_memory)  # one line now rather than in every job
+    return tuple(flags)
 
 
 def cmd_sweep(args) -> int:
@@ -237,13 +282,14 @@ def cmd_sweep(args) -> int:
         from coopac.envs import make_env
 
         make_env(env).close()
-    jobs = build_jobs(base, args.envs, args.algos, args.coops, args.split_seeds)
+    jobs = build_jobs(base, args.envs, args.algos, args.coops, args.split_seeds, job_flags(args),
+                      given_fields(args))
     rundir.check_out_dir(base.out)
     workers, threads = default_workers()
     workers = workers if args.workers is None else args.workers
     threads = threads if args.threads is None else args.threads
     if args.backend == "ray":
-        results = run_ray(jobs, args.ray_address, threads, args.retries)
+        results = run_ray(jobs, args.ray_address, threads, args.retries, workers=args.workers)
     else:
         results = run_local(jobs, workers, threads, progress=not args.no_progress)
     failed = [r for r in results if r[1] != 0]

@@ -41,9 +41,12 @@ class Trainer:
 
     def __init__(self, cfg: Config, resume: bool = False, overwrite: bool = False, progress: bool = True,
                  tensorboard: bool = True, run_root: str | None = None, max_memory: int | str | None = "auto",
-                 track: str = "none", video_every: int = 0):
+                 track: str = "none", video_every: int = 0, stop_at: int | None = None):
         cfg.validate()
         self.cfg, self.progress, self.tensorboard = cfg, progress, tensorboard
+        if stop_at is not None and (not isinstance(stop_at, int) or isinstance(stop_at, bool) or stop_at < 1):
+            raise UserError(f"--stop-at must be a positive step, got {stop_at!r}")
+        self.stop_at = stop_at  # train up to this step only: the run stays resumable (a chunk of a long run)
         if track not in tracking.TRACKERS:
             raise UserError(f"unknown --track {track!r}; choose one of {', '.join(tracking.TRACKERS)}")
         self.track = track
@@ -54,7 +57,8 @@ class Trainer:
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
-                self.consts = resolve_constants(cfg.algo, cfg.env, cfg.method_args, self.method.choices)
+                self.consts = resolve_constants(cfg.algo, cfg.env, cfg.method_args, self.method.choices,
+                                                self.method.constants)
         except ValueError as exc:
             raise UserError(str(exc)) from None
         for w in caught:
@@ -89,6 +93,9 @@ class Trainer:
             self.dirs = [os.path.join(run_root, f"seed{s}") for s in cfg.seeds]
         self.locks: list = []
         self.ckpt_every = cfg.eval_every if cfg.checkpoint_every is None else cfg.checkpoint_every
+        if stop_at is not None and stop_at < cfg.steps and self.ckpt_every and stop_at % self.ckpt_every:
+            raise UserError(f"--stop-at {stop_at} must be a multiple of the checkpoint period ({self.ckpt_every}), "
+                            "so that the run can be resumed from there")
         self._prepare_dirs(resume, overwrite)
 
     # -- run directories ----------------------------------------------------------------------------
@@ -175,7 +182,8 @@ class Trainer:
 
     # -- main loop ------------------------------------------------------------------------------------
     def run(self) -> list[dict]:
-        """Train to ``cfg.steps``; returns the ``done.json`` record of every seed."""
+        """Train to ``cfg.steps``; returns the ``done.json`` record of every seed (none when ``stop_at`` ended
+        the run before its budget: it is resumable from there)."""
         try:
             return self._run()
         finally:
@@ -198,8 +206,9 @@ class Trainer:
         self.wall0 = time.time()
         self.mark = (self.t, time.time())
         smooth = self.method.episode_rewards
+        last = cfg.steps if self.stop_at is None else min(cfg.steps, self.stop_at)
         try:
-            for t in range(self.t + 1, cfg.steps + 1):
+            for t in range(self.t + 1, last + 1):
                 if t <= cfg.warmup:
                     actions = np.stack([rng.uniform(-1.0, 1.0, self.act_dim) for rng in self.rngs]).astype(np.float32)
                 else:
@@ -234,6 +243,8 @@ class Trainer:
             if bar is not None:
                 bar.close()
             self._close()
+        if self.t < cfg.steps:
+            return []
         return self._finish()
 
     def _flush_episode(self, s: int) -> None:

@@ -1,0 +1,449 @@
+"""``coopac reproduce``: the seed paper's MuJoCo experiment as data, run locally or on a Ray cluster.
+
+    coopac reproduce list                                   # campaigns, and the paper's cells with their numbers
+    coopac reproduce run paper-sw-halfcheetah-1m --workers 2
+    coopac reproduce run paper --cells sw:HalfCheetah       # one Table-1 cell: SW, Our SW (I) and (II), 5 seeds
+    coopac reproduce run paper --table 1 --backend ray --ray-address auto   # all of Table 1 on a cluster
+    coopac reproduce status paper-sw-halfcheetah-1m --workers 2
+    coopac reproduce collect paper-sw-halfcheetah-1m        # the evidence: config, metrics, timing of each seed
+    coopac report results/paper-sw-halfcheetah-1m --out report/   # tables beside the paper's numbers
+
+A campaign is a list of jobs (env, method, coop variant, seed) and the flags they train with; ``paper`` is
+every cell of Tables 1 and 2 at the seed paper's protocol (spec 1.3: 256-256 networks, batch 256, 10k uniform
+warm-up, 10 evaluation episodes every 10k steps, 1M steps, 5 seeds). ``--table``, ``--rows``, ``--cells``,
+``--envs``, ``--coops`` and ``--seeds`` select part of one. A job runs as one ``coopac train`` process
+(``coopac sweep``'s engine), so a stopped campaign continues where it stopped: a seed with ``done.json`` is
+skipped, one with a checkpoint resumes bit-exactly. ``collect`` copies each seed's ``config.json``,
+``metrics.csv``, ``timing.csv`` and, once finished, ``done.json`` (no checkpoints or replay), for seeds still
+running too, with the run root recorded relative to the campaign, so that no evidence depends on the machine
+that made it; ``run`` collects after every job and when it stops.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import shutil
+
+from coopac import paper, rundir
+from coopac.config import Config, parse_seeds
+from coopac.errors import UserError
+from coopac.flags import Parser, add_config_flags, config_from_args
+
+KEPT_FILES = ("config.json", "metrics.csv", "timing.csv", "done.json")
+ENV_IDS = {"HalfCheetah": "HalfCheetah-v5", "Hopper": "Hopper-v5", "Walker2d": "Walker2d-v5", "Ant": "Ant-v5"}
+TABLE_VARIANTS = {1: ("none", "II", "I"), 2: ("I", "actor", "critic")}
+
+# The seed paper's protocol (spec 1.3), written out so that a campaign does not move when a default does.
+PROTOCOL_1M = ("--steps", "1000000", "--warmup", "10000", "--eval-every", "10000", "--eval-episodes", "10",
+               "--hidden", "256,256", "--batch-size", "256", "--lr-actor", "1e-3", "--lr-critic", "1e-3")
+# The same at 100k steps, evaluated every 5k (the short campaigns that preceded the 1M ones).
+PROTOCOL_100K = ("--steps", "100000", "--warmup", "10000", "--eval-every", "5000", "--eval-episodes", "10")
+
+
+@dataclasses.dataclass(frozen=True)
+class Campaign:
+    """Jobs as (env id, algo, coop) in the order they run, each for every seed of ``seeds``; ``stages`` puts
+    some variants first (every seed of a stage before the next stage starts)."""
+
+    name: str
+    about: str
+    cells: tuple  # ((env id, algo, coop), ...)
+    seeds: str = "0-4"
+    flags: tuple = PROTOCOL_1M
+    stages: tuple = ()  # ((coop, ...), ...); default: one stage
+
+    def jobs(self) -> list[tuple[str, str, str, int]]:
+        """(env, algo, coop, seed) in run order: stage by stage, seed by seed, then the cells' order."""
+        stages = self.stages or (tuple(dict.fromkeys(c for _, _, c in self.cells)),)
+        out = []
+        for stage in stages:
+            for seed in parse_seeds(self.seeds):
+                out += [(env, algo, coop, seed) for env, algo, coop in self.cells if coop in stage]
+        return out
+
+
+def _grid(envs, algos, coops) -> tuple:
+    return tuple((e, a, c) for e in envs for a in algos for c in coops)
+
+
+def paper_cells(tables=(1, 2)) -> tuple:
+    """Every (env id, algo, coop) of the paper's tables (spec section 5), Table 1's variants none, II, I and
+    Table 2's ablations; "Our N-Step (II)", missing from the paper, included (it has no published number)."""
+    cells = []
+    for table in tables:
+        source = paper.TABLE1 if table == 1 else paper.TABLE2
+        algos = dict.fromkeys(a for a, _ in source)
+        for family, env in ENV_IDS.items():
+            for algo in algos:
+                for coop in TABLE_VARIANTS[table]:
+                    if (env, algo, coop) not in cells:
+                        cells.append((env, algo, coop))
+    return tuple(cells)
+
+
+CAMPAIGNS = {c.name: c for c in (
+    Campaign("paper", "Every cell of the seed paper's Tables 1 and 2 at its protocol: 10 methods x 4 MuJoCo "
+             "tasks x base / Our X (II) / Our X (I) (and the actor/critic ablations of CAL and MC), 5 seeds x "
+             "1M steps.", paper_cells(), stages=(("none", "II"), ("I", "actor", "critic"))),
+    Campaign("paper-sw-halfcheetah-1m", "Table 1's SW / HalfCheetah cell at the paper's budget: SW vs Our SW "
+             "(II) vs Our SW (I), the seed protocol exactly; final return = mean of the evaluations in "
+             "(900k, 1M]. SW and Our SW (II) first, then Our SW (I).",
+             _grid(["HalfCheetah-v5"], ["sw"], ["none", "II", "I"]), stages=(("none", "II"), ("I",))),
+    Campaign("td3-paper-100k", "TD3 with the TD3 paper's settings (400-300 MLPs, batch 100, Adam 1e-3, 10k "
+             "uniform start steps, eval every 5k with 10 episodes, target noise 0.2 clip 0.5, exploration 0.1, "
+             "policy delay 2), 100k steps. Reference (TD3 paper, MuJoCo v1, 10 seeds): mean of each seed's "
+             "evaluations in [90k, 100k] 5403 (std 471); evaluation at 100k 5514 (584).",
+             _grid(["HalfCheetah-v5"], ["td3"], ["none"]),
+             flags=PROTOCOL_100K + ("--hidden", "400,300", "--batch-size", "100", "--lr-actor", "1e-3",
+                                    "--lr-critic", "1e-3", "--target-noise", "0.2", "--noise-clip", "0.5",
+                                    "--explore-noise", "0.1", "--actor-delay", "2", "--target-period", "2")),
+    Campaign("coop-td3-100k", "TD3 vs Our TD3 (I) vs Our TD3 (II), the paper's protocol networks (256-256, "
+             "batch 256, 10k warm-up), eval every 5k steps, 100k steps.",
+             _grid(["HalfCheetah-v5", "Hopper-v5"], ["td3"], ["none", "I", "II"]), flags=PROTOCOL_100K),
+    Campaign("coop-darc-100k", "DARC vs Our DARC (I) vs Our DARC (II), settings as coop-td3-100k.",
+             _grid(["HalfCheetah-v5", "Hopper-v5"], ["darc"], ["none", "I", "II"]), flags=PROTOCOL_100K),
+)}
+
+
+def campaign(name: str) -> Campaign:
+    if name not in CAMPAIGNS:
+        raise UserError(f"unknown campaign {name!r}; choose one of {', '.join(CAMPAIGNS)}")
+    return CAMPAIGNS[name]
+
+
+def _parse_cells(text: str) -> set:
+    cells = set()
+    for item in (x.strip() for x in text.split(",") if x.strip()):
+        algo, sep, family = item.partition(":")
+        if not sep or family not in ENV_IDS:
+            raise UserError(f"--cells: expected METHOD:ENV with ENV one of {', '.join(ENV_IDS)}, got {item!r}")
+        cells.add((ENV_IDS[family], algo))
+    return cells
+
+
+def select(c: Campaign, tables=None, rows=None, cells=None, envs=None, coops=None, seeds=None) -> list:
+    """The campaign's jobs (env, algo, coop, seed) that the selections keep, in run order."""
+    keep_cells = _parse_cells(cells) if cells else None
+    keep_coops = set(_split(coops)) if coops else None
+    if tables:
+        wanted = {int(t) for t in _split(tables) if t in ("1", "2")}
+        if not wanted or len(wanted) != len(_split(tables)):
+            raise UserError(f"--table must be 1, 2 or 1,2, got {tables!r}")
+        in_tables = set(paper_cells(tuple(sorted(wanted))))
+    env_ids = {ENV_IDS.get(e, e) for e in _split(envs)} if envs else None
+    seed_set = set(parse_seeds(seeds)) if seeds else None
+    out = []
+    for env, algo, coop, seed in c.jobs():
+        if tables and (env, algo, coop) not in in_tables:
+            continue
+        if (rows and algo not in _split(rows)) or (keep_cells is not None and (env, algo) not in keep_cells):
+            continue
+        if (env_ids and env not in env_ids) or (keep_coops and coop not in keep_coops):
+            continue
+        if seed_set is not None and seed not in seed_set:
+            continue
+        out.append((env, algo, coop, seed))
+    if not out:
+        raise UserError(f"the selection keeps none of campaign {c.name!r}'s jobs (see coopac reproduce list)")
+    return out
+
+
+def _split(text: str) -> list[str]:
+    return [x.strip() for x in text.split(",") if x.strip()]
+
+
+def base_config(c: Campaign, runs: str, overrides: argparse.Namespace | None = None) -> Config:
+    """The campaign's flags (then any config flags given to ``run``) as a Config rooted at ``runs``."""
+    p = Parser(prog=f"coopac reproduce ({c.name})")
+    add_config_flags(p)
+    cfg = config_from_args(p.parse_args(list(c.flags)))
+    if overrides is not None:
+        cfg = config_from_args(overrides, cfg)
+    cfg.out = runs
+    return cfg
+
+
+def build_jobs(c: Campaign, selected: list, base: Config) -> list:
+    from coopac.sweep import Job, check_constants
+
+    jobs = []
+    for env, algo, coop, seed in selected:
+        cfg = dataclasses.replace(base, env=env, algo=algo, coop=coop, seeds=[seed],
+                                  method_args=dict(base.method_args))
+        cfg.validate()
+        check_constants(cfg)
+        jobs.append(Job(cfg))
+    return jobs
+
+
+# -- collect ------------------------------------------------------------------------------------------------
+def seed_dirs(runs: str) -> list[str]:
+    """Every seed directory (one with config.json) below ``runs``, sorted."""
+    found = []
+    for here, dirs, files in os.walk(runs):
+        dirs[:] = sorted(d for d in dirs if not d.startswith(".") and d not in ("checkpoint", "replay", "tb", "videos"))
+        if "config.json" in files:
+            found.append(here)
+    return found
+
+
+def collect(runs: str, results: str, notes: list | None = None) -> list[tuple[str, bool]]:
+    """Copy the kept files of every seed below ``runs`` (finished or not) into ``results`` in the same layout;
+    ``config.json``'s run root is written as ``"."`` (the results directory itself), never a machine's path.
+
+    Where the evidence holds more evaluations of a seed than the run root (the seed restarted from zero on
+    another machine), the rows both have are compared (bit-exact resume: they are equal) and the evidence is
+    kept until the rerun passes it; ``notes`` gets a line saying what was found. Returns (relative seed
+    directory, finished?) of each seed copied."""
+    copied = []
+    if not os.path.isdir(runs):
+        return copied
+    for here in seed_dirs(runs):
+        rel = os.path.relpath(here, runs)
+        dest = os.path.join(results, rel)
+        behind, note = compare_rows(os.path.join(dest, "metrics.csv"), os.path.join(here, "metrics.csv"))
+        if note and notes is not None:
+            notes.append(f"{rel}: {note}")
+        if behind:
+            continue
+        os.makedirs(dest, exist_ok=True)
+        for name in KEPT_FILES:
+            src = os.path.join(here, name)
+            if not os.path.exists(src):
+                continue
+            if name == "config.json":
+                record = rundir.read_json(src)
+                record["config"]["out"] = "."
+                rundir.write_json(os.path.join(dest, name), record)
+            else:
+                shutil.copyfile(src, os.path.join(dest, name) + ".tmp")
+                os.replace(os.path.join(dest, name) + ".tmp", os.path.join(dest, name))
+        finished = os.path.exists(os.path.join(here, "done.json"))
+        copied.append((rel, finished))
+    return copied
+
+
+def compare_rows(collected_path: str, run_path: str) -> tuple[bool, str]:
+    """(the run root is behind the evidence?, a note). Behind: the evidence has evaluations the run has not
+    reached, so it is kept; the note says whether the rows both hold are equal."""
+    old, new = rundir.read_csv(collected_path), rundir.read_csv(run_path)
+    if len(new) >= len(old):
+        mismatch = next((r["step"] for r, o in zip(new, old) if r != o), None)
+        return False, "" if mismatch is None else f"rows differ from the collected ones at step {mismatch}; replaced"
+    mismatch = next((r["step"] for r, o in zip(new, old) if r != o), None)
+    if mismatch is not None:
+        return True, (f"rerun DIFFERS from the collected rows at step {mismatch}; the collected {len(old)} "
+                      "evaluation(s) kept")
+    return True, (f"rerun reproduced the first {len(new)} of {len(old)} collected evaluation(s) exactly; the "
+                  "collected rows are kept until it passes them")
+
+
+# -- status -------------------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class SeedStatus:
+    job: str
+    steps: int
+    done: int  # environment steps reached (last evaluation)
+    last_return: float | None
+    rate: float | None  # steps/s over the last evaluations, evaluation time included
+    state: str  # done | running | stopped | new
+
+    @property
+    def seconds_left(self) -> float | None:
+        if self.state == "done":
+            return 0.0
+        return None if not self.rate else (self.steps - self.done) / self.rate
+
+
+def learning_rate(timing: list[dict], warmup: int, last: int = 10) -> float | None:
+    """Steps/s of the learning phase from timing.csv rows, evaluations included: over the last ``last``
+    intervals after the warm-up, sum(steps) / sum(steps / sps + eval seconds)."""
+    rows, prev, steps, seconds = [], 0, 0, 0.0
+    for row in timing:
+        try:
+            step, sps, ev = int(row["step"]), float(row["sps"]), float(row["eval_seconds"])
+        except (KeyError, TypeError, ValueError):
+            continue
+        if prev >= warmup and step > prev and sps > 0:
+            rows.append((step - prev, (step - prev) / sps + ev))
+        prev = step
+    for dstep, dsec in rows[-last:]:
+        steps, seconds = steps + dstep, seconds + dsec
+    return steps / seconds if seconds > 0 else None
+
+
+def collected(job, runs: str, results: str) -> str:
+    """The job's seed directory in the evidence."""
+    return os.path.join(results, os.path.relpath(job.dirs[0], runs))
+
+
+def finished(job, runs: str, results: str) -> bool:
+    """Done here, or done in the collected evidence (made on another machine)."""
+    return job.status() == "done" or os.path.exists(os.path.join(collected(job, runs, results), "done.json"))
+
+
+def status(jobs: list, workers: int, runs: str, results: str) -> tuple[list[SeedStatus], float | None]:
+    """Every job's seed: steps reached, last evaluation, rate, time left (read from the run root, or from the
+    collected evidence where the run root lacks the seed); and the campaign's time left on ``workers``
+    parallel jobs (each unstarted job at the median rate of its method and variant, else of all). Returns
+    (per seed, seconds left or None when no rate is known yet)."""
+    out = []
+    for job in jobs:
+        d = job.dirs[0]
+        if not os.path.exists(os.path.join(d, "config.json")):
+            d = collected(job, runs, results)
+        metrics = rundir.read_csv(os.path.join(d, "metrics.csv"))
+        timing = rundir.read_csv(os.path.join(d, "timing.csv"))
+        reached = int(metrics[-1]["step"]) if metrics else 0
+        last = float(metrics[-1]["return_mean"]) if metrics else None
+        if os.path.exists(os.path.join(d, "done.json")):
+            state = "done"
+        elif rundir.lock_holder(job.dirs[0]):
+            state = "running"
+        else:
+            state = "stopped" if os.path.exists(os.path.join(d, "config.json")) else "new"
+        out.append(SeedStatus(job.name, job.cfg.steps, reached, last, learning_rate(timing, job.cfg.warmup), state))
+    known = [s.rate for s in out if s.rate]
+    if not known:
+        return out, None
+    import numpy as np
+
+    by_kind: dict = {}
+    for job, s in zip(jobs, out):
+        if s.rate:
+            by_kind.setdefault((job.cfg.algo, job.cfg.coop), []).append(s.rate)
+    loads = []
+    for job, s in zip(jobs, out):
+        rate = s.rate or float(np.median(by_kind.get((job.cfg.algo, job.cfg.coop), known)))
+        loads.append(0.0 if s.state == "done" else (s.steps - s.done) / rate)
+    # greedy schedule of the remaining jobs in run order on `workers` workers (what the local runner does)
+    free = [0.0] * max(1, workers)
+    for load in loads:
+        free[free.index(min(free))] += load
+    return out, max(free)
+
+
+def _hours(seconds: float | None) -> str:
+    if seconds is None:
+        return "?"
+    return f"{seconds / 3600:.1f} h" if seconds >= 3600 else f"{seconds / 60:.0f} min"
+
+
+def status_text(rows: list[SeedStatus], total: float | None, workers: int) -> str:
+    lines = [f"{'job':<44} {'state':<8} {'steps':>9} {'of':>9} {'last eval':>10} {'steps/s':>8} {'left':>8}"]
+    for s in rows:
+        last = "" if s.last_return is None else f"{s.last_return:.1f}"
+        rate = "" if not s.rate else f"{s.rate:.1f}"
+        lines.append(f"{s.job:<44} {s.state:<8} {s.done:>9,} {s.steps:>9,} {last:>10} {rate:>8} "
+                     f"{_hours(s.seconds_left):>8}")
+    counts = {k: sum(s.state == k for s in rows) for k in ("done", "running", "stopped", "new")}
+    lines.append(", ".join(f"{v} {k}" for k, v in counts.items()) + f"; time left on {workers} worker(s): "
+                 f"{_hours(total)}")
+    return "\n".join(lines)
+
+
+# -- command ------------------------------------------------------------------------------------------------
+def add_parser(sub) -> None:
+    p = sub.add_parser("reproduce", help="the seed paper's experiment: campaigns as data, run, status, collect",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    cmds = p.add_subparsers(dest="reproduce_command", required=True, parser_class=Parser)
+    cmds.add_parser("list", help="the campaigns and the paper's cells with their published numbers")
+    for name, text in (("run", "run a campaign (or part of it); resumable"),
+                       ("status", "per seed: steps, last evaluation, steps/s, time left"),
+                       ("collect", "copy every seed's evidence (no checkpoints) into the results directory")):
+        q = cmds.add_parser(name, help=text)
+        q.add_argument("campaign", nargs="?", default="paper", help="campaign name (default: paper)")
+        q.add_argument("--runs", default=None, help="run root (default: runs/<campaign>)")
+        q.add_argument("--results", default=None, help="the evidence's root: seeds are collected into (and a seed "
+                       "finished there is not run again) <results>/<campaign> (default: results)")
+        q.add_argument("--table", default=None, help="keep the cells of Table 1, 2 or 1,2")
+        q.add_argument("--rows", default=None, help="keep these base methods, e.g. sw,darc")
+        q.add_argument("--cells", default=None, help="keep these cells, METHOD:ENV, e.g. sw:HalfCheetah")
+        q.add_argument("--envs", default=None, help="keep these envs (HalfCheetah or HalfCheetah-v5, ...)")
+        q.add_argument("--coops", default=None, help="keep these variants, e.g. none,II")
+        q.add_argument("--seeds", default=None, help="keep these seeds, e.g. 0-1")
+        q.add_argument("--workers", type=int, default=None, help="parallel jobs (default: one per core)")
+        if name == "run":
+            q.add_argument("--threads", type=int, default=1, help="compute threads per job (default 1)")
+            q.add_argument("--backend", choices=("local", "ray"), default="local",
+                           help="local processes (default) or Ray tasks (coopac sweep's engine)")
+            q.add_argument("--ray-address", default=None, help="ray: a running cluster (default: start one here)")
+            q.add_argument("--retries", type=int, default=3, help="ray: retries of a failed job (it resumes)")
+            g = q.add_argument_group("overrides", "config flags that replace the campaign's own (a different "
+                                     "experiment: give it its own --runs)")
+            add_config_flags(g, skip=("algo", "env", "coop", "seeds", "out"))
+    p.set_defaults(handler=cmd_reproduce)
+
+
+def cmd_reproduce(args) -> int:
+    if args.reproduce_command == "list":
+        print(list_text())
+        return 0
+    c = campaign(args.campaign)
+    runs = args.runs or os.path.join("runs", c.name)
+    results = os.path.join(args.results or "results", c.name)
+    for flag in ("workers", "threads"):
+        value = getattr(args, flag, None)
+        if value is not None and value < 1:
+            raise UserError(f"--{flag} must be a positive integer, got {value}")
+    selected = select(c, args.table, args.rows, args.cells, args.envs, args.coops, args.seeds)
+    overrides = argparse.Namespace(**{k: v for k, v in vars(args).items() if k != "seeds"})  # --seeds selects
+    base = base_config(c, runs, overrides if args.reproduce_command == "run" else None)
+    jobs = build_jobs(c, selected, base)
+    workers = args.workers or os.cpu_count() or 1
+    if args.reproduce_command == "status":
+        rows, total = status(jobs, workers, runs, results)
+        print(status_text(rows, total, workers))
+        return 0
+    if args.reproduce_command == "collect":
+        notes: list = []
+        _print_collected(collect(runs, results, notes), results, notes)
+        return 0
+    return _run(jobs, args, runs, results, workers)
+
+
+def _run(jobs: list, args, runs: str, results: str, workers: int) -> int:
+    from coopac import sweep
+
+    rundir.check_out_dir(runs)
+    elsewhere = [j for j in jobs if j.status() != "done" and finished(j, runs, results)]
+    jobs = [j for j in jobs if j not in elsewhere]
+    print(f"coopac reproduce {args.campaign}: {len(jobs)} job(s) into {runs}, {len(elsewhere)} finished in "
+          f"{results} already; evidence into {results}", flush=True)
+    notes: list = []
+    try:
+        if args.backend == "ray":
+            out = sweep.run_ray(jobs, args.ray_address, args.threads, args.retries, workers=args.workers,
+                                on_done=lambda *_: collect(runs, results, notes))
+        else:
+            out = sweep.run_local(jobs, workers, args.threads, progress=False,
+                                  on_done=lambda *_: collect(runs, results, notes))
+    finally:  # however the run stops, the rows of every seed so far are kept
+        _print_collected(collect(runs, results, notes), results, notes)
+    failed = [r for r in out if r[1] != 0]
+    print(f"coopac reproduce: {sum(j.status() == 'done' for j in jobs)}/{len(jobs)} jobs done, {len(failed)} failed")
+    return 1 if failed else 0
+
+
+def _print_collected(copied, results, notes=()) -> None:
+    for note in dict.fromkeys(notes):
+        print(f"collect: {note}", flush=True)
+    done = sum(f for _, f in copied)
+    print(f"collected {len(copied)} seed(s) into {results} ({done} finished, {len(copied) - done} not)", flush=True)
+
+
+def list_text() -> str:
+    lines = []
+    for c in CAMPAIGNS.values():
+        jobs = c.jobs()
+        lines += [f"{c.name}: {len(jobs)} jobs ({len(c.cells)} configurations x seeds {c.seeds})",
+                  f"  {c.about}", f"  flags: {' '.join(c.flags)}"]
+    lines += ["", "The paper's cells (spec section 5; MuJoCo -v2, 1M steps, 5 seeds; '?' = uncertain in the "
+              "transcription), select with --cells METHOD:ENV:"]
+    for table, source in ((1, paper.TABLE1), (2, paper.TABLE2)):
+        for (algo, coop), row in source.items():
+            cells = "  ".join(f"{fam} {m:.0f}±{s:.0f}" + ("?" if (algo, coop, fam) in paper.UNCERTAIN else "")
+                              for fam, (m, s) in row.items())
+            lines.append(f"  table {table}  {algo:>5} {coop:<6} {cells}")
+    return "\n".join(lines)

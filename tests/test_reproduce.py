@@ -1,0 +1,117 @@
+"""``coopac reproduce``: the paper's cells as data, selections, collecting evidence, status, and (slow) a tiny
+cell run locally and on local Ray."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from coopac import reproduce
+from coopac.errors import UserError
+
+
+def test_the_paper_campaign_holds_every_cell_of_both_tables():
+    cells = set(reproduce.CAMPAIGNS["paper"].cells)
+    # Table 1: nine methods (TD3 is not one) x none/I/II x four tasks; Table 2 adds CAL's and MC's ablations
+    assert len(reproduce.paper_cells((1,))) == 9 * 3 * 4 and len(cells) == 9 * 3 * 4 + 2 * 2 * 4
+    assert ("HalfCheetah-v5", "sw", "II") in cells and ("Ant-v5", "mc", "critic") in cells
+    assert not any(algo == "td3" for _, algo, _ in cells)
+
+
+def test_stages_run_base_and_II_before_I():
+    jobs = reproduce.CAMPAIGNS["paper-sw-halfcheetah-1m"].jobs()
+    assert [(c, s) for _, _, c, s in jobs[:4]] == [("none", 0), ("II", 0), ("none", 1), ("II", 1)]
+    assert [(c, s) for _, _, c, s in jobs[10:]] == [("I", s) for s in range(5)]
+
+
+def test_selections():
+    paper = reproduce.CAMPAIGNS["paper"]
+    one = reproduce.select(paper, cells="sw:HalfCheetah")
+    assert sorted(one) == sorted(reproduce.CAMPAIGNS["paper-sw-halfcheetah-1m"].jobs())
+    t2 = reproduce.select(paper, tables="2", envs="Hopper", seeds="0")
+    assert sorted((a, c) for _, a, c, _ in t2) == sorted((a, c) for a in ("cal", "mc") for c in ("I", "actor", "critic"))
+    assert {c for _, _, c, _ in reproduce.select(paper, rows="darc", coops="none,II")} == {"none", "II"}
+    with pytest.raises(UserError, match="METHOD:ENV"):
+        reproduce.select(paper, cells="sw:Cheetah")
+    with pytest.raises(UserError, match="--table"):
+        reproduce.select(paper, tables="3")
+    with pytest.raises(UserError, match="keeps none"):
+        reproduce.select(paper, rows="td3")
+
+
+def test_campaign_flags_are_the_seed_protocol():
+    cfg = reproduce.base_config(reproduce.CAMPAIGNS["paper"], "runs/x")
+    assert (cfg.steps, cfg.warmup, cfg.eval_every, cfg.eval_episodes, cfg.hidden, cfg.batch_size) == (
+        1_000_000, 10_000, 10_000, 10, [256, 256], 256)
+    assert (cfg.lr_actor, cfg.lr_critic, cfg.out) == (1e-3, 1e-3, "runs/x")
+
+
+def _seed(root, rel, rows, done=False, out="/machine/runs"):
+    d = os.path.join(root, rel)
+    os.makedirs(os.path.join(d, "checkpoint", "step-10"))
+    json.dump({"config": {"out": out, "steps": 30, "eval_every": 10}, "seed": 0}, open(os.path.join(d, "config.json"), "w"))
+    with open(os.path.join(d, "metrics.csv"), "w") as f:
+        f.write("step,return_mean\n" + "".join(f"{s},{r}\n" for s, r in rows))
+    open(os.path.join(d, "timing.csv"), "w").write("step,sps,eval_seconds,wall_time\n")
+    if done:
+        open(os.path.join(d, "done.json"), "w").write("{}")
+    return d
+
+
+def test_collect_keeps_evidence_and_no_machine_path(tmp_path):
+    runs, results = str(tmp_path / "runs"), str(tmp_path / "results")
+    _seed(runs, "E/sw/seed0", [(10, 1.0), (20, 2.0), (30, 3.0)], done=True)
+    _seed(runs, "E/sw/seed1", [(10, 5.0)])  # still running
+    assert reproduce.collect(runs, results) == [("E/sw/seed0", True), ("E/sw/seed1", False)]
+    for seed, files in (("seed0", {"config.json", "metrics.csv", "timing.csv", "done.json"}),
+                        ("seed1", {"config.json", "metrics.csv", "timing.csv"})):
+        d = os.path.join(results, "E", "sw", seed)
+        assert set(os.listdir(d)) == files  # no checkpoint
+        assert json.load(open(os.path.join(d, "config.json")))["config"]["out"] == "."
+    # seed 1 restarted from zero elsewhere: its first rows equal the evidence, which is kept until passed
+    _seed(runs + "2", "E/sw/seed1", [(10, 5.0)])
+    notes = []
+    d1 = os.path.join(results, "E", "sw", "seed1", "metrics.csv")
+    open(d1, "a").write("20,6.0\n")
+    assert reproduce.collect(runs + "2", results, notes) == []
+    assert "reproduced the first 1 of 2 collected evaluation(s) exactly" in notes[0]
+    assert open(d1).read().endswith("20,6.0\n")
+    _seed(runs + "3", "E/sw/seed1", [(10, 5.5)])
+    reproduce.collect(runs + "3", results, notes)
+    assert "DIFFERS" in notes[1] and "step 10" in notes[1] and open(d1).read().endswith("20,6.0\n")
+
+
+def test_learning_rate_and_time_left_by_hand(tmp_path):
+    timing = [{"step": 10, "sps": 1000.0, "eval_seconds": 0.0},  # warm-up: left out
+              {"step": 20, "sps": 5.0, "eval_seconds": 1.0},  # 10 steps in 2 + 1 s
+              {"step": 30, "sps": 10.0, "eval_seconds": 2.0}]  # 10 steps in 1 + 2 s
+    assert reproduce.learning_rate(timing, warmup=10) == pytest.approx(20 / 6)
+    rows = [reproduce.SeedStatus("a", 100, 40, 1.0, 2.0, "running"), reproduce.SeedStatus("b", 100, 100, 1.0, 4.0, "done")]
+    assert [r.seconds_left for r in rows] == [30.0, 0.0]
+
+
+def _cli(*argv, cwd):
+    return subprocess.run([sys.executable, "-m", "coopac", "reproduce", *argv], capture_output=True, text=True, cwd=cwd)
+
+
+TINY = ["--cells", "sw:HalfCheetah", "--coops", "none", "--seeds", "0", "--steps", "300", "--warmup", "100",
+        "--eval-every", "100", "--eval-episodes", "1", "--hidden", "16,16", "--batch-size", "16",
+        "--buffer-size", "1000", "--workers", "1"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["local", "ray"])
+def test_reproduce_runs_a_tiny_cell(tmp_path, backend):
+    if backend == "ray":
+        pytest.importorskip("ray")
+    proc = _cli("run", "paper", *TINY, "--backend", backend, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    seed = tmp_path / "results" / "paper" / "HalfCheetah-v5" / "sw" / "seed0"
+    assert sorted(os.listdir(seed)) == ["config.json", "done.json", "metrics.csv", "timing.csv"]
+    assert json.loads((seed / "config.json").read_text())["config"]["out"] == "."
+    assert len((seed / "metrics.csv").read_text().splitlines()) == 1 + 3
+    status = _cli("status", "paper", "--cells", "sw:HalfCheetah", "--coops", "none", "--seeds", "0", cwd=tmp_path)
+    assert "HalfCheetah-v5__sw__s0" in status.stdout and "1 done" in status.stdout
+    again = _cli("run", "paper", *TINY, cwd=tmp_path)  # nothing left to do
+    assert again.returncode == 0 and "0 to run" in again.stdout

@@ -1,0 +1,82 @@
+"""The committed evidence: no machine's paths in it, and (slow) its first rows reproduce bit for bit."""
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RESULTS = os.path.join(ROOT, "benchmarks", "results")
+# an absolute path in text: a slash after a space, quote, '=' or '(' (or the line's start), two segments deep
+ABSOLUTE = re.compile(r"""(?:^|[\s"'=(])(/[\w.-]+/[\w.-]+)""", re.M)
+
+
+def _strings(value):
+    if isinstance(value, str):
+        yield value
+    elif isinstance(value, dict):
+        for v in value.values():
+            yield from _strings(v)
+    elif isinstance(value, list):
+        for v in value:
+            yield from _strings(v)
+
+
+def test_no_committed_result_names_an_absolute_path():
+    offenders = []
+    for here, _, files in os.walk(RESULTS):
+        for name in files:
+            path = os.path.join(here, name)
+            if name.endswith(".png"):
+                continue
+            with open(path, errors="replace") as f:
+                text = f.read()
+            if name.endswith(".json"):
+                offenders += [(path, s) for s in _strings(json.loads(text)) if os.path.isabs(s)]
+            else:
+                offenders += [(path, m) for m in ABSOLUTE.findall(text)]
+    assert offenders == []
+
+
+def test_the_path_check_finds_an_absolute_path():
+    assert ABSOLUTE.findall('saved /work/main/x.json; "out": "/tmp/lr10"') == ["/work/main", "/tmp/lr10"]
+    assert ABSOLUTE.findall("12.0 ms/step, 3 steps/s, runs/coop-td3-100k/x") == []
+
+
+# (campaign, seed directory) of the committed seeds that a rerun must reproduce row for row
+REPRODUCED = [
+    ("td3-paper-100k", "HalfCheetah-v5/td3/seed0"),
+    ("coop-td3-100k", "HalfCheetah-v5/td3-II/seed0"),
+    ("paper-sw-halfcheetah-1m", "HalfCheetah-v5/sw/seed0"),
+]
+RERUN_STEPS = 20_000
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("campaign, seed_dir", REPRODUCED, ids=[c for c, _ in REPRODUCED])
+def test_committed_results_reproduce(tmp_path, campaign, seed_dir):
+    """The first 20k steps of a committed seed, rerun from its config.json, give its metrics.csv rows
+    exactly (every column, every digit). A change that breaks this changes the numbers: say why in the
+    commit, and regenerate nothing silently."""
+    src = os.path.join(RESULTS, "mujoco", campaign, seed_dir)
+    record = json.load(open(os.path.join(src, "config.json")))
+    cfg = dict(record["config"], seeds=[record["seed"]], out=str(tmp_path / "runs"))  # steps kept: SW's schedule reads it
+    with open(os.path.join(src, "metrics.csv")) as f:
+        header, *rows = f.read().splitlines()
+    expected = [r for r in rows if int(r.split(",")[0]) <= RERUN_STEPS]
+    assert len(expected) == RERUN_STEPS // cfg["eval_every"], "the committed seed has not reached 20k steps"
+    path = tmp_path / "config.json"
+    path.write_text(json.dumps(cfg))
+    proc = subprocess.run([sys.executable, "-m", "coopac", "train", "--config", str(path), "--no-progress",
+                           "--no-tensorboard", "--checkpoint-every", "0", "--stop-at", str(RERUN_STEPS)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    run = os.path.join(cfg["out"], seed_dir)
+    with open(os.path.join(run, "metrics.csv")) as f:
+        new_header, *new_rows = f.read().splitlines()
+    assert new_header == header
+    assert new_rows == expected
+    shutil.rmtree(cfg["out"])
