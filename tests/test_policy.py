@@ -204,3 +204,81 @@ def test_run_episodes_steps_every_env_until_it_ends_and_counts_the_acting_pairs(
     # group 1: env (1,0) on calls 1-5 (3 and 2), env (1,1) on 1-2 (1 and 1)
     np.testing.assert_array_equal(picks, [[4, 6, 0], [3, 4, 0]])
     assert frames == {}
+
+
+def test_eval_defaults_to_the_runs_own_episodes(trained, capsys):
+    d = trained["td3"]
+    last = read_csv(os.path.join(d, "metrics.csv"))[-1]
+    assert main(["eval", d, "--json"]) == 0  # the run evaluated 3 episodes: so does eval, and agrees with it
+    result = json.loads(capsys.readouterr().out)
+    assert result["episodes"] == 3 and result["return_mean"] == float(last["return_mean"])
+
+
+def test_policy_checks_its_input_and_has_a_short_repr(trained):
+    from coopac import load_policy
+
+    pol = load_policy(trained["td3"])
+    assert repr(pol).startswith("Policy(td3, coop I, 2 pair(s), Pendulum-v1") and "\n" not in repr(pol)
+    good = np.zeros(3, np.float32)
+    assert pol(good).shape == (1,)
+    for bad, message in ((np.array([0.0, np.nan, 0.0]), "non-finite value \\(nan\\) at index 1"),
+                         (np.array([[0.0, 0.0, np.inf]]), "observation 0 holds a non-finite value \\(inf\\)"),
+                         (np.zeros(4), "expected an observation of shape \\[3\\] or \\[N, 3\\], got \\(4,\\)"),
+                         (np.zeros((2, 2, 3)), "got \\(2, 2, 3\\)")):
+        with pytest.raises(ValueError, match=message):
+            pol(bad)
+    assert np.isnan(pol(np.array([np.nan, 0, 0]), check=False)).all()  # the opt-out for speed
+
+
+def test_export_never_replaces_a_run_and_writes_both_files_or_neither(trained, tmp_path, capsys):
+    d = trained["td3"]
+    before = {name: open(os.path.join(d, name), "rb").read() for name in os.listdir(d)
+              if os.path.isfile(os.path.join(d, name))}
+    for target in ("config.npz", "done.npz", "metrics.npz", "x.npz"):  # into the run directory: refused
+        assert main(["export", d, "--out", os.path.join(d, target)]) == 2
+        assert "inside a run directory" in capsys.readouterr().err
+    assert {n: open(os.path.join(d, n), "rb").read() for n in before} == before
+    out = tmp_path / "new" / "dir" / "p.npz"  # the parent is created
+    assert main(["export", d, "--out", str(out)]) == 0
+    assert out.exists() and (tmp_path / "new" / "dir" / "p.json").exists()
+    capsys.readouterr()
+    assert main(["export", d, "--out", str(out)]) == 2  # exists: refused without --overwrite
+    assert "exists; pass --overwrite" in capsys.readouterr().err
+    (tmp_path / "q.json").write_text("unrelated")
+    assert main(["export", d, "--out", str(tmp_path / "q.npz")]) == 2 and (tmp_path / "q.json").read_text() == "unrelated"
+    assert main(["export", d, "--out", str(out), "--overwrite"]) == 0
+    (tmp_path / "adir.npz").mkdir()
+    assert main(["export", d, "--out", str(tmp_path / "adir.npz")]) == 2
+    assert "is a directory" in capsys.readouterr().err
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    os.chmod(ro, 0o500)
+    try:
+        if not os.access(ro, os.W_OK):  # root can write anywhere: the read-only case needs an unprivileged user
+            assert main(["export", d, "--out", str(ro / "p.npz")]) == 2
+            assert "cannot write" in capsys.readouterr().err
+    finally:
+        os.chmod(ro, 0o700)
+    assert not [p for p in tmp_path.rglob("*.tmp*")]
+
+
+def test_a_truncated_policy_file_is_one_line(trained, tmp_path, capsys):
+    out = tmp_path / "p.npz"
+    assert main(["export", trained["td3"], "--out", str(out)]) == 0
+    out.write_bytes(out.read_bytes()[:200])
+    assert main(["eval", str(out), "--env-seed", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is not a coopac policy file" in err[0]
+
+
+def test_export_on_a_full_disk_is_one_line_and_leaves_nothing(trained, tmp_path, capsys, monkeypatch):
+    import errno
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "p.npz.tmp.npz"))
+
+    monkeypatch.setattr(np, "savez", full)
+    assert main(["export", trained["td3"], "--out", str(tmp_path / "p.npz")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "No space left on device" in err[0]
+    assert os.listdir(tmp_path) == []

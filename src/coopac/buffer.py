@@ -3,7 +3,7 @@
 
 A row is ``obs | action | reward | next_obs | terminated`` (see ``Layout``). Keeping a transition in one row
 makes sampling one gather instead of five (a TD3 HalfCheetah-v5 minibatch of 256 from 200k rows: 40 µs
-instead of 107 µs on the 2-core CPU machine, ``benchmarks/replay_layout.py``) and hands the fused
+instead of 107 µs on the 2-core CPU machine, ``benchmarks/archive/replay_layout.py``) and hands the fused
 update-and-act call one array, which it unpacks inside the compiled function. A whole learning step
 (sample and call) was not measurably faster for it: median ratio 0.99 over 10 alternating rounds, inside
 this machine's noise.
@@ -109,11 +109,13 @@ class ReplayBuffer:
             self.rows.flush()
 
     def _undo_records(self) -> np.ndarray:
+        assert self.directory is not None  # only a disk-backed buffer keeps undo records
         raw = open(os.path.join(self.directory, UNDO_FILE), "rb").read()
         usable = len(raw) - len(raw) % self.undo_dtype.itemsize  # a record torn by a kill is dropped
         return np.frombuffer(raw[:usable], self.undo_dtype)
 
     def _rewrite_undo(self, records: np.ndarray) -> None:
+        assert self.directory is not None and self.undo is not None
         path = os.path.join(self.directory, UNDO_FILE)
         self.undo.close()
         with open(path + ".tmp", "wb") as f:

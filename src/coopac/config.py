@@ -25,6 +25,9 @@ def _f(default, help: str, **kw):
 @dataclass
 class Config:
     algo: str = _f("td3", "base method: td3, cal, darc, sd3, gd3, sw, mc, nstep, osq or pc")
+    preset: str = _f("paper", "values for the flags not given: paper (the seed's protocol), native (each "
+                     "baseline's own authors' settings) or quick (a small budget, warm-up and evaluation "
+                     "scaled to --steps)")
     env: str = _f("HalfCheetah-v5", "Gymnasium environment id with a bounded Box action space")
     coop: str = _f("none", "collaborative loss: none (the base method), I (Eq. 7), II (Eqs. 8-10), "
                    "actor or critic (the Table 2 ablations)")
@@ -65,6 +68,8 @@ class Config:
                              "faster with several seeds on a multi-core CPU) or auto (threads on a multi-core "
                              "CPU, else loop; vmap on an accelerator)")
     method_args: dict = _f({}, "method constants, NAME=VALUE, repeatable (e.g. lambda=0.2 for darc)")
+    imports: list = _f([], "Python modules imported first (your own methods and environments, coopac.plugins); "
+                       "recorded, so eval, export, --resume and load_policy import them again")
     out: str = _f("runs", "root of the run directories")
 
     # ---------------------------------------------------------------------------------------------
@@ -75,8 +80,15 @@ class Config:
         from coopac.coop import REDUCTIONS, VARIANTS
 
         self._check_types()
+        from coopac import plugins
+
+        plugins.load(self.imports)
         if self.algo not in methods.available():
             raise UserError(f"unknown --algo {self.algo!r}; choose one of {', '.join(methods.available())}")
+        from coopac.presets import PRESETS
+
+        if self.preset not in PRESETS:
+            raise UserError(f"unknown --preset {self.preset!r}; choose one of {', '.join(PRESETS)}")
         if self.coop not in VARIANTS:
             raise UserError(f"unknown --coop {self.coop!r}; choose one of {', '.join(VARIANTS)}")
         if self.value_net not in VALUE_NETS:
@@ -89,7 +101,9 @@ class Config:
         if self.warmup < 0:
             raise UserError(f"--warmup must be >= 0, got {self.warmup}")
         if self.warmup >= self.steps:
-            raise UserError(f"--warmup ({self.warmup}) must be shorter than --steps ({self.steps})")
+            hint = "; for a small budget, --preset quick scales the warm-up and evaluations to --steps" if (
+                self.preset != "quick") else ""
+            raise UserError(f"--warmup ({self.warmup}) must be shorter than --steps ({self.steps}){hint}")
         for name in ("lr_actor", "lr_critic", "lr_value", "tau", "gamma"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -138,6 +152,7 @@ class Config:
                 "int": _is_int(value), "int?": value is None or _is_int(value),
                 "float": _is_number(value), "bool": isinstance(value, bool), "str": isinstance(value, str),
                 "ints": isinstance(value, list) and all(_is_int(v) for v in value),
+                "strs": isinstance(value, list) and all(isinstance(v, str) for v in value),
                 "dict": isinstance(value, dict) and all(isinstance(k, str) and isinstance(v, (str, int, float, bool))
                                                         for k, v in value.items()),
             }[kind]
@@ -146,6 +161,13 @@ class Config:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+    @classmethod
+    def with_preset(cls, preset: str, **fields) -> "Config":
+        """A config from ``preset``'s values (``coopac.presets``) for every field not given in ``fields``."""
+        from coopac import presets
+
+        return presets.apply(cls(preset=preset, **fields), set(fields))
 
     @classmethod
     def from_dict(cls, data: dict) -> "Config":
@@ -178,14 +200,14 @@ class Config:
 
 
 # The JSON type of each field (flags are parsed to these; a --config file must hold them).
-FIELD_KINDS = {"pairs": "int?", "actor_delay": "int?", "checkpoint_every": "int?", "seeds": "ints",
+FIELD_KINDS = {"imports": "strs", "pairs": "int?", "actor_delay": "int?", "checkpoint_every": "int?", "seeds": "ints",
                "hidden": "ints", "value_hidden": "ints", "method_args": "dict", "noise_before_select": "bool",
                **{n: "int" for n in ("steps", "warmup", "batch_size", "buffer_size", "target_period", "eval_every",
                                     "eval_episodes")},
                **{n: "float" for n in ("lr_actor", "lr_critic", "lr_value", "gamma", "tau", "target_noise",
                                       "noise_clip", "explore_noise")}}
 KIND_TEXT = {"int": "an integer", "int?": "an integer or null", "float": "a number", "bool": "true or false",
-             "str": "a string", "ints": "a list of integers", "dict": "an object of NAME: value"}
+             "str": "a string", "ints": "a list of integers", "strs": "a list of strings", "dict": "an object of NAME: value"}
 
 
 def _is_int(value) -> bool:

@@ -71,6 +71,10 @@ def add_config_flags(parser: argparse.ArgumentParser, skip: tuple = ()) -> None:
         kind = hints[f.name]
         if f.name == "seeds":
             parser.add_argument(flag, type=parse_seeds, default=None, help=f"{help_text} (default: 0)")
+        elif f.name == "imports":
+            from coopac.plugins import add_flag
+
+            add_flag(parser)
         elif f.name == "method_args":
             parser.add_argument("--method-arg", dest="method_args", type=key_value, action="append",
                                 default=None, metavar="NAME=VALUE", help=help_text)
@@ -84,6 +88,11 @@ def add_config_flags(parser: argparse.ArgumentParser, skip: tuple = ()) -> None:
             base = kind if kind in (int, float, str) else typing.get_args(kind)[0]
             conv = {int: strict_int, float: finite_float, str: str}[base]
             parser.add_argument(flag, type=conv, default=None, help=f"{help_text} (default: {default})")
+
+
+def given_fields(args: argparse.Namespace) -> set:
+    """The Config fields set by a flag on this command line."""
+    return {f.name for f in dataclasses.fields(Config) if getattr(args, f.name, None) is not None}
 
 
 def config_from_args(args: argparse.Namespace, base: Config | None = None) -> Config:

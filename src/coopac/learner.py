@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+from concurrent.futures import ThreadPoolExecutor
 import threading
 from functools import partial
 
@@ -120,7 +121,7 @@ class Learner:
         self.critic_opt = optax.adam(cfg.lr_critic)
         self.value_opt = optax.adam(cfg.lr_value)
         self._steps: dict = {}
-        self._pool = None  # --seed-batching threads: made on the first multi-seed step
+        self._pool: ThreadPoolExecutor | None = None  # --seed-batching threads: made on the first multi-seed step
         self.seed_batching = _seed_batching(getattr(cfg, "seed_batching", "auto"))
         if self.seed_batching == "vmap":
             self._act = jax.jit(jax.vmap(partial(self.act, explore=True)), donate_argnums=0)
@@ -214,17 +215,11 @@ class Learner:
         """Pair ``p``'s partners k = p+1, ..., p+n-1 (mod n), in that order."""
         return (p + 1 + jnp.arange(self.n_actors - 1)) % self.n_actors
 
-    @staticmethod
-    def _critic_on(critic, i, obs, actions):
-        """Critic ``i`` of the stack on each of ``actions [k, B, m]``: [k, B]."""
-        ci = nets.index(critic, i)
-        return jax.vmap(lambda a: nets.critic_apply(ci, obs, a))(actions)
-
     def _cross_values(self, critic, obs, actions, self_q, i):
         """II's Q_i(s, a_k) for every k, [n, B]: critic ``i`` on its n - 1 partners' actions; Q_i(s, a_i) is the
         self-value q_i, already computed, so n(n - 1) critic passes per iteration instead of n^2."""
         partners = self._partners(i)
-        q = self._critic_on(critic, i, obs, actions[partners])
+        q = nets.critic_on_actions(critic, i, obs, actions[partners])
         return jnp.zeros((self.n_actors, obs.shape[0]), q.dtype).at[partners].set(q).at[i].set(self_q[i])
 
     def _partner_inputs(self, st, obs, p):
@@ -235,7 +230,7 @@ class Learner:
         partners = self._partners(p)
         actions = nets.actors_apply(nets.index(st["actor"], partners), obs)
         self_q = nets.critics_apply_paired(nets.index(st["critic"], partners), obs, actions)
-        cross = self._critic_on(st["critic"], p, obs, actions) if self.coop == "II" else None
+        cross = nets.critic_on_actions(st["critic"], p, obs, actions) if self.coop == "II" else None
         return sg(actions), sg(self_q), cross
 
     def _joint_step(self, st, b, key, do_actor, do_target):
@@ -451,7 +446,6 @@ class Learner:
         (Our DARC (II)) faster for 5 seeds than in a row (``benchmarks/seeds_scaling.py --compute-only``). Seed
         0 is dispatched from this thread, so a first call compiles here. Each seed's numbers are those of
         ``loop``: the same program on the same inputs."""
-        from concurrent.futures import ThreadPoolExecutor
 
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=max(1, min(len(states), seed_threads())),

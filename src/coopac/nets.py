@@ -83,6 +83,13 @@ def critics_apply_paired(params: Params, obs: jax.Array, actions: jax.Array) -> 
     return jax.vmap(critic_apply, in_axes=(0, None, 0))(params, obs, actions)
 
 
+def critic_on_actions(params: Params, i, obs: jax.Array, actions: jax.Array) -> jax.Array:
+    """Critic ``i`` of the stack on each of ``actions [k, B, m]``: [k, B]. With every actor's actions this is
+    Implementation II's cross values Q_i(s, a_k) (``coop_loss``'s ``cross_values``)."""
+    ci = index(params, i)
+    return jax.vmap(lambda a: critic_apply(ci, obs, a))(actions)
+
+
 def index(tree, i):
     """Network ``i`` of a stacked tree (``i`` may be traced)."""
     return jax.tree.map(lambda x: jnp.asarray(x)[i], tree)

@@ -13,9 +13,11 @@ with ``allow_pickle=False`` and JSON; nothing is unpickled.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
+import zipfile
 from dataclasses import dataclass
 from functools import partial
 from types import SimpleNamespace
@@ -73,25 +75,54 @@ class Policy:
     def act_dim(self) -> int:
         return int(self.action_low.shape[0])
 
-    def act(self, obs) -> tuple[np.ndarray, np.ndarray]:
-        """(action in [-1, 1] [N, m], acting pair [N]) for observations ``obs [N, o]``."""
-        obs = jnp.asarray(np.asarray(obs, np.float32))
+    def __repr__(self) -> str:
+        return (f"Policy({self.info.get('algo', '?')}, coop {self.info.get('coop', '?')}, {self.n_pairs} pair(s), "
+                f"{self.env_id}, obs {self.obs_dim}, act {self.act_dim}, step {self.info.get('step')})")
+
+    def act(self, obs, check: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """(action in [-1, 1], shape ``[N, m]``; acting pair ``[N]``) for observations ``obs [N, o]``. ``check`` (default)
+        refuses NaN or infinite observations, which would give NaN actions and an arbitrary pair."""
+        obs = np.asarray(obs, np.float32)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
             raise ValueError(f"expected observations of shape [N, {self.obs_dim}], got {tuple(obs.shape)}")
+        if check and not np.all(np.isfinite(obs)):
+            bad = np.argwhere(~np.isfinite(obs))[0]
+            raise ValueError(f"observation {bad[0]} holds a non-finite value ({obs[tuple(bad)]}) at index {bad[1]}")
+        obs = jnp.asarray(obs)
         action, pick = self._act(self.params, self.critic_params, obs)
         return np.asarray(action), np.asarray(pick)
 
-    def __call__(self, obs) -> np.ndarray:
-        """The action for one observation ``[o]`` or a batch ``[N, o]``, in the env's units."""
+    def __call__(self, obs, check: bool = True) -> np.ndarray:
+        """The action for one observation ``[o]`` or a batch ``[N, o]``, in the env's units (``check``: see
+        :meth:`act`)."""
         obs = np.asarray(obs, np.float32)
         single = obs.ndim == 1
-        action, _ = self.act(obs[None] if single else obs)
+        if obs.ndim not in (1, 2) or obs.shape[-1] != self.obs_dim:
+            raise ValueError(f"expected an observation of shape [{self.obs_dim}] or [N, {self.obs_dim}], got "
+                             f"{tuple(obs.shape)}")
+        action, _ = self.act(obs[None] if single else obs, check)
         action = self.to_env(action)
         return action[0] if single else action
 
-    def save(self, path: str) -> dict:
+    def save(self, path: str, overwrite: bool = False) -> dict:
         """Write the policy to ``path`` (.npz: actor/critic arrays and the JSON description, no pickle) and
-        the same description beside it as ``<stem>.json``; returns the description."""
+        the same description beside it as ``<stem>.json``; returns the description. Both files or neither:
+        each is written to a temporary name first, and a failure removes them. Refused (one
+        :class:`UserError`): a target inside a run directory (one holding ``config.json``), an existing
+        target without ``overwrite``, a directory, and any OS error (read-only, full disk), named."""
+        if not path.lower().endswith(".npz"):
+            raise UserError(f"--out must name an .npz file, got {path!r}")
+        targets = [path, os.path.splitext(path)[0] + ".json"]
+        directory = os.path.dirname(os.path.abspath(path))
+        if os.path.exists(os.path.join(directory, "config.json")) or os.path.basename(directory) in (
+                "checkpoint", "replay", "tb") or os.path.basename(targets[1]) in ("config.json", "done.json"):
+            raise UserError(f"--out {path!r} is inside a run directory ({directory}); export elsewhere, so that "
+                            "the run's own files are never replaced")
+        for target in targets:
+            if os.path.isdir(target):
+                raise UserError(f"--out {path!r}: {target!r} is a directory")
+            if os.path.exists(target) and not overwrite:
+                raise UserError(f"--out {path!r}: {target!r} exists; pass --overwrite to replace it")
         arrays = {f"actor/{k}": np.asarray(v) for k, v in self.params.items()}
         if self.critic_params is not None:
             arrays.update({f"critic/{k}": np.asarray(v) for k, v in self.critic_params.items()})
@@ -100,15 +131,20 @@ class Policy:
                 "action_low": self.action_low.tolist(), "action_high": self.action_high.tolist(),
                 "shapes": {k: list(v.shape) for k, v in arrays.items()}, **self.info}
         text = json.dumps(meta, indent=1, sort_keys=True)
-        directory = os.path.dirname(os.path.abspath(path))
-        if not os.path.isdir(directory):
-            raise UserError(f"--out {path!r}: directory {directory!r} does not exist")
-        tmp = f"{path}.tmp.npz"
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays, meta=np.frombuffer(text.encode(), np.uint8))
-        os.replace(tmp, path)
-        with open(os.path.splitext(path)[0] + ".json", "w") as f:
-            f.write(text + "\n")
+        tmps = [f"{path}.tmp.npz", f"{targets[1]}.tmp"]
+        try:
+            os.makedirs(directory, exist_ok=True)
+            with open(tmps[0], "wb") as f:
+                np.savez(f, **arrays, meta=np.frombuffer(text.encode(), np.uint8))
+            with open(tmps[1], "w") as f:
+                f.write(text + "\n")
+            for tmp, target in zip(tmps, targets):
+                os.replace(tmp, target)
+        except OSError as exc:
+            for tmp in tmps:
+                with contextlib.suppress(OSError):
+                    os.remove(tmp)
+            raise UserError(f"--out {path!r}: cannot write {exc.filename or path!r}: {exc.strerror}") from None
         return meta
 
 
@@ -181,6 +217,12 @@ def load_policy(path: str, checkpoint: str = "latest", seed: int | None = None) 
         cfg = Config.from_record(record["config"])
     except (KeyError, TypeError) as exc:
         raise UserError(f"{directory}/config.json is not a coopac config ({exc})") from None
+    from coopac import plugins
+
+    plugins.load(cfg.imports)  # the run's own methods and environments
+    if cfg.algo not in methods.available():
+        raise UserError(f"{directory} was trained with method {cfg.algo!r}, which is not registered here; "
+                        "import the module that registers it (--import MODULE)")
     step = checkpoint_step(directory, checkpoint)
     arrays, _, meta = ckpt.load(os.path.join(directory, "checkpoint"), step)
     trees: dict = {"actor": {}, "critic": {}}
@@ -201,7 +243,8 @@ def load_policy(path: str, checkpoint: str = "latest", seed: int | None = None) 
     finally:
         env.close()
     info = {"algo": cfg.algo, "coop": cfg.coop, "seed": int(record.get("seed", cfg.seeds[0])), "step": step,
-            "eval_index": int(meta.get("eval_index", 0)), "hidden": list(cfg.hidden), "source": directory}
+            "eval_index": int(meta.get("eval_index", 0)), "hidden": list(cfg.hidden), "source": directory,
+            "eval_episodes": cfg.eval_episodes}
     return Policy(trees["actor"], critic, method.selection, cfg.env, low, high, info)
 
 
@@ -210,7 +253,7 @@ def _load_export(path: str) -> Policy:
         with np.load(path, allow_pickle=False) as data:
             arrays = {name: data[name] for name in data.files}
         meta = json.loads(bytes(arrays.pop("meta")).decode())
-    except (OSError, ValueError, KeyError, EOFError) as exc:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
         raise UserError(f"{path!r} is not a coopac policy file ({type(exc).__name__}: {exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != EXPORT_FORMAT:
         raise UserError(f"{path!r} has an unknown policy format")

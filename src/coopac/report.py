@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from coopac import paper, rundir, stats
+from coopac.config import RECORDED_BEFORE_FIELD, Config
 from coopac.errors import UserError
 from coopac.methods.constants import env_family
 from coopac.train import final_window
@@ -97,11 +98,18 @@ class Run:
 
 # Config keys that do not change what is measured: where a run is written, how its seeds are batched (the
 # same numbers, tested) and how often it checkpoints. Every other key defines the experiment.
-NOT_SETTINGS = ("env", "algo", "seeds", "out", "seed_batching", "checkpoint_every")
+NOT_SETTINGS = ("env", "algo", "seeds", "out", "seed_batching", "checkpoint_every", "imports", "preset")
 # The collaborative-loss keys: they tell variants of one base method apart and mean nothing for coop none.
 COOP_SETTINGS = ("coop", "pairs", "coop_reduction", "value_net", "value_hidden")
 SETTING_NAMES = {"batch_size": "batch", "lr_actor": "lr actor", "lr_critic": "lr critic", "method_args": "args",
                  "actor_delay": "actor delay", "target_period": "target period", "eval_every": "eval every"}
+
+
+def settings_of(cfg: dict) -> dict:
+    """A recorded config's experiment-defining keys, a key it lacks (added to coopac since) at the value that
+    run computed, so that old and new records of one experiment compare equal."""
+    full = {**Config().to_dict(), **RECORDED_BEFORE_FIELD, **cfg}
+    return {k: v for k, v in full.items() if k not in NOT_SETTINGS}
 
 
 def _setting_text(key: str, value) -> str:
@@ -162,7 +170,7 @@ def scan(root: str, skipped: list | None = None) -> list[Run]:
             cfg = record["config"]
             run = Run(dirpath, cfg["env"], cfg["algo"], cfg["coop"], cfg.get("pairs"), int(record["seed"]),
                       int(cfg["steps"]), int(cfg["eval_every"]),
-                      settings={k: v for k, v in cfg.items() if k not in NOT_SETTINGS})
+                      settings=settings_of(cfg))
             if run.eval_every < 1 or run.steps < 1:
                 raise ValueError
         except (UserError, KeyError, TypeError, ValueError):

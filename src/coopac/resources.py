@@ -39,8 +39,8 @@ def parse_size(text: str) -> int:
         value = float(number) * scale
     except ValueError:
         raise UserError(f"--max-memory must be a size such as 8G or 512M, got {text!r}") from None
-    if not value > 0:
-        raise UserError(f"--max-memory must be positive, got {text!r}")
+    if not value > 0 or value == float("inf"):
+        raise UserError(f"--max-memory must be a positive, finite size, got {text!r}")
     return int(value)
 
 

@@ -132,6 +132,7 @@ class Method:
     notes: str = ""
     options: dict = field(default_factory=dict)  # constant name -> one-line help
     choices: dict = field(default_factory=dict)  # constant name -> its allowed values (checked up front)
+    constants: dict = field(default_factory=dict)  # a registered method's constants and defaults (--method-arg)
 
     def resolved(self, consts: dict) -> "Method":
         return self if self.configure is None else self.configure(self, consts)

@@ -3,7 +3,7 @@
 ``resolve(algo, env_id, overrides)`` returns the constants for one run: the method's defaults, updated by
 the row of the environment family (``HalfCheetah-v5`` -> ``HalfCheetah``), updated by the user's
 ``--method-arg NAME=VALUE``. An environment without a row uses the defaults, with a warning for methods that
-have per-environment values. Sources are in spec section 2 (``shared/spec/algorithms.md``).
+have per-environment values. Sources are in spec section 2 (``docs/algorithms.md``).
 """
 from __future__ import annotations
 
@@ -80,11 +80,13 @@ def parse_value(text: str, like):
     return text
 
 
-def resolve(algo: str, env_id: str, overrides: dict | None = None, choices: dict | None = None) -> dict:
+def resolve(algo: str, env_id: str, overrides: dict | None = None, choices: dict | None = None,
+            defaults: dict | None = None) -> dict:
     """The constants of ``algo`` on ``env_id``: the defaults, the env's row, then ``overrides`` (strings are
-    parsed to the default's type). ``choices`` (constant -> allowed values) rejects a value outside them.
-    Every error names the constant and the value (``ValueError``; the trainer makes it a user error)."""
-    rows = TABLE.get(algo, {"default": {}})
+    parsed to the default's type). ``choices`` (constant -> allowed values) rejects a value outside them;
+    ``defaults`` are a registered method's own constants (``Method.constants``), for an algo this table
+    lacks. Every error names the constant and the value (``ValueError``; the trainer makes it a user error)."""
+    rows = TABLE.get(algo, {"default": dict(defaults or {})})
     consts = dict(rows["default"])
     family = env_family(env_id)
     if family in rows:

@@ -1,0 +1,59 @@
+"""Your own methods and environments in every command: modules imported before a command looks anything up.
+
+A plugin is an ordinary Python module that calls ``coopac.methods.register(Method(...))`` and/or
+``gymnasium.register(id=..., entry_point=...)`` when imported. Name it with ``--import MODULE`` (any
+subcommand, repeatable); ``train`` records it in ``config.json`` (``imports``), so ``eval``, ``export``,
+``--resume``, ``sweep``, ``reproduce`` and ``coopac.load_policy`` import it again. Modules are looked up on
+``sys.path`` and in the current directory. An installed package can instead declare an entry point in the
+group ``coopac.plugins``; every such entry point is imported the first time a plugin is loaded.
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+
+from coopac.errors import UserError
+
+ENTRY_POINT_GROUP = "coopac.plugins"
+_entry_points_loaded = False
+
+
+def load(modules=()) -> None:
+    """Import ``modules`` (names, e.g. ``mypkg.methods``) and the ``coopac.plugins`` entry points; an import
+    that fails is one :class:`UserError` naming the module and why."""
+    _load_entry_points()
+    if modules and os.getcwd() not in sys.path and "" not in sys.path:
+        sys.path.append(os.getcwd())
+    for name in modules:
+        if not isinstance(name, str) or not name.strip():
+            raise UserError(f"--import needs a module name, got {name!r}")
+        try:
+            importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            missing = f" (no module named {exc.name!r})" if exc.name and exc.name != name else ""
+            raise UserError(f"--import {name}: module not found{missing}; is it installed or on PYTHONPATH?") from None
+        except Exception as exc:  # noqa: BLE001 - the user's module: whatever it raised, say it in one line
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+            raise UserError(f"--import {name}: importing it raised {type(exc).__name__}: {first}") from None
+
+
+def _load_entry_points() -> None:
+    global _entry_points_loaded
+    if _entry_points_loaded:
+        return
+    _entry_points_loaded = True
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            ep.load()
+        except Exception as exc:  # noqa: BLE001
+            raise UserError(f"plugin entry point {ep.name!r} ({ep.value}) failed to load: "
+                            f"{type(exc).__name__}: {exc}") from None
+
+
+def add_flag(parser) -> None:
+    parser.add_argument("--import", dest="imports", action="append", default=None, metavar="MODULE",
+                        help="import MODULE first: it registers your own methods or environments (repeatable; "
+                        "recorded in config.json by train)")

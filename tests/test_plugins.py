@@ -1,0 +1,88 @@
+"""Your own method and env in every command: a plugin module named with --import is recorded in config.json,
+and eval, export, --resume, sweep and load_policy in fresh processes import it again."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from coopac import methods, plugins
+from coopac.errors import UserError
+
+PLUGIN = '''
+import gymnasium as gym
+from coopac.methods import Method, register
+
+def target(ctx, p, key):
+    q = ctx.target_q(ctx.target_policy(p, ctx.batch["next_obs"]))
+    return ctx.consts["scale"] * ctx.batch["reward"] + ctx.batch["discount"] * q[p]
+
+register(Method(name="mine", title="Mine", actors=1, critics=1, wrapped_pairs=2, target=target, actor_delay=1,
+                constants={"scale": 1.0}))
+if "MinePendulum-v0" not in gym.registry:
+    gym.register(id="MinePendulum-v0", entry_point="gymnasium.envs.classic_control.pendulum:PendulumEnv",
+                 max_episode_steps=50)
+'''
+TINY = ["--steps", "300", "--warmup", "100", "--eval-every", "100", "--eval-episodes", "1", "--hidden", "16,16",
+        "--batch-size", "16", "--buffer-size", "1000", "--no-progress", "--no-tensorboard"]
+
+
+def test_a_missing_plugin_is_one_line(capsys):
+    from coopac.cli import main
+
+    assert main(["train", "--import", "no_such_module_here", "--steps", "10"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["coopac: error: --import no_such_module_here: module not found; is it installed or on "
+                   "PYTHONPATH?"]
+
+
+def test_a_plugin_that_raises_is_one_line(tmp_path, monkeypatch):
+    (tmp_path / "broken_plugin.py").write_text("raise RuntimeError('no GPU here\\nsecond line')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(UserError, match=r"^--import broken_plugin: importing it raised RuntimeError: no GPU here$"):
+        plugins.load(["broken_plugin"])
+
+
+def test_a_registered_method_declares_its_constants(tmp_path, monkeypatch):
+    from coopac.methods.constants import resolve
+
+    (tmp_path / "const_plugin.py").write_text(PLUGIN)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    plugins.load(["const_plugin"])
+    m = methods.get("mine")
+    assert resolve("mine", "Hopper-v5", {"scale": "2.5"}, m.choices, m.constants) == {"scale": 2.5}
+    with pytest.raises(ValueError, match="has no constant 'lambda'"):
+        resolve("mine", "Hopper-v5", {"lambda": "1"}, m.choices, m.constants)
+
+
+@pytest.mark.slow
+def test_plugin_round_trip_in_fresh_processes(tmp_path):
+    (tmp_path / "myplug.py").write_text(PLUGIN)
+    env = dict(os.environ, PYTHONPATH=str(tmp_path) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+
+    def coopac(*argv):
+        proc = subprocess.run([sys.executable, "-m", "coopac", *argv], capture_output=True, text=True, cwd=tmp_path,
+                              env=env)
+        assert proc.returncode == 0, (argv, proc.stderr[-2000:])
+        return proc.stdout
+
+    coopac("train", "--import", "myplug", "--algo", "mine", "--coop", "II", "--env", "MinePendulum-v0",
+           "--method-arg", "scale=0.5", "--out", "runs", *TINY)
+    seed = tmp_path / "runs" / "MinePendulum-v0" / "mine-II" / "seed0"
+    record = json.loads((seed / "config.json").read_text())
+    assert record["config"]["imports"] == ["myplug"] and record["method"]["constants"] == {"scale": 0.5}
+    out = json.loads(coopac("eval", str(seed), "--episodes", "1", "--json"))  # no --import: the record has it
+    assert len(out["returns"]) == 1
+    coopac("export", str(seed), "--out", str(tmp_path / "p.npz"))
+    assert (tmp_path / "p.npz").exists()
+    os.remove(seed / "done.json")  # pretend it stopped after its last checkpoint
+    coopac("train", "--resume", str(seed), "--no-progress", "--no-tensorboard")
+    assert (seed / "done.json").exists()
+    coopac("sweep", "--import", "myplug", "--envs", "MinePendulum-v0", "--algos", "mine", "--coop", "none",
+           "--out", "sweep", *TINY)
+    assert (tmp_path / "sweep" / "MinePendulum-v0" / "mine" / "seed0" / "done.json").exists()
+    code = ("import numpy as np, coopac; p = coopac.load_policy(%r); "
+            "print(np.asarray(p(np.zeros(3, np.float32))).shape)" % str(seed))
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env)
+    assert proc.returncode == 0 and proc.stdout.strip() == "(1,)", proc.stderr[-2000:]
