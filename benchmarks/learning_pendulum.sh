@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 4's learning check: each method alone and with --coop II on Pendulum-v1, one seed, then the report.
+# The learning check: each method alone and with --coop II on Pendulum-v1, one seed, then the report.
 #
 #   bash benchmarks/learning_pendulum.sh                       # all ten methods, 20,000 steps, into runs/learning
 #   STEPS=6000 ALGOS=sd3,gd3,pc SEEDS=0-4 OUT=runs/learning6k bash benchmarks/learning_pendulum.sh

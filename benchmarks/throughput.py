@@ -3,8 +3,8 @@
 learning steps with a window every ``--window`` steps; the figure is the median over the windows after the
 first learning window (which holds the compilation).
 
-    python benchmarks/throughput.py pairs      # TD3 with n = 2, 3, 4 pairs x coop none, I, II   (issue 3)
-    python benchmarks/throughput.py methods    # every method alone and with --coop II            (issue 4)
+    python benchmarks/throughput.py pairs      # TD3 with n = 2, 3, 4 pairs x coop none, I, II
+    python benchmarks/throughput.py methods    # every method alone and with --coop II
 """
 from __future__ import annotations
 

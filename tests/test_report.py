@@ -128,7 +128,7 @@ def test_report_on_nothing_is_a_clear_error(tmp_path, capsys):
     assert "no run directories" in capsys.readouterr().err
 
 
-# -- statistics a reviewer can trust (issue 14) ------------------------------------------------------------
+# -- statistics a reviewer can trust --------------------------------------------------------------------------
 def three_seed_runs(root, env="Hopper-v5", algo="darc", base=(100.0, 200.0, 300.0), coop=(400.0, 500.0, 600.0)):
     """Three seeds of ``algo`` alone and with I; each seed's two final-window evaluations equal its value."""
     for variant, values in (("none", base), ("I", coop)):

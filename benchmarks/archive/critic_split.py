@@ -21,6 +21,7 @@ sharded learner is worth building, not a code path of coopac.
 """
 from __future__ import annotations
 
+import sys
 import os
 
 os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip()
@@ -37,6 +38,7 @@ import optax  # noqa: E402
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P  # noqa: E402
 
 from coopac import nets  # noqa: E402
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # benchmarks/common.py
 from common import save  # noqa: E402
 
 GAMMA, TAU, NOISE, CLIP = 0.99, 0.005, 0.2, 0.5

@@ -15,10 +15,13 @@ Sampling is also timed alone.
 """
 from __future__ import annotations
 
+import sys
+import os
 import argparse
 import statistics
 import time
 
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # benchmarks/common.py
 from common import save
 
 

@@ -5,6 +5,7 @@ Runs the same two TD3 HalfCheetah-v5 jobs (1000 warm-up + 1500 learning steps ea
 """
 from __future__ import annotations
 
+import os
 import argparse
 import statistics
 import subprocess
@@ -12,6 +13,7 @@ import sys
 import tempfile
 import time
 
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # benchmarks/common.py
 from common import save
 
 
