@@ -1,4 +1,5 @@
 """Shared helpers of the benchmark scripts: where results go and which machine made them."""
+
 from __future__ import annotations
 
 import json
@@ -41,12 +42,13 @@ def matmul_gflops(reps: int = 20) -> dict:
     x, w = jnp.ones((256, 256)), jnp.full((256, 256), 1.0 / 256)
     chain = jax.jit(lambda x, w: jax.lax.fori_loop(0, 100, lambda _, y: jnp.tanh(y @ w), x))
     big = jnp.ones((1024, 1024))
-    return {"chained_256": rate(chain, (x, w), 100 * 2 * 256**3),
-            "dense_1024": rate(jax.jit(jnp.matmul), (big, big), 2 * 1024**3)}
+    return {
+        "chained_256": rate(chain, (x, w), 100 * 2 * 256**3),
+        "dense_1024": rate(jax.jit(jnp.matmul), (big, big), 2 * 1024**3),
+    }
 
 
-def learner(algo: str, coop: str = "none", env: str = "HalfCheetah-v5", obs_dim: int = 17, act_dim: int = 6,
-            **config):
+def learner(algo: str, coop: str = "none", env: str = "HalfCheetah-v5", obs_dim: int = 17, act_dim: int = 6, **config):
     """A ``Learner`` for ``algo`` x ``coop`` at an environment's sizes (HalfCheetah-v5's by default), with the
     method's constants for that environment and any other ``Config`` fields in ``config``: how every
     benchmark that times the compiled update builds one, without an environment."""

@@ -19,6 +19,7 @@ train``). For each it reports
 The issue's goals: II <= 1.1x I, I <= 1.25x wrapped, II-train <= 1.5x I. The minibatch is random replay rows
 of the right shape: a step's cost does not depend on its values.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -49,8 +50,9 @@ class Variant:
     def __init__(self, algo: str, variant: str, obs_dim: int = 17, act_dim: int = 6):
         coop, wrapped, value_net = VARIANTS[variant]
         pairs = methods.get(algo).resolved(resolve(algo, "HalfCheetah-v5", {})).wrapped_pairs if wrapped else None
-        self.learner = learner(algo, coop, obs_dim=obs_dim, act_dim=act_dim, pairs=pairs, value_net=value_net,
-                               seed_batching="loop")
+        self.learner = learner(
+            algo, coop, obs_dim=obs_dim, act_dim=act_dim, pairs=pairs, value_net=value_net, seed_batching="loop"
+        )
         cfg = self.learner.cfg
         self.state = self.learner.init(jax.random.PRNGKey(0))
         rng = np.random.default_rng(0)
@@ -100,13 +102,23 @@ def main():
         ratios = {k: statistics.median(r[a] / r[b] for r in rounds) for k, (a, b) in RATIOS.items()}
         flops = {v: var.flops for v, var in variants.items()}
         flop_ratios = {k: flops[a] / flops[b] for k, (a, b) in RATIOS.items()}
-        results[algo] = {"ms_per_call": ms, "ratios": ratios, "gflop_per_call": {v: f / 1e9 for v, f in flops.items()},
-                         "flop_ratios": flop_ratios, "rounds_s": rounds}
-        print(f"{algo}: " + ", ".join(f"{v} {ms[v]:.2f} ms" for v in VARIANTS) + " | " +
-              ", ".join(f"{k} {ratios[k]:.2f}x (FLOPs {flop_ratios[k]:.2f}x, goal {GOALS[k]})" for k in RATIOS),
-              flush=True)
-        path = save(args.name, {"rounds": args.rounds, "calls": args.calls, "skip": args.skip,
-                                "results": results})  # after every method: a stopped run keeps what it measured
+        results[algo] = {
+            "ms_per_call": ms,
+            "ratios": ratios,
+            "gflop_per_call": {v: f / 1e9 for v, f in flops.items()},
+            "flop_ratios": flop_ratios,
+            "rounds_s": rounds,
+        }
+        print(
+            f"{algo}: "
+            + ", ".join(f"{v} {ms[v]:.2f} ms" for v in VARIANTS)
+            + " | "
+            + ", ".join(f"{k} {ratios[k]:.2f}x (FLOPs {flop_ratios[k]:.2f}x, goal {GOALS[k]})" for k in RATIOS),
+            flush=True,
+        )
+        path = save(
+            args.name, {"rounds": args.rounds, "calls": args.calls, "skip": args.skip, "results": results}
+        )  # after every method: a stopped run keeps what it measured
     print("saved", path)
 
 

@@ -12,6 +12,7 @@
    (XLA_PYTHON_CLIENT_PREALLOCATE=false), both must finish.
 Results go to ``benchmarks/results/gpu_check[_cpu].json`` (or ``$OUT`` when set) and stdout.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,8 +33,19 @@ def steps_per_second(algo: str, coop: str, seeds: list[int], learn: int, window:
     from coopac.train import Trainer
 
     with tempfile.TemporaryDirectory() as out:
-        cfg = Config(algo=algo, coop=coop, env=ENV, seeds=seeds, steps=1000 + learn, warmup=1000, eval_every=window,
-                     eval_episodes=1, checkpoint_every=0, out=out, seed_batching="vmap")
+        cfg = Config(
+            algo=algo,
+            coop=coop,
+            env=ENV,
+            seeds=seeds,
+            steps=1000 + learn,
+            warmup=1000,
+            eval_every=window,
+            eval_episodes=1,
+            checkpoint_every=0,
+            out=out,
+            seed_batching="vmap",
+        )
         trainer = Trainer(cfg, progress=False, tensorboard=False)
         trainer.run()
         rows = list(csv.DictReader(open(os.path.join(trainer.dirs[0], "timing.csv"))))
@@ -50,9 +62,13 @@ def update_matches_cpu(algo: str, coop: str) -> float:
     learner = make_learner(algo, coop, env=ENV)
     rng = np.random.default_rng(0)
     nb = learner.n_batches
-    batch = {"obs": rng.normal(size=(nb, 256, 17)), "action": rng.uniform(-1, 1, (nb, 256, 6)),
-             "reward": rng.normal(size=(nb, 256)), "next_obs": rng.normal(size=(nb, 256, 17)),
-             "terminated": np.zeros((nb, 256))}
+    batch = {
+        "obs": rng.normal(size=(nb, 256, 17)),
+        "action": rng.uniform(-1, 1, (nb, 256, 6)),
+        "reward": rng.normal(size=(nb, 256)),
+        "next_obs": rng.normal(size=(nb, 256, 17)),
+        "terminated": np.zeros((nb, 256)),
+    }
     batch = {k: v.astype(np.float32) for k, v in batch.items()}
     cpu = jax.devices("cpu")[0]
     results = []
@@ -71,13 +87,43 @@ def update_matches_cpu(algo: str, coop: str) -> float:
 def shared_sweep(out: str, steps: int) -> dict:
     env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")
     start = time.time()
-    cmd = [sys.executable, "-m", "coopac", "sweep", "--envs", ENV, "--algos", "td3", "--coop", "none,I",
-           "--seeds", "0", "--steps", str(steps), "--warmup", "1000", "--eval-every", str(steps),
-           "--eval-episodes", "1", "--workers", "2", "--threads", "1", "--out", out, "--no-progress"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "coopac",
+        "sweep",
+        "--envs",
+        ENV,
+        "--algos",
+        "td3",
+        "--coop",
+        "none,I",
+        "--seeds",
+        "0",
+        "--steps",
+        str(steps),
+        "--warmup",
+        "1000",
+        "--eval-every",
+        str(steps),
+        "--eval-episodes",
+        "1",
+        "--workers",
+        "2",
+        "--threads",
+        "1",
+        "--out",
+        out,
+        "--no-progress",
+    ]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
     done = [os.path.exists(os.path.join(out, ENV, label, "seed0", "done.json")) for label in ("td3", "td3-I")]
-    return {"rc": proc.returncode, "both_done": all(done), "seconds": time.time() - start,
-            "tail": proc.stdout.strip().splitlines()[-1:] + proc.stderr.strip().splitlines()[-2:]}
+    return {
+        "rc": proc.returncode,
+        "both_done": all(done),
+        "seconds": time.time() - start,
+        "tail": proc.stdout.strip().splitlines()[-1:] + proc.stderr.strip().splitlines()[-2:],
+    }
 
 
 def main() -> int:
@@ -101,12 +147,18 @@ def main() -> int:
     res["update_vs_cpu"] = {}
     for algo, coop in (("td3", "II"), ("darc", "II")):
         res["update_vs_cpu"][f"{algo}-{coop}"] = diff = update_matches_cpu(algo, coop)
-        print(f"one {algo}-{coop} update, {res['backend']} vs cpu: largest scaled difference {diff:.2e} "
-              f"({'ok' if diff <= 1e-4 else 'ABOVE 1e-4'})", flush=True)
+        print(
+            f"one {algo}-{coop} update, {res['backend']} vs cpu: largest scaled difference {diff:.2e} "
+            f"({'ok' if diff <= 1e-4 else 'ABOVE 1e-4'})",
+            flush=True,
+        )
     with tempfile.TemporaryDirectory() as out:
         res["shared_sweep"] = sweep = shared_sweep(out, args.sweep_steps)
-    print(f"sweep of 2 jobs sharing the device: rc {sweep['rc']}, both done: {sweep['both_done']}, "
-          f"{sweep['seconds']:.0f} s", flush=True)
+    print(
+        f"sweep of 2 jobs sharing the device: rc {sweep['rc']}, both done: {sweep['both_done']}, "
+        f"{sweep['seconds']:.0f} s",
+        flush=True,
+    )
     ok = sweep["both_done"] and sweep["rc"] == 0 and all(d <= 1e-4 for d in res["update_vs_cpu"].values())
     res["ok"] = ok
     out_dir = os.environ.get("OUT") or os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")

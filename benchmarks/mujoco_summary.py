@@ -7,6 +7,7 @@ For every (env, method) cell: each seed's mean evaluation return over [0.9 T, T]
 paper's reference is computed; coopac's own final return, ``done.json``, uses (0.9 T, T]) and its evaluation
 at T, then their mean and the std over seeds. Reads benchmarks/results/mujoco/<campaign>/ only.
 """
+
 from __future__ import annotations
 
 import csv
@@ -45,12 +46,16 @@ def main() -> int:
         print(f"{env} {method}: {len(seeds)} seeds")
         for seed, w, x in seeds:
             print(f"  {seed}: mean of evaluations in [90%, 100%] {w:.1f}, evaluation at the end {x:.1f}")
-        print(f"  mean (std over seeds): window {window.mean():.1f} ({window.std(ddof=1) if len(seeds) > 1 else 0:.1f}), "
-              f"at the end {last.mean():.1f} ({last.std(ddof=1) if len(seeds) > 1 else 0:.1f})")
+        print(
+            f"  mean (std over seeds): window {window.mean():.1f} ({window.std(ddof=1) if len(seeds) > 1 else 0:.1f}), "
+            f"at the end {last.mean():.1f} ({last.std(ddof=1) if len(seeds) > 1 else 0:.1f})"
+        )
         ref = REFERENCE.get((campaign, env, method))
         if ref:
-            print(f"  reference: window {ref['window'][0]:.0f} ({ref['window'][1]:.0f}), at the end "
-                  f"{ref['at_T'][0]:.0f} ({ref['at_T'][1]:.0f})")
+            print(
+                f"  reference: window {ref['window'][0]:.0f} ({ref['window'][1]:.0f}), at the end "
+                f"{ref['at_T'][0]:.0f} ({ref['at_T'][1]:.0f})"
+            )
     return 0
 
 

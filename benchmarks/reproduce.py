@@ -8,6 +8,7 @@
 Everything else is ``coopac reproduce`` (``coopac reproduce --help``). Never run from CI: a campaign is hours
 of CPU.
 """
+
 import os
 import sys
 

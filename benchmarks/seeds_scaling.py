@@ -17,6 +17,7 @@ vmapped call (``vmap``). Medians of ``--rounds`` x 30 calls, interleaved. It als
 each reaches (XLA's count of one call) beside the machine's matmul rates (``common.matmul_gflops``): how much
 of the CPU one seed already uses, so how much any way of batching seeds could add.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,8 +40,19 @@ def one_process(algo: str, coop: str, seeds: list[int], learn: int, window: int,
     from coopac.train import Trainer
 
     with tempfile.TemporaryDirectory() as out:
-        cfg = Config(algo=algo, coop=coop, env=ENV, seeds=seeds, steps=WARMUP + learn, warmup=WARMUP,
-                     eval_every=window, eval_episodes=1, checkpoint_every=0, out=out, seed_batching=batching)
+        cfg = Config(
+            algo=algo,
+            coop=coop,
+            env=ENV,
+            seeds=seeds,
+            steps=WARMUP + learn,
+            warmup=WARMUP,
+            eval_every=window,
+            eval_episodes=1,
+            checkpoint_every=0,
+            out=out,
+            seed_batching=batching,
+        )
         trainer = Trainer(cfg, progress=False, tensorboard=False)
         trainer.run()
         rows = list(csv.DictReader(open(os.path.join(trainer.dirs[0], "timing.csv"))))
@@ -51,10 +63,38 @@ def one_process(algo: str, coop: str, seeds: list[int], learn: int, window: int,
 def two_processes(algo: str, coop: str, learn: int, window: int) -> float:
     """Aggregate learning steps/s of 5 one-thread single-seed processes run two at a time."""
     with tempfile.TemporaryDirectory() as out:
-        cmd = [sys.executable, "-m", "coopac", "sweep", "--envs", ENV, "--algos", algo, "--coop", coop, "--seeds",
-               "0-4", "--split-seeds", "--workers", "2", "--threads", "1", "--steps", str(WARMUP + learn),
-               "--warmup", str(WARMUP), "--eval-every", str(window), "--eval-episodes", "1",
-               "--checkpoint-every", "0", "--out", out, "--no-progress"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "coopac",
+            "sweep",
+            "--envs",
+            ENV,
+            "--algos",
+            algo,
+            "--coop",
+            coop,
+            "--seeds",
+            "0-4",
+            "--split-seeds",
+            "--workers",
+            "2",
+            "--threads",
+            "1",
+            "--steps",
+            str(WARMUP + learn),
+            "--warmup",
+            str(WARMUP),
+            "--eval-every",
+            str(window),
+            "--eval-episodes",
+            "1",
+            "--checkpoint-every",
+            "0",
+            "--out",
+            out,
+            "--no-progress",
+        ]
         subprocess.run(cmd, check=True, capture_output=True)
         label = algo if coop == "none" else f"{algo}-{coop}"
         # each job's learning-phase rate, summed over the two that run at a time: 2 x the median job rate
@@ -101,8 +141,12 @@ def compute_only(algo: str, coop: str, rounds: int, calls: int = 30, seeds: int 
         np.asarray(out[1])
         return out[0]
 
-    variants = {"5 x one seed, in a row": ("loop", in_a_row), "5 x one seed, two threads": ("loop", two_threads),
-                "5 seeds loop": ("loop", loop_dispatch), "5 seeds vmap": ("vmap", vmapped)}
+    variants = {
+        "5 x one seed, in a row": ("loop", in_a_row),
+        "5 x one seed, two threads": ("loop", two_threads),
+        "5 seeds loop": ("loop", loop_dispatch),
+        "5 seeds vmap": ("vmap", vmapped),
+    }
     times = {k: [] for k in variants}
     for r in range(rounds + 1):  # round 0 compiles and warms up
         for name, (which, fn) in variants.items():
@@ -118,11 +162,20 @@ def compute_only(algo: str, coop: str, rounds: int, calls: int = 30, seeds: int 
     achieved = {k: seeds * flops / (ms * 1e-3) / 1e9 for k, ms in med.items()}
     ceiling = matmul_gflops()
     for name, ms in med.items():
-        print(f"compute only, {algo} {coop}: {name}: {ms:.2f} ms per 5 seeds ({base / ms:.2f}x in a row), "
-              f"{achieved[name]:.0f} GFLOP/s", flush=True)
+        print(
+            f"compute only, {algo} {coop}: {name}: {ms:.2f} ms per 5 seeds ({base / ms:.2f}x in a row), "
+            f"{achieved[name]:.0f} GFLOP/s",
+            flush=True,
+        )
     print("dense f32 matmul on this machine: " + ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in ceiling.items()))
-    return {"ms": times, "median_ms": med, "speedup_over_in_a_row": {k: base / v for k, v in med.items()},
-            "gflop_per_seed_call": flops / 1e9, "achieved_gflops": achieved, "matmul_gflops": ceiling}
+    return {
+        "ms": times,
+        "median_ms": med,
+        "speedup_over_in_a_row": {k: base / v for k, v in med.items()},
+        "gflop_per_seed_call": flops / 1e9,
+        "achieved_gflops": achieved,
+        "matmul_gflops": ceiling,
+    }
 
 
 def main() -> None:
@@ -141,12 +194,15 @@ def main() -> None:
         return
     variants = {
         "1 seed": lambda: one_process(args.algo, args.coop, [0], args.learn, args.window, "loop"),
-        "5 seeds loop": lambda: one_process(args.algo, args.coop, [0, 1, 2, 3, 4], args.learn // 2, args.window // 2,
-                                            "loop"),
-        "5 seeds vmap": lambda: one_process(args.algo, args.coop, [0, 1, 2, 3, 4], args.learn // 2, args.window // 2,
-                                            "vmap"),
-        "5 seeds threads": lambda: one_process(args.algo, args.coop, [0, 1, 2, 3, 4], args.learn // 2,
-                                               args.window // 2, "threads"),
+        "5 seeds loop": lambda: one_process(
+            args.algo, args.coop, [0, 1, 2, 3, 4], args.learn // 2, args.window // 2, "loop"
+        ),
+        "5 seeds vmap": lambda: one_process(
+            args.algo, args.coop, [0, 1, 2, 3, 4], args.learn // 2, args.window // 2, "vmap"
+        ),
+        "5 seeds threads": lambda: one_process(
+            args.algo, args.coop, [0, 1, 2, 3, 4], args.learn // 2, args.window // 2, "threads"
+        ),
         "2 x 1-thread processes": lambda: two_processes(args.algo, args.coop, args.learn, args.window),
     }
     if args.skip_processes:
@@ -156,14 +212,21 @@ def main() -> None:
         for name, fn in variants.items():
             runs[name].append(fn())
             print(f"round {r + 1}: {name}: {runs[name][-1]:.1f} env steps/s in all", flush=True)
-    res = {"algo": args.algo, "coop": args.coop, "learn": args.learn, "rounds": args.rounds, "runs": runs,
-           "median": {k: statistics.median(v) for k, v in runs.items()}}
+    res = {
+        "algo": args.algo,
+        "coop": args.coop,
+        "learn": args.learn,
+        "rounds": args.rounds,
+        "runs": runs,
+        "median": {k: statistics.median(v) for k, v in runs.items()},
+    }
     for best in ("5 seeds loop", "5 seeds vmap", "5 seeds threads"):
         res[f"{best} / 1 seed"] = statistics.median(a / b for a, b in zip(runs[best], runs["1 seed"]))
         print(f"{best}: {res[f'{best} / 1 seed']:.2f}x one seed (goal 1.8)")
         if "2 x 1-thread processes" in runs:
-            res[f"{best} / 2 processes"] = statistics.median(a / b for a, b in zip(runs[best],
-                                                                                      runs["2 x 1-thread processes"]))
+            res[f"{best} / 2 processes"] = statistics.median(
+                a / b for a, b in zip(runs[best], runs["2 x 1-thread processes"])
+            )
             print(f"{best}: {res[f'{best} / 2 processes']:.2f}x two one-thread processes (goal 1.3)")
     suffix = "_no_processes" if args.skip_processes else ""
     print("saved", save(f"seeds_scaling_{args.algo}_{args.coop}{suffix}", res))

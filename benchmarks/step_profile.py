@@ -14,8 +14,10 @@ For the compiled step it reports
 
 With ``--flags`` (settings separated by ``;``, an empty one = the default) each XLA_FLAGS setting runs in
 its own process, ``--repeats`` times, interleaved (so slow drift of the machine hits every setting alike);
-the figure per setting is the median of its runs' mean call times. The minibatch is random replay rows of the right shape: the step's cost does not depend on its values.
+the figure per setting is the median of its runs' mean call times. The minibatch is random replay rows of the
+right shape: the step's cost does not depend on its values.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -67,11 +69,19 @@ def measure(algo: str, coop: str, obs_dim: int, act_dim: int, calls: int, skip: 
     ceiling = matmul_gflops()["chained_256"]
     mean_total = statistics.fmean(total)
     return {
-        "algo": algo, "coop": coop, "obs_dim": obs_dim, "act_dim": act_dim, "calls": calls,
-        "xla_flags": os.environ.get("XLA_FLAGS", ""), "gflop_per_call": flops,
-        "dispatch_ms_median": 1e3 * statistics.median(dispatch), "wait_ms_median": 1e3 * statistics.median(wait),
-        "call_ms_mean": 1e3 * mean_total, "effective_gflops": statistics.fmean(gflop) / mean_total,
-        "chained_256_matmul_gflops": ceiling, "cpus_allowed": len(os.sched_getaffinity(0)),
+        "algo": algo,
+        "coop": coop,
+        "obs_dim": obs_dim,
+        "act_dim": act_dim,
+        "calls": calls,
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "gflop_per_call": flops,
+        "dispatch_ms_median": 1e3 * statistics.median(dispatch),
+        "wait_ms_median": 1e3 * statistics.median(wait),
+        "call_ms_mean": 1e3 * mean_total,
+        "effective_gflops": statistics.fmean(gflop) / mean_total,
+        "chained_256_matmul_gflops": ceiling,
+        "cpus_allowed": len(os.sched_getaffinity(0)),
     }
 
 
@@ -83,13 +93,28 @@ def main():
     parser.add_argument("--act-dim", type=int, default=6)
     parser.add_argument("--calls", type=int, default=400)
     parser.add_argument("--skip", type=int, default=40)
-    parser.add_argument("--flags", default=None, help="XLA_FLAGS settings to compare, separated by ';' (write "
-                        "--flags=...); each runs in its own process")
+    parser.add_argument(
+        "--flags",
+        default=None,
+        help="XLA_FLAGS settings to compare, separated by ';' (write --flags=...); each runs in its own process",
+    )
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--json", action="store_true", help="print one JSON line (used by --flags)")
     args = parser.parse_args()
-    common = ["--algo", args.algo, "--coop", args.coop, "--obs-dim", str(args.obs_dim), "--act-dim",
-              str(args.act_dim), "--calls", str(args.calls), "--skip", str(args.skip)]
+    common = [
+        "--algo",
+        args.algo,
+        "--coop",
+        args.coop,
+        "--obs-dim",
+        str(args.obs_dim),
+        "--act-dim",
+        str(args.act_dim),
+        "--calls",
+        str(args.calls),
+        "--skip",
+        str(args.skip),
+    ]
     if args.flags is None:
         res = measure(args.algo, args.coop, args.obs_dim, args.act_dim, args.calls, args.skip)
         if args.json:
@@ -103,16 +128,25 @@ def main():
     runs = {fl.strip(): [] for fl in args.flags.split(";")}
     for _ in range(args.repeats):
         for fl in runs:
-            out = subprocess.run([sys.executable, __file__, *common, "--json"], capture_output=True, text=True,
-                                 env=dict(os.environ, XLA_FLAGS=fl), check=True).stdout
+            out = subprocess.run(
+                [sys.executable, __file__, *common, "--json"],
+                capture_output=True,
+                text=True,
+                env=dict(os.environ, XLA_FLAGS=fl),
+                check=True,
+            ).stdout
             runs[fl].append(json.loads(out.strip().splitlines()[-1]))
     summary = {}
     for fl, rs in runs.items():
-        summary[fl or "(default)"] = {"call_ms_median": statistics.median(r["call_ms_mean"] for r in rs),
-                                      "call_ms_runs": [r["call_ms_mean"] for r in rs]}
+        summary[fl or "(default)"] = {
+            "call_ms_median": statistics.median(r["call_ms_mean"] for r in rs),
+            "call_ms_runs": [r["call_ms_mean"] for r in rs],
+        }
         each = ", ".join(f"{r['call_ms_mean']:.3f}" for r in rs)
-        print(f"[{fl or 'default'}] {summary[fl or '(default)']['call_ms_median']:.3f} ms per call (runs {each})",
-              flush=True)
+        print(
+            f"[{fl or 'default'}] {summary[fl or '(default)']['call_ms_median']:.3f} ms per call (runs {each})",
+            flush=True,
+        )
     print("saved", save(f"step_profile_flags_{args.algo}_{args.coop}", {"repeats": args.repeats, "results": summary}))
 
 

@@ -14,6 +14,7 @@ one-seed run, SB3's and SBX's back to back, so slow drift of a shared machine hi
 coopac/SB3 and coopac/SBX ratios are given per round and as the median of the rounds' ratios. SB3 and SBX share
 one driver (same arguments, same callback clock); SBX's TD3 takes the same constructor arguments.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,8 +36,18 @@ def coopac_sps(seeds: list[int], learn: int, window: int, seed_batching: str = "
     from coopac.train import Trainer
 
     with tempfile.TemporaryDirectory() as out:
-        cfg = Config(algo="td3", env=ENV, seeds=seeds, steps=WARMUP + learn, warmup=WARMUP, eval_every=window,
-                     eval_episodes=1, checkpoint_every=0, out=out, seed_batching=seed_batching)
+        cfg = Config(
+            algo="td3",
+            env=ENV,
+            seeds=seeds,
+            steps=WARMUP + learn,
+            warmup=WARMUP,
+            eval_every=window,
+            eval_episodes=1,
+            checkpoint_every=0,
+            out=out,
+            seed_batching=seed_batching,
+        )
         trainer = Trainer(cfg, progress=False, tensorboard=False)
         trainer.run()
         rows = list(csv.DictReader(open(os.path.join(trainer.dirs[0], "timing.csv"))))
@@ -62,16 +73,34 @@ def sb3_sps(learn: int, window: int, library: str = "sb3") -> float:
 
     if library == "sbx":
         from sbx import TD3
+
         device = {}
     else:
         from stable_baselines3 import TD3
+
         device = {"device": "cpu"}
     env = gym.make(ENV)
     m = env.action_space.shape[0]
-    model = TD3("MlpPolicy", env, learning_rate=1e-3, buffer_size=1_000_000, learning_starts=WARMUP, batch_size=256,
-                tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, policy_delay=2, target_policy_noise=0.2,
-                target_noise_clip=0.5, action_noise=NormalActionNoise(np.zeros(m), 0.1 * np.ones(m)),
-                policy_kwargs={"net_arch": [256, 256]}, seed=0, verbose=0, **device)
+    model = TD3(
+        "MlpPolicy",
+        env,
+        learning_rate=1e-3,
+        buffer_size=1_000_000,
+        learning_starts=WARMUP,
+        batch_size=256,
+        tau=0.005,
+        gamma=0.99,
+        train_freq=1,
+        gradient_steps=1,
+        policy_delay=2,
+        target_policy_noise=0.2,
+        target_noise_clip=0.5,
+        action_noise=NormalActionNoise(np.zeros(m), 0.1 * np.ones(m)),
+        policy_kwargs={"net_arch": [256, 256]},
+        seed=0,
+        verbose=0,
+        **device,
+    )
     clock = Clock()
     model.learn(total_timesteps=WARMUP + learn, callback=clock)
     steps = sorted(clock.marks)
@@ -101,8 +130,9 @@ def main():
         variants["sbx_1seed"] = lambda: sb3_sps(args.learn, args.window, "sbx")
     if not args.one_seed_only:
         for batching in ("loop", "vmap"):
-            variants[f"coopac_5seeds_{batching}_per_seed"] = partial(coopac_sps, [0, 1, 2, 3, 4], args.learn // 3,
-                                                                     args.window // 2, batching)
+            variants[f"coopac_5seeds_{batching}_per_seed"] = partial(
+                coopac_sps, [0, 1, 2, 3, 4], args.learn // 3, args.window // 2, batching
+            )
     runs = {name: [] for name in variants}
     for r in range(args.repeats):
         for name, fn in variants.items():
@@ -116,8 +146,10 @@ def main():
             ratios = [c / s for c, s in zip(runs["coopac_1seed"], runs[peer])]
             res[f"{key}_per_round"] = ratios
             res[key] = statistics.median(ratios)
-            print(f"coopac / {label}, one seed: {res[key]:.2f}x (median of rounds: "
-                  f"{', '.join(f'{x:.2f}' for x in ratios)})")
+            print(
+                f"coopac / {label}, one seed: {res[key]:.2f}x (median of rounds: "
+                f"{', '.join(f'{x:.2f}' for x in ratios)})"
+            )
     print("saved", save("td3_vs_sb3", res))
 
 

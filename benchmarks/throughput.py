@@ -6,6 +6,7 @@ first learning window (which holds the compilation).
     python benchmarks/throughput.py pairs      # TD3 with n = 2, 3, 4 pairs x coop none, I, II
     python benchmarks/throughput.py methods    # every method alone and with --coop II
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,8 +24,18 @@ from coopac.train import Trainer
 
 def learning_sps(algo: str, coop: str, pairs: int | None, learn: int, window: int, env: str = "HalfCheetah-v5") -> dict:
     with tempfile.TemporaryDirectory() as out:
-        cfg = Config(algo=algo, coop=coop, pairs=pairs, env=env, steps=1000 + learn, warmup=1000, eval_every=window,
-                     eval_episodes=1, checkpoint_every=0, out=out)
+        cfg = Config(
+            algo=algo,
+            coop=coop,
+            pairs=pairs,
+            env=env,
+            steps=1000 + learn,
+            warmup=1000,
+            eval_every=window,
+            eval_episodes=1,
+            checkpoint_every=0,
+            out=out,
+        )
         trainer = Trainer(cfg, progress=False, tensorboard=False)
         trainer.run()
         rows = list(csv.DictReader(open(os.path.join(trainer.dirs[0], "timing.csv"))))
@@ -50,7 +61,9 @@ def main():
             for coop in ("none", "II"):
                 results[f"{algo} coop={coop}"] = r = learning_sps(algo, coop, None, args.learn, args.window)
                 print(f"{algo} coop={coop}: {r['median']:.1f} steps/s", flush=True)
-    name = f"throughput_{args.which}" + ("" if args.which == "pairs" or args.algos == ",".join(methods.ALGOS) else f"_{args.algos.replace(',', '_')}")
+    name = f"throughput_{args.which}" + (
+        "" if args.which == "pairs" or args.algos == ",".join(methods.ALGOS) else f"_{args.algos.replace(',', '_')}"
+    )
     print("saved", save(name, {"learn": args.learn, "window": args.window, "results": results}))
 
 

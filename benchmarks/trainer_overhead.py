@@ -10,6 +10,7 @@ call until the action is on the host) and the trainer's whole ``_learn_and_act``
 overhead. Right after the run, ``--calls`` back-to-back calls of the same executable on the run's final state
 and one of its minibatches show whether the call is slower between env steps than without them.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -49,11 +50,21 @@ def main():
             if learning[0]:
                 times[key].append(time.perf_counter() - t0)
             return out
+
         return wrapper
 
     with tempfile.TemporaryDirectory() as out:
-        cfg = Config(algo="td3", env=ENV, seeds=[0], steps=WARMUP + args.learn, warmup=WARMUP,
-                     eval_every=args.window, eval_episodes=1, checkpoint_every=0, out=out)
+        cfg = Config(
+            algo="td3",
+            env=ENV,
+            seeds=[0],
+            steps=WARMUP + args.learn,
+            warmup=WARMUP,
+            eval_every=args.window,
+            eval_episodes=1,
+            checkpoint_every=0,
+            out=out,
+        )
         trainer = Trainer(cfg, progress=False, tensorboard=False)
         learner = trainer.learner
         learner.step_seeds = timed(learner.step_seeds, "step_seeds")

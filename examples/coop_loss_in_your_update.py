@@ -3,6 +3,7 @@ inputs Implementations I and II need, and the gradient that reaches actor i only
 
     python examples/coop_loss_in_your_update.py
 """
+
 import jax
 import jax.numpy as jnp
 

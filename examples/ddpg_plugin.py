@@ -9,6 +9,7 @@ As a plugin (the module registers both when imported; ``config.json`` records it
 
 or from Python: ``python examples/ddpg_plugin.py`` (the same run, a shorter budget).
 """
+
 import gymnasium as gym
 
 from coopac.methods import Method, register
@@ -23,22 +24,42 @@ def ddpg_target(ctx, p, key):
     return ctx.consts["reward_scale"] * ctx.batch["reward"] + ctx.batch["discount"] * q[p]
 
 
-DDPG = register(Method(
-    name="ddpg", title="DDPG", actors=1, critics=1, wrapped_pairs=2, target=ddpg_target, actor_delay=1,
-    source="Lillicrap et al. 2016", constants={"reward_scale": 1.0},
-    options={"reward_scale": "factor on the reward in the critic target"}))
+DDPG = register(
+    Method(
+        name="ddpg",
+        title="DDPG",
+        actors=1,
+        critics=1,
+        wrapped_pairs=2,
+        target=ddpg_target,
+        actor_delay=1,
+        source="Lillicrap et al. 2016",
+        constants={"reward_scale": 1.0},
+        options={"reward_scale": "factor on the reward in the critic target"},
+    )
+)
 
 if ENV_ID not in gym.registry:  # Pendulum with 100-step episodes: quick evaluations
-    gym.register(id=ENV_ID, entry_point="gymnasium.envs.classic_control.pendulum:PendulumEnv",
-                 max_episode_steps=100)
+    gym.register(id=ENV_ID, entry_point="gymnasium.envs.classic_control.pendulum:PendulumEnv", max_episode_steps=100)
 
 
 if __name__ == "__main__":
     from coopac.config import Config
     from coopac.train import Trainer
 
-    cfg = Config(algo="ddpg", coop="II", env=ENV_ID, steps=2000, warmup=500, eval_every=500, eval_episodes=2,
-                 hidden=[64, 64], batch_size=64, imports=["ddpg_plugin"], out="runs/examples",
-                 method_args={"reward_scale": "1.0"})
+    cfg = Config(
+        algo="ddpg",
+        coop="II",
+        env=ENV_ID,
+        steps=2000,
+        warmup=500,
+        eval_every=500,
+        eval_episodes=2,
+        hidden=[64, 64],
+        batch_size=64,
+        imports=["ddpg_plugin"],
+        out="runs/examples",
+        method_args={"reward_scale": "1.0"},
+    )
     for record in Trainer(cfg, overwrite=True, progress=False, tensorboard=False).run():
         print(f"Our DDPG (II) on {ENV_ID}, seed {record['seed']}: final return {record['final_return']:.1f}")

@@ -52,8 +52,19 @@ def pytest_configure(config):
 
 def small_config(tmp_path, **kw) -> Config:
     """A short, cheap run: tiny networks and few steps (learning tests override what they need)."""
-    base = dict(algo="td3", env="Pendulum-v1", steps=600, warmup=200, eval_every=200, eval_episodes=2,
-                batch_size=32, buffer_size=10_000, hidden=[32, 32], value_hidden=[32, 32], out=str(tmp_path / "runs"))
+    base = dict(
+        algo="td3",
+        env="Pendulum-v1",
+        steps=600,
+        warmup=200,
+        eval_every=200,
+        eval_episodes=2,
+        batch_size=32,
+        buffer_size=10_000,
+        hidden=[32, 32],
+        value_hidden=[32, 32],
+        out=str(tmp_path / "runs"),
+    )
     base.update(kw)
     return Config(**base)
 

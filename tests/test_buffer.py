@@ -1,4 +1,5 @@
 """Replay buffer: the row layout, sampling, the memory-mapped file and the migration of older run directories."""
+
 import os
 
 import jax.numpy as jnp
@@ -11,8 +12,13 @@ OBS, ACT = 3, 2
 
 
 def transition(i: int):
-    return (np.full(OBS, i, np.float32), np.full(ACT, -i, np.float32), 0.5 * i, np.full(OBS, i + 100, np.float32),
-            i % 3 == 0)
+    return (
+        np.full(OBS, i, np.float32),
+        np.full(ACT, -i, np.float32),
+        0.5 * i,
+        np.full(OBS, i + 100, np.float32),
+        i % 3 == 0,
+    )
 
 
 def test_layout_columns():
@@ -72,8 +78,13 @@ def test_field_files_of_older_runs_are_migrated(tmp_path):
     d = tmp_path / "replay"
     d.mkdir()
     rng = np.random.default_rng(0)
-    old = {"obs": rng.normal(size=(6, OBS)), "action": rng.normal(size=(6, ACT)), "reward": rng.normal(size=6),
-           "next_obs": rng.normal(size=(6, OBS)), "terminated": (rng.random(6) < 0.5).astype(float)}
+    old = {
+        "obs": rng.normal(size=(6, OBS)),
+        "action": rng.normal(size=(6, ACT)),
+        "reward": rng.normal(size=6),
+        "next_obs": rng.normal(size=(6, OBS)),
+        "terminated": (rng.random(6) < 0.5).astype(float),
+    }
     for name, arr in old.items():
         np.save(d / f"{name}.npy", arr.astype(np.float32))
     buf = ReplayBuffer(6, OBS, ACT, directory=str(d))

@@ -1,4 +1,5 @@
 """Bad input: one line on stderr, exit status 2, no traceback, nothing written or damaged."""
+
 import hashlib
 import os
 import subprocess
@@ -8,8 +9,22 @@ import pytest
 
 from coopac.cli import main
 
-SMALL = ["--steps", "400", "--warmup", "200", "--eval-every", "200", "--eval-episodes", "1", "--batch-size", "32",
-         "--hidden", "32,32", "--no-progress", "--no-tensorboard"]
+SMALL = [
+    "--steps",
+    "400",
+    "--warmup",
+    "200",
+    "--eval-every",
+    "200",
+    "--eval-episodes",
+    "1",
+    "--batch-size",
+    "32",
+    "--hidden",
+    "32,32",
+    "--no-progress",
+    "--no-tensorboard",
+]
 
 
 def run_cli(capsys, args):

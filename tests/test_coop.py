@@ -1,4 +1,5 @@
 """The collaborative loss against numbers computed by hand (spec section 3)."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np

@@ -1,5 +1,6 @@
 """The repository stands on its own: every "spec ..." reference resolves to a section of docs/algorithms.md,
 no text names an issue number, and the CLI reference is generated from the parser."""
+
 import os
 import re
 import subprocess
@@ -72,14 +73,20 @@ def test_the_readmes_first_python_snippet_runs_as_written(tmp_path):
     assert (tmp_path / "runs" / "Pendulum-v1" / "td3-II" / "seed0" / "done.json").exists()
 
 
-@pytest.mark.parametrize("example", ["coop_loss_in_your_update.py",
-                                     pytest.param("ddpg_plugin.py", marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "example", ["coop_loss_in_your_update.py", pytest.param("ddpg_plugin.py", marks=pytest.mark.slow)]
+)
 def test_examples_run_as_written(tmp_path, example):
     import sys
 
-    proc = subprocess.run([sys.executable, os.path.join(ROOT, "examples", example)], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=900,
-                          env=dict(os.environ, PYTHONPATH=os.path.join(ROOT, "examples")))
+    proc = subprocess.run(
+        [sys.executable, os.path.join(ROOT, "examples", example)],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        env=dict(os.environ, PYTHONPATH=os.path.join(ROOT, "examples")),
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     if example == "ddpg_plugin.py":
         assert "Our DDPG (II) on coopac-examples/PendulumShort-v0, seed 0: final return" in proc.stdout

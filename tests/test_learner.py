@@ -1,4 +1,5 @@
 """The learner's update order, schedules and selection rules."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -24,11 +25,13 @@ def make(algo="td3", coop="none", pairs=None, **kw):
 def batch_for(learner, seed=0):
     rng = np.random.default_rng(seed)
     nb = learner.n_batches
-    return {"obs": rng.normal(size=(nb, B, OBS)).astype(np.float32),
-            "action": rng.uniform(-1, 1, (nb, B, ACT)).astype(np.float32),
-            "reward": rng.normal(size=(nb, B)).astype(np.float32),
-            "next_obs": rng.normal(size=(nb, B, OBS)).astype(np.float32),
-            "terminated": (rng.uniform(size=(nb, B)) < 0.2).astype(np.float32)}
+    return {
+        "obs": rng.normal(size=(nb, B, OBS)).astype(np.float32),
+        "action": rng.uniform(-1, 1, (nb, B, ACT)).astype(np.float32),
+        "reward": rng.normal(size=(nb, B)).astype(np.float32),
+        "next_obs": rng.normal(size=(nb, B, OBS)).astype(np.float32),
+        "terminated": (rng.uniform(size=(nb, B)) < 0.2).astype(np.float32),
+    }
 
 
 def tree_equal(a, b):
@@ -305,8 +308,9 @@ def test_collaborative_inputs_are_every_critic_on_every_action(pairs):
     state = lrn.init(jax.random.PRNGKey(5))
     obs = batch_for(lrn)["obs"][0]
     actions = [nets.actor_apply(nets.index(state["actor"], k), obs) for k in range(pairs)]
-    literal = np.array([[np.asarray(nets.critic_apply(nets.index(state["critic"], i), obs, a)) for a in actions]
-                        for i in range(pairs)])  # [i, k, B]
+    literal = np.array(
+        [[np.asarray(nets.critic_apply(nets.index(state["critic"], i), obs, a)) for a in actions] for i in range(pairs)]
+    )  # [i, k, B]
     self_q = np.array([literal[k, k] for k in range(pairs)])
     for p in range(pairs):
         partners = [(p + j) % pairs for j in range(1, pairs)]
@@ -315,7 +319,8 @@ def test_collaborative_inputs_are_every_critic_on_every_action(pairs):
         np.testing.assert_allclose(got_q, self_q[partners], rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(got_cross, literal[p, partners], rtol=1e-5, atol=1e-6)
         row = jax.jit(lambda st, i: lrn._cross_values(st["critic"], obs, jnp.array(actions), jnp.asarray(self_q), i))(
-            state, jnp.int32(p))
+            state, jnp.int32(p)
+        )
         np.testing.assert_allclose(row, literal[p], rtol=1e-5, atol=1e-6)
 
 

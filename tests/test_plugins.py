@@ -1,5 +1,6 @@
 """Your own method and env in every command: a plugin module named with --import is recorded in config.json,
 and eval, export, --resume, sweep and load_policy in fresh processes import it again."""
+
 import json
 import os
 import subprocess
@@ -10,7 +11,7 @@ import pytest
 from coopac import methods, plugins
 from coopac.errors import UserError
 
-PLUGIN = '''
+PLUGIN = """
 import gymnasium as gym
 from coopac.methods import Method, register
 
@@ -23,9 +24,25 @@ register(Method(name="mine", title="Mine", actors=1, critics=1, wrapped_pairs=2,
 if "MinePendulum-v0" not in gym.registry:
     gym.register(id="MinePendulum-v0", entry_point="gymnasium.envs.classic_control.pendulum:PendulumEnv",
                  max_episode_steps=50)
-'''
-TINY = ["--steps", "300", "--warmup", "100", "--eval-every", "100", "--eval-episodes", "1", "--hidden", "16,16",
-        "--batch-size", "16", "--buffer-size", "1000", "--no-progress", "--no-tensorboard"]
+"""
+TINY = [
+    "--steps",
+    "300",
+    "--warmup",
+    "100",
+    "--eval-every",
+    "100",
+    "--eval-episodes",
+    "1",
+    "--hidden",
+    "16,16",
+    "--batch-size",
+    "16",
+    "--buffer-size",
+    "1000",
+    "--no-progress",
+    "--no-tensorboard",
+]
 
 
 def test_a_missing_plugin_is_one_line(capsys):
@@ -33,8 +50,7 @@ def test_a_missing_plugin_is_one_line(capsys):
 
     assert main(["train", "--import", "no_such_module_here", "--steps", "10"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["coopac: error: --import no_such_module_here: module not found; is it installed or on "
-                   "PYTHONPATH?"]
+    assert err == ["coopac: error: --import no_such_module_here: module not found; is it installed or on PYTHONPATH?"]
 
 
 def test_a_plugin_that_raises_is_one_line(tmp_path, monkeypatch):
@@ -62,13 +78,28 @@ def test_plugin_round_trip_in_fresh_processes(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(tmp_path) + os.pathsep + os.environ.get("PYTHONPATH", ""))
 
     def coopac(*argv):
-        proc = subprocess.run([sys.executable, "-m", "coopac", *argv], capture_output=True, text=True, cwd=tmp_path,
-                              env=env)
+        proc = subprocess.run(
+            [sys.executable, "-m", "coopac", *argv], capture_output=True, text=True, cwd=tmp_path, env=env
+        )
         assert proc.returncode == 0, (argv, proc.stderr[-2000:])
         return proc.stdout
 
-    coopac("train", "--import", "myplug", "--algo", "mine", "--coop", "II", "--env", "MinePendulum-v0",
-           "--method-arg", "scale=0.5", "--out", "runs", *TINY)
+    coopac(
+        "train",
+        "--import",
+        "myplug",
+        "--algo",
+        "mine",
+        "--coop",
+        "II",
+        "--env",
+        "MinePendulum-v0",
+        "--method-arg",
+        "scale=0.5",
+        "--out",
+        "runs",
+        *TINY,
+    )
     seed = tmp_path / "runs" / "MinePendulum-v0" / "mine-II" / "seed0"
     record = json.loads((seed / "config.json").read_text())
     assert record["config"]["imports"] == ["myplug"] and record["method"]["constants"] == {"scale": 0.5}
@@ -79,10 +110,24 @@ def test_plugin_round_trip_in_fresh_processes(tmp_path):
     os.remove(seed / "done.json")  # pretend it stopped after its last checkpoint
     coopac("train", "--resume", str(seed), "--no-progress", "--no-tensorboard")
     assert (seed / "done.json").exists()
-    coopac("sweep", "--import", "myplug", "--envs", "MinePendulum-v0", "--algos", "mine", "--coop", "none",
-           "--out", "sweep", *TINY)
+    coopac(
+        "sweep",
+        "--import",
+        "myplug",
+        "--envs",
+        "MinePendulum-v0",
+        "--algos",
+        "mine",
+        "--coop",
+        "none",
+        "--out",
+        "sweep",
+        *TINY,
+    )
     assert (tmp_path / "sweep" / "MinePendulum-v0" / "mine" / "seed0" / "done.json").exists()
-    code = ("import numpy as np, coopac; p = coopac.load_policy(%r); "
-            "print(np.asarray(p(np.zeros(3, np.float32))).shape)" % str(seed))
+    code = (
+        f"import numpy as np, coopac; p = coopac.load_policy({str(seed)!r}); "
+        "print(np.asarray(p(np.zeros(3, np.float32))).shape)"
+    )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env)
     assert proc.returncode == 0 and proc.stdout.strip() == "(1,)", proc.stderr[-2000:]

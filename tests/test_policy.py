@@ -1,5 +1,6 @@
 """A trained agent taken away: coopac eval reproduces the run's own evaluation, load_policy/export round trip,
 videos are readable MP4s."""
+
 import json
 import os
 
@@ -41,8 +42,22 @@ def test_eval_reproduces_the_runs_last_evaluation(trained, capsys, algo):
         assert frac == pytest.approx(float(last[f"pick_eval_{i}"]))
     # an earlier checkpoint reproduces its own evaluation too; the run root with --seed finds the seed
     earlier = read_csv(os.path.join(d, "metrics.csv"))[-2]
-    assert main(["eval", os.path.dirname(d), "--seed", "0", "--checkpoint", f"step-{earlier['step']}",
-                 "--episodes", "3", "--json"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                os.path.dirname(d),
+                "--seed",
+                "0",
+                "--checkpoint",
+                f"step-{earlier['step']}",
+                "--episodes",
+                "3",
+                "--json",
+            ]
+        )
+        == 0
+    )
     assert json.loads(capsys.readouterr().out)["return_mean"] == float(earlier["return_mean"])
 
 
@@ -51,12 +66,14 @@ def test_eval_text_output_and_bad_input(trained, capsys):
     assert main(["eval", d, "--episodes", "2", "--env-seed", "7"]) == 0
     out = capsys.readouterr().out
     assert "over 2 episodes" in out and "pair 0:" in out and "pair 1:" in out
-    for argv, message in ((["--checkpoint", "step-3"], "no checkpoint step-3"),
-                          (["--checkpoint", "newest"], "latest or step-N"),
-                          (["--episodes", "0"], "--episodes must be a positive integer"),
-                          (["--env-seed", "abc"], "--env-seed must be run or an integer"),
-                          (["--video", "x.gif"], ".mp4"),
-                          (["--seed", "4"], "another seed")):
+    for argv, message in (
+        (["--checkpoint", "step-3"], "no checkpoint step-3"),
+        (["--checkpoint", "newest"], "latest or step-N"),
+        (["--episodes", "0"], "--episodes must be a positive integer"),
+        (["--env-seed", "abc"], "--env-seed must be run or an integer"),
+        (["--video", "x.gif"], ".mp4"),
+        (["--seed", "4"], "another seed"),
+    ):
         assert main(["eval", d, *argv]) == 2
         err = capsys.readouterr().err
         assert message in err and len(err.strip().splitlines()) == 1, (argv, err)
@@ -164,8 +181,25 @@ def test_train_films_an_evaluation_episode_every_k_steps(tmp_path, monkeypatch):
     """--video-every K: an MP4 of the evaluation's first episode at every K-th step, metrics unchanged."""
     imageio = pytest.importorskip("imageio.v2")
     monkeypatch.delenv("DISPLAY", raising=False)
-    args = ["train", "--env", "InvertedPendulum-v5", "--steps", "400", "--warmup", "200", "--eval-every", "200",
-            "--eval-episodes", "2", "--batch-size", "16", "--hidden", "8,8", "--no-progress", "--no-tensorboard"]
+    args = [
+        "train",
+        "--env",
+        "InvertedPendulum-v5",
+        "--steps",
+        "400",
+        "--warmup",
+        "200",
+        "--eval-every",
+        "200",
+        "--eval-episodes",
+        "2",
+        "--batch-size",
+        "16",
+        "--hidden",
+        "8,8",
+        "--no-progress",
+        "--no-tensorboard",
+    ]
     assert main(args + ["--out", str(tmp_path / "plain")]) == 0
     assert main(args + ["--out", str(tmp_path / "filmed"), "--video-every", "400"]) == 0
     seed_dir = tmp_path / "filmed" / "InvertedPendulum-v5" / "td3" / "seed0"
@@ -221,10 +255,12 @@ def test_policy_checks_its_input_and_has_a_short_repr(trained):
     assert repr(pol).startswith("Policy(td3, coop I, 2 pair(s), Pendulum-v1") and "\n" not in repr(pol)
     good = np.zeros(3, np.float32)
     assert pol(good).shape == (1,)
-    for bad, message in ((np.array([0.0, np.nan, 0.0]), "non-finite value \\(nan\\) at index 1"),
-                         (np.array([[0.0, 0.0, np.inf]]), "observation 0 holds a non-finite value \\(inf\\)"),
-                         (np.zeros(4), "expected an observation of shape \\[3\\] or \\[N, 3\\], got \\(4,\\)"),
-                         (np.zeros((2, 2, 3)), "got \\(2, 2, 3\\)")):
+    for bad, message in (
+        (np.array([0.0, np.nan, 0.0]), "non-finite value \\(nan\\) at index 1"),
+        (np.array([[0.0, 0.0, np.inf]]), "observation 0 holds a non-finite value \\(inf\\)"),
+        (np.zeros(4), "expected an observation of shape \\[3\\] or \\[N, 3\\], got \\(4,\\)"),
+        (np.zeros((2, 2, 3)), "got \\(2, 2, 3\\)"),
+    ):
         with pytest.raises(ValueError, match=message):
             pol(bad)
     assert np.isnan(pol(np.array([np.nan, 0, 0]), check=False)).all()  # the opt-out for speed
@@ -232,8 +268,11 @@ def test_policy_checks_its_input_and_has_a_short_repr(trained):
 
 def test_export_never_replaces_a_run_and_writes_both_files_or_neither(trained, tmp_path, capsys):
     d = trained["td3"]
-    before = {name: open(os.path.join(d, name), "rb").read() for name in os.listdir(d)
-              if os.path.isfile(os.path.join(d, name))}
+    before = {
+        name: open(os.path.join(d, name), "rb").read()
+        for name in os.listdir(d)
+        if os.path.isfile(os.path.join(d, name))
+    }
     for target in ("config.npz", "done.npz", "metrics.npz", "x.npz"):  # into the run directory: refused
         assert main(["export", d, "--out", os.path.join(d, target)]) == 2
         assert "inside a run directory" in capsys.readouterr().err
@@ -245,7 +284,9 @@ def test_export_never_replaces_a_run_and_writes_both_files_or_neither(trained, t
     assert main(["export", d, "--out", str(out)]) == 2  # exists: refused without --overwrite
     assert "exists; pass --overwrite" in capsys.readouterr().err
     (tmp_path / "q.json").write_text("unrelated")
-    assert main(["export", d, "--out", str(tmp_path / "q.npz")]) == 2 and (tmp_path / "q.json").read_text() == "unrelated"
+    assert (
+        main(["export", d, "--out", str(tmp_path / "q.npz")]) == 2 and (tmp_path / "q.json").read_text() == "unrelated"
+    )
     assert main(["export", d, "--out", str(out), "--overwrite"]) == 0
     (tmp_path / "adir.npz").mkdir()
     assert main(["export", d, "--out", str(tmp_path / "adir.npz")]) == 2

@@ -1,5 +1,6 @@
 """Reliability: resume never throws work away, one writer per run, wrap-around resume is exact, and every bad
 value from any source (flags, --config, --method-arg, sweep, report, eval) is one line, exit 2, nothing written."""
+
 import hashlib
 import json
 import os
@@ -14,8 +15,22 @@ from test_resume import ARGS, coopac, final_arrays
 from coopac import checkpoint as ckpt
 from coopac.cli import main
 
-SMALL = ["--steps", "600", "--warmup", "200", "--eval-every", "200", "--eval-episodes", "2", "--batch-size", "32",
-         "--hidden", "16,16", "--no-progress", "--no-tensorboard"]
+SMALL = [
+    "--steps",
+    "600",
+    "--warmup",
+    "200",
+    "--eval-every",
+    "200",
+    "--eval-episodes",
+    "2",
+    "--batch-size",
+    "32",
+    "--hidden",
+    "16,16",
+    "--no-progress",
+    "--no-tensorboard",
+]
 
 
 def tree_digest(root) -> dict:
@@ -177,27 +192,50 @@ def _config_file(tmp_path, **fields):
 
 
 BAD_TRAIN = [  # (extra train argv, text the one line must contain)
-    (["--algo", "foo"], "--algo"), (["--coop", "III"], "--coop"), (["--coop-reduction", "max"], "--coop-reduction"),
-    (["--value-net", "maybe"], "--value-net"), (["--steps", "0"], "--steps"), (["--steps", "abc"], "--steps"),
-    (["--warmup", "-1"], "--warmup"), (["--warmup", "700"], "--warmup"), (["--batch-size", "0"], "--batch-size"),
-    (["--buffer-size", "10"], "--batch-size"), (["--gamma", "1.5"], "--gamma must be below 1"),
-    (["--tau", "2"], "--tau must be at most 1"), (["--lr-actor", "0"], "--lr-actor"),
-    (["--lr-critic", "nan"], "--lr-critic"), (["--target-noise", "-0.1"], "--target-noise"),
-    (["--coop", "I", "--pairs", "1"], "--pairs"), (["--pairs", "0"], "--pairs"), (["--actor-delay", "0"], "--actor-delay"),
-    (["--checkpoint-every", "-1"], "--checkpoint-every"), (["--seed-batching", "fast"], "--seed-batching"),
-    (["--seeds", "3-1"], "--seeds"), (["--seeds", "0,0"], "--seeds"), (["--hidden", "0,16"], "--hidden"),
-    (["--value-hidden", "-1"], "--value-hidden"), (["--hidden", "abc"], "--hidden"),
+    (["--algo", "foo"], "--algo"),
+    (["--coop", "III"], "--coop"),
+    (["--coop-reduction", "max"], "--coop-reduction"),
+    (["--value-net", "maybe"], "--value-net"),
+    (["--steps", "0"], "--steps"),
+    (["--steps", "abc"], "--steps"),
+    (["--warmup", "-1"], "--warmup"),
+    (["--warmup", "700"], "--warmup"),
+    (["--batch-size", "0"], "--batch-size"),
+    (["--buffer-size", "10"], "--batch-size"),
+    (["--gamma", "1.5"], "--gamma must be below 1"),
+    (["--tau", "2"], "--tau must be at most 1"),
+    (["--lr-actor", "0"], "--lr-actor"),
+    (["--lr-critic", "nan"], "--lr-critic"),
+    (["--target-noise", "-0.1"], "--target-noise"),
+    (["--coop", "I", "--pairs", "1"], "--pairs"),
+    (["--pairs", "0"], "--pairs"),
+    (["--actor-delay", "0"], "--actor-delay"),
+    (["--checkpoint-every", "-1"], "--checkpoint-every"),
+    (["--seed-batching", "fast"], "--seed-batching"),
+    (["--seeds", "3-1"], "--seeds"),
+    (["--seeds", "0,0"], "--seeds"),
+    (["--hidden", "0,16"], "--hidden"),
+    (["--value-hidden", "-1"], "--value-hidden"),
+    (["--hidden", "abc"], "--hidden"),
     (["--algo", "darc", "--method-arg", "lambda=abc"], "lambda=abc"),
     (["--algo", "darc", "--method-arg", "foo=1"], "foo"),
     (["--algo", "gd3", "--method-arg", "activation=nope"], "activation"),
-    (["--method-arg", "noequals"], "NAME=VALUE"), (["--env", "HalfCheetah-v2"], "HalfCheetah-v5"),
-    (["--env", "NoSuchEnv-v0"], "NoSuchEnv-v0"), (["--env", "coopac-test/Discrete-v0"], "Box"),
-    (["--eval-every", "0"], "--eval-every"), (["--eval-episodes", "0"], "--eval-episodes"),
+    (["--method-arg", "noequals"], "NAME=VALUE"),
+    (["--env", "HalfCheetah-v2"], "HalfCheetah-v5"),
+    (["--env", "NoSuchEnv-v0"], "NoSuchEnv-v0"),
+    (["--env", "coopac-test/Discrete-v0"], "Box"),
+    (["--eval-every", "0"], "--eval-every"),
+    (["--eval-episodes", "0"], "--eval-episodes"),
     (["--resume", "/nonexistent/seed0"], "--resume"),
 ]
 BAD_CONFIG = [  # (config file fields, text)
-    ({"hidden": "abc"}, "hidden"), ({"seeds": 3}, "seeds"), ({"env": None}, "env"), ({"bogus": 1}, "bogus"),
-    ({}, "--config"), ({"gamma": "0.9"}, "gamma"), ({"method_args": {"lambda": [1]}}, "--method-arg"),
+    ({"hidden": "abc"}, "hidden"),
+    ({"seeds": 3}, "seeds"),
+    ({"env": None}, "env"),
+    ({"bogus": 1}, "bogus"),
+    ({}, "--config"),
+    ({"gamma": "0.9"}, "gamma"),
+    ({"method_args": {"lambda": [1]}}, "--method-arg"),
     ({"steps": True}, "steps"),
 ]
 BAD_OTHER = [  # (full argv with {out} and {runs}, text)
@@ -285,7 +323,9 @@ def test_memory_estimate_refuses_a_layout_past_the_limit(tmp_path, capsys):
     argv = ["train", "--algo", "td3", "--coop", "II", "--pairs", "64", "--env", "HalfCheetah-v5", "--out", str(out)]
     rc = main(argv + ["--max-memory", "0.5G"])
     err = capsys.readouterr().err.strip()
-    assert rc == 2 and "needs about" in err and "replay" in err and "temporaries" in err and "--max-memory 0.5 GB" in err
+    assert (
+        rc == 2 and "needs about" in err and "replay" in err and "temporaries" in err and "--max-memory 0.5 GB" in err
+    )
     lines = [line for line in err.splitlines() if "MuJoCo warning" not in line]  # printed once per process
     assert len(lines) == 1 and not out.exists()
     assert main(argv + ["--max-memory", "lots"]) == 2

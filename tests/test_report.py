@@ -1,4 +1,5 @@
 """The report on synthetic run directories with known metrics: numbers by hand and by rliable directly."""
+
 import json
 import math
 import os
@@ -14,8 +15,17 @@ HEADER = "step,return_mean,return_std\n"
 def write_run(root, env, label, algo, coop, seed, steps, eval_every, returns, done=True, **settings):
     d = os.path.join(root, env, label, f"seed{seed}")
     os.makedirs(d)
-    cfg = {"env": env, "algo": algo, "coop": coop, "pairs": None, "steps": steps, "eval_every": eval_every,
-           "out": f"/somewhere/{label}", "seeds": [seed], **settings}
+    cfg = {
+        "env": env,
+        "algo": algo,
+        "coop": coop,
+        "pairs": None,
+        "steps": steps,
+        "eval_every": eval_every,
+        "out": f"/somewhere/{label}",
+        "seeds": [seed],
+        **settings,
+    }
     json.dump({"config": cfg, "seed": seed}, open(os.path.join(d, "config.json"), "w"))
     with open(os.path.join(d, "metrics.csv"), "w") as f:
         f.write(HEADER)
@@ -179,14 +189,18 @@ def test_three_seed_aggregates_equal_rliable_called_directly(tmp_path):
     # generator (not from random_state), which the report seeds for its calls (report.rliable_seeded)
     np.random.seed(0)
     rng = np.random.RandomState(0)
-    point, ci = rly.get_interval_estimates({"none": base, "I": coop},
-                                           lambda x: np.array([metrics.aggregate_iqm(x)]), reps=300, random_state=rng)
+    point, ci = rly.get_interval_estimates(
+        {"none": base, "I": coop}, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=300, random_state=rng
+    )
     for coop_name in ("none", "I"):
         assert agg["iqm"][coop_name][0] == pytest.approx(point[coop_name][0])
         assert agg["iqm"][coop_name][1:] == pytest.approx((ci[coop_name][0][0], ci[coop_name][1][0]))
-    point, ci = rly.get_interval_estimates({"I > none": [coop, base]},
-                                           lambda x, y: np.array([metrics.probability_of_improvement(x, y)]),
-                                           reps=300, random_state=rng)
+    point, ci = rly.get_interval_estimates(
+        {"I > none": [coop, base]},
+        lambda x, y: np.array([metrics.probability_of_improvement(x, y)]),
+        reps=300,
+        random_state=rng,
+    )
     assert agg["poi"]["I > none"][0] == pytest.approx(1.0) == pytest.approx(point["I > none"][0])
     assert agg["poi"]["I > none"][1:] == pytest.approx((ci["I > none"][0][0], ci["I > none"][1][0]))
     assert agg["references"][("Hopper-v5", "darc")] == (r, pytest.approx(200.0))
@@ -246,7 +260,7 @@ def test_bold_follows_the_interval(tmp_path):
     three_seed_runs(root, env="Hopper-v5", base=(10.0, 20.0, 30.0), coop=(40.0, 50.0, 60.0))  # clearly above
     three_seed_runs(root, env="Walker2d-v5", base=(10.0, 20.0, 30.0), coop=(0.0, 25.0, 50.0))  # above, not clearly
     rows, envs = report._table(report.scan(root), ("none", "I", "II"), "none", reps=2000)
-    name, better, diffs = rows[1].name, rows[1].better, rows[1].diffs
+    better, diffs = rows[1].better, rows[1].diffs
     assert better == {"Hopper-v5": True, "Walker2d-v5": False}
     assert diffs["Hopper-v5"].lo > 0 and diffs["Walker2d-v5"].lo < 0 < diffs["Walker2d-v5"].diff
     rows, _ = report._table(report.scan(root), ("none", "I", "II"), "none", bold="mean")
@@ -277,12 +291,15 @@ def test_report_lists_what_it_skipped(tmp_path):
     assert "nan" not in open(written["table1.md"]).read().lower()
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--reps", "0"], "--reps must be a positive integer"),
-    (["--min-seeds", "0"], "--min-seeds must be a positive integer"),
-    (["--normalise", "zscore"], "unknown --normalise"),
-    (["--bold", "always"], "unknown --bold"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--reps", "0"], "--reps must be a positive integer"),
+        (["--min-seeds", "0"], "--min-seeds must be a positive integer"),
+        (["--normalise", "zscore"], "unknown --normalise"),
+        (["--bold", "always"], "unknown --bold"),
+    ],
+)
 def test_report_flags_are_validated(tmp_path, capsys, argv, message):
     from coopac.cli import main
 
@@ -312,7 +329,9 @@ def test_a_variant_keeps_its_colour_in_every_panel(tmp_path, monkeypatch):
     colour = {line.get_label().rsplit(" (", 1)[0]: line.get_color() for line in cheetah.get_lines()}
     assert len(set(colour.values())) == 3
     assert {line.get_label().rsplit(" (", 1)[0]: line.get_color() for line in hopper.get_lines()} == {
-        "DARC": colour["DARC"], "Our DARC (II)": colour["Our DARC (II)"]}
+        "DARC": colour["DARC"],
+        "Our DARC (II)": colour["Our DARC (II)"],
+    }
 
 
 def test_runs_of_different_configurations_are_never_pooled(tmp_path):
@@ -323,14 +342,19 @@ def test_runs_of_different_configurations_are_never_pooled(tmp_path):
     paper = {"hidden": [400, 300], "batch_size": 100}
     ours = {"hidden": [256, 256], "batch_size": 256}
     for seed in range(3):
-        write_run(root, "HalfCheetah-v5", f"a/td3", "td3", "none", seed, 1000, 50, pre + [10.0, 10.0 + seed], **paper)
-        write_run(root, "HalfCheetah-v5", f"b/td3", "td3", "none", seed, 1000, 50, pre + [100.0, 100.0 + seed], **ours)
-        write_run(root, "HalfCheetah-v5", f"b/td3-I", "td3", "I", seed, 1000, 50, pre + [130.0, 130.0 + seed], **ours)
+        write_run(root, "HalfCheetah-v5", "a/td3", "td3", "none", seed, 1000, 50, pre + [10.0, 10.0 + seed], **paper)
+        write_run(root, "HalfCheetah-v5", "b/td3", "td3", "none", seed, 1000, 50, pre + [100.0, 100.0 + seed], **ours)
+        write_run(root, "HalfCheetah-v5", "b/td3-I", "td3", "I", seed, 1000, 50, pre + [130.0, 130.0 + seed], **ours)
     rows, _ = report._table(report.scan(root), ("none", "I", "II"), "none", min_seeds=3, reps=200)
     by_name = {r.name: r for r in rows}
-    assert sorted(by_name) == ["Our TD3 (I) [batch 256, hidden 256-256]", "TD3 [batch 100, hidden 400-300]",
-                               "TD3 [batch 256, hidden 256-256]"]
-    assert by_name["TD3 [batch 100, hidden 400-300]"].cells["HalfCheetah-v5"].mean == pytest.approx(10.5)  # (6 x 10 + 0 + 1 + 2) / 6
+    assert sorted(by_name) == [
+        "Our TD3 (I) [batch 256, hidden 256-256]",
+        "TD3 [batch 100, hidden 400-300]",
+        "TD3 [batch 256, hidden 256-256]",
+    ]
+    assert by_name["TD3 [batch 100, hidden 400-300]"].cells["HalfCheetah-v5"].mean == pytest.approx(
+        10.5
+    )  # (6 x 10 + 0 + 1 + 2) / 6
     assert by_name["TD3 [batch 256, hidden 256-256]"].cells["HalfCheetah-v5"].seeds == 3
     d = by_name["Our TD3 (I) [batch 256, hidden 256-256]"].diffs["HalfCheetah-v5"]
     assert d.diff == pytest.approx(30.0) and (d.seeds, d.base_seeds) == (3, 3)  # against its own base only
@@ -352,8 +376,19 @@ def test_runs_of_different_configurations_are_never_pooled(tmp_path):
 def test_output_paths_seeds_and_batching_do_not_split_a_cell(tmp_path):
     root = str(tmp_path / "runs")
     for seed, batching in ((0, "loop"), (1, "threads")):
-        write_run(root, "Hopper-v5", f"x{seed}/td3", "td3", "none", seed, 1000, 50, [1.0] * 20,
-                  seed_batching=batching, checkpoint_every=seed * 100)
+        write_run(
+            root,
+            "Hopper-v5",
+            f"x{seed}/td3",
+            "td3",
+            "none",
+            seed,
+            1000,
+            50,
+            [1.0] * 20,
+            seed_batching=batching,
+            checkpoint_every=seed * 100,
+        )
     rows, _ = report._table(report.scan(root), ("none", "I", "II"), "none")
     assert [(r.name, r.cells["Hopper-v5"].seeds) for r in rows] == [("TD3", 2)]
 

@@ -1,5 +1,6 @@
 """``coopac reproduce``: the paper's cells as data, selections, collecting evidence, status, and (slow) a tiny
 cell run locally and on local Ray."""
+
 import json
 import os
 import subprocess
@@ -30,7 +31,9 @@ def test_selections():
     one = reproduce.select(paper, cells="sw:HalfCheetah")
     assert sorted(one) == sorted(reproduce.CAMPAIGNS["paper-sw-halfcheetah-1m"].jobs())
     t2 = reproduce.select(paper, tables="2", envs="Hopper", seeds="0")
-    assert sorted((a, c) for _, a, c, _ in t2) == sorted((a, c) for a in ("cal", "mc") for c in ("I", "actor", "critic"))
+    assert sorted((a, c) for _, a, c, _ in t2) == sorted(
+        (a, c) for a in ("cal", "mc") for c in ("I", "actor", "critic")
+    )
     assert {c for _, _, c, _ in reproduce.select(paper, rows="darc", coops="none,II")} == {"none", "II"}
     with pytest.raises(UserError, match="METHOD:ENV"):
         reproduce.select(paper, cells="sw:Cheetah")
@@ -43,14 +46,22 @@ def test_selections():
 def test_campaign_flags_are_the_seed_protocol():
     cfg = reproduce.base_config(reproduce.CAMPAIGNS["paper"], "runs/x")
     assert (cfg.steps, cfg.warmup, cfg.eval_every, cfg.eval_episodes, cfg.hidden, cfg.batch_size) == (
-        1_000_000, 10_000, 10_000, 10, [256, 256], 256)
+        1_000_000,
+        10_000,
+        10_000,
+        10,
+        [256, 256],
+        256,
+    )
     assert (cfg.lr_actor, cfg.lr_critic, cfg.out) == (1e-3, 1e-3, "runs/x")
 
 
 def _seed(root, rel, rows, done=False, out="/machine/runs"):
     d = os.path.join(root, rel)
     os.makedirs(os.path.join(d, "checkpoint", "step-10"))
-    json.dump({"config": {"out": out, "steps": 30, "eval_every": 10}, "seed": 0}, open(os.path.join(d, "config.json"), "w"))
+    json.dump(
+        {"config": {"out": out, "steps": 30, "eval_every": 10}, "seed": 0}, open(os.path.join(d, "config.json"), "w")
+    )
     with open(os.path.join(d, "metrics.csv"), "w") as f:
         f.write("step,return_mean\n" + "".join(f"{s},{r}\n" for s, r in rows))
     open(os.path.join(d, "timing.csv"), "w").write("step,sps,eval_seconds,wall_time\n")
@@ -64,8 +75,10 @@ def test_collect_keeps_evidence_and_no_machine_path(tmp_path):
     _seed(runs, "E/sw/seed0", [(10, 1.0), (20, 2.0), (30, 3.0)], done=True)
     _seed(runs, "E/sw/seed1", [(10, 5.0)])  # still running
     assert reproduce.collect(runs, results) == [("E/sw/seed0", True), ("E/sw/seed1", False)]
-    for seed, files in (("seed0", {"config.json", "metrics.csv", "timing.csv", "done.json"}),
-                        ("seed1", {"config.json", "metrics.csv", "timing.csv"})):
+    for seed, files in (
+        ("seed0", {"config.json", "metrics.csv", "timing.csv", "done.json"}),
+        ("seed1", {"config.json", "metrics.csv", "timing.csv"}),
+    ):
         d = os.path.join(results, "E", "sw", seed)
         assert set(os.listdir(d)) == files  # no checkpoint
         assert json.load(open(os.path.join(d, "config.json")))["config"]["out"] == "."
@@ -83,11 +96,16 @@ def test_collect_keeps_evidence_and_no_machine_path(tmp_path):
 
 
 def test_learning_rate_and_time_left_by_hand(tmp_path):
-    timing = [{"step": 10, "sps": 1000.0, "eval_seconds": 0.0},  # warm-up: left out
-              {"step": 20, "sps": 5.0, "eval_seconds": 1.0},  # 10 steps in 2 + 1 s
-              {"step": 30, "sps": 10.0, "eval_seconds": 2.0}]  # 10 steps in 1 + 2 s
+    timing = [
+        {"step": 10, "sps": 1000.0, "eval_seconds": 0.0},  # warm-up: left out
+        {"step": 20, "sps": 5.0, "eval_seconds": 1.0},  # 10 steps in 2 + 1 s
+        {"step": 30, "sps": 10.0, "eval_seconds": 2.0},
+    ]  # 10 steps in 1 + 2 s
     assert reproduce.learning_rate(timing, warmup=10) == pytest.approx(20 / 6)
-    rows = [reproduce.SeedStatus("a", 100, 40, 1.0, 2.0, "running"), reproduce.SeedStatus("b", 100, 100, 1.0, 4.0, "done")]
+    rows = [
+        reproduce.SeedStatus("a", 100, 40, 1.0, 2.0, "running"),
+        reproduce.SeedStatus("b", 100, 100, 1.0, 4.0, "done"),
+    ]
     assert [r.seconds_left for r in rows] == [30.0, 0.0]
 
 
@@ -95,9 +113,30 @@ def _cli(*argv, cwd):
     return subprocess.run([sys.executable, "-m", "coopac", "reproduce", *argv], capture_output=True, text=True, cwd=cwd)
 
 
-TINY = ["--cells", "sw:HalfCheetah", "--coops", "none", "--seeds", "0", "--steps", "300", "--warmup", "100",
-        "--eval-every", "100", "--eval-episodes", "1", "--hidden", "16,16", "--batch-size", "16",
-        "--buffer-size", "1000", "--workers", "1"]
+TINY = [
+    "--cells",
+    "sw:HalfCheetah",
+    "--coops",
+    "none",
+    "--seeds",
+    "0",
+    "--steps",
+    "300",
+    "--warmup",
+    "100",
+    "--eval-every",
+    "100",
+    "--eval-episodes",
+    "1",
+    "--hidden",
+    "16,16",
+    "--batch-size",
+    "16",
+    "--buffer-size",
+    "1000",
+    "--workers",
+    "1",
+]
 
 
 @pytest.mark.slow

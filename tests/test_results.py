@@ -1,4 +1,5 @@
 """The committed evidence: no machine's paths in it, and (slow) its first rows reproduce bit for bit."""
+
 import json
 import os
 import re
@@ -63,16 +64,33 @@ def test_committed_results_reproduce(tmp_path, campaign, seed_dir):
     commit, and regenerate nothing silently."""
     src = os.path.join(RESULTS, "mujoco", campaign, seed_dir)
     record = json.load(open(os.path.join(src, "config.json")))
-    cfg = dict(record["config"], seeds=[record["seed"]], out=str(tmp_path / "runs"))  # steps kept: SW's schedule reads it
+    cfg = dict(
+        record["config"], seeds=[record["seed"]], out=str(tmp_path / "runs")
+    )  # steps kept: SW's schedule reads it
     with open(os.path.join(src, "metrics.csv")) as f:
         header, *rows = f.read().splitlines()
     expected = [r for r in rows if int(r.split(",")[0]) <= RERUN_STEPS]
     assert len(expected) == RERUN_STEPS // cfg["eval_every"], "the committed seed has not reached 20k steps"
     path = tmp_path / "config.json"
     path.write_text(json.dumps(cfg))
-    proc = subprocess.run([sys.executable, "-m", "coopac", "train", "--config", str(path), "--no-progress",
-                           "--no-tensorboard", "--checkpoint-every", "0", "--stop-at", str(RERUN_STEPS)],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "coopac",
+            "train",
+            "--config",
+            str(path),
+            "--no-progress",
+            "--no-tensorboard",
+            "--checkpoint-every",
+            "0",
+            "--stop-at",
+            str(RERUN_STEPS),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     run = os.path.join(cfg["out"], seed_dir)
     with open(os.path.join(run, "metrics.csv")) as f:

@@ -1,5 +1,6 @@
 """Crash safety: SIGKILL at several points (one inside a checkpoint write), resume in a new process, and
 the final metrics and parameters equal an uninterrupted run bit for bit. Safe loading of checkpoints."""
+
 import os
 import pickle
 import signal
@@ -13,15 +14,38 @@ import pytest
 from coopac import checkpoint as ckpt
 from coopac.cli import main
 
-ARGS = ["train", "--algo", "td3", "--coop", "none", "--env", "Pendulum-v1", "--steps", "1400", "--warmup", "200",
-        "--eval-every", "200", "--eval-episodes", "2", "--batch-size", "32", "--hidden", "32,32",
-        "--buffer-size", "5000", "--no-progress", "--no-tensorboard"]
+ARGS = [
+    "train",
+    "--algo",
+    "td3",
+    "--coop",
+    "none",
+    "--env",
+    "Pendulum-v1",
+    "--steps",
+    "1400",
+    "--warmup",
+    "200",
+    "--eval-every",
+    "200",
+    "--eval-episodes",
+    "2",
+    "--batch-size",
+    "32",
+    "--hidden",
+    "32,32",
+    "--buffer-size",
+    "5000",
+    "--no-progress",
+    "--no-tensorboard",
+]
 
 
 def coopac(args, env=None, wait=True):
     full_env = dict(os.environ, **(env or {}))
-    proc = subprocess.Popen([sys.executable, "-m", "coopac", *args], env=full_env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "coopac", *args], env=full_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     if wait:
         out, err = proc.communicate(timeout=600)
         return proc.returncode, out, err
@@ -73,8 +97,16 @@ def test_resume_in_process_with_nstep_staging(make_config, tmp_path):
     """N-Step keeps a half-finished episode outside the buffer: it must survive the checkpoint too."""
     from coopac.train import Trainer
 
-    kw = dict(algo="nstep", coop="II", env="Hopper-v5", steps=800, warmup=200, eval_every=200, eval_episodes=1,
-              method_args={"n": 5})
+    kw = dict(
+        algo="nstep",
+        coop="II",
+        env="Hopper-v5",
+        steps=800,
+        warmup=200,
+        eval_every=200,
+        eval_episodes=1,
+        method_args={"n": 5},
+    )
     ref = Trainer(make_config(out=str(tmp_path / "ref"), **kw), progress=False, tensorboard=False)
     ref.run()
     first = Trainer(make_config(out=str(tmp_path / "cut"), **dict(kw, steps=800)), progress=False, tensorboard=False)
@@ -132,8 +164,10 @@ def test_pickle_in_place_of_checkpoint_is_rejected_without_running(finished_run,
     assert not marker.exists()
     # an .npz holding an object array (a pickle inside the zip) is refused as well
     for step in (200, 400):
-        np.savez(os.path.join(finished_run, "checkpoint", f"step-{step}", "state.npz"),
-                 evil=np.array([Exploit()], dtype=object))
+        np.savez(
+            os.path.join(finished_run, "checkpoint", f"step-{step}", "state.npz"),
+            evil=np.array([Exploit()], dtype=object),
+        )
     rc, err = _resume_error(capsys, finished_run)
     assert rc == 2 and not marker.exists()
 

@@ -1,4 +1,5 @@
 """Every method x every coop variant trains a few hundred steps on Hopper-v5 and writes its run directory."""
+
 import csv
 import os
 
@@ -13,8 +14,18 @@ from coopac.train import Trainer
 @pytest.mark.parametrize("coop", VARIANTS)
 @pytest.mark.parametrize("algo", methods.ALGOS)
 def test_method_with_coop_variant_on_hopper(make_config, algo, coop):
-    cfg = make_config(algo=algo, coop=coop, env="Hopper-v5", steps=160, warmup=60, eval_every=80,
-                      eval_episodes=1, batch_size=16, hidden=[16, 16], value_hidden=[16, 16])
+    cfg = make_config(
+        algo=algo,
+        coop=coop,
+        env="Hopper-v5",
+        steps=160,
+        warmup=60,
+        eval_every=80,
+        eval_episodes=1,
+        batch_size=16,
+        hidden=[16, 16],
+        value_hidden=[16, 16],
+    )
     trainer = Trainer(cfg, progress=False, tensorboard=False)
     records = trainer.run()
     d = trainer.dirs[0]

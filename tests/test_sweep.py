@@ -1,4 +1,5 @@
 """Sweeps end to end: a small real grid, killed half-way and restarted, then reported; the Ray backend."""
+
 import glob
 import json
 import os
@@ -12,16 +13,33 @@ import pytest
 from coopac.config import Config
 from coopac.sweep import build_jobs
 
-SMALL = ["--steps", "300", "--warmup", "100", "--eval-every", "100", "--eval-episodes", "1", "--batch-size", "32",
-         "--hidden", "32,32", "--buffer-size", "2000", "--seeds", "0-1"]
+SMALL = [
+    "--steps",
+    "300",
+    "--warmup",
+    "100",
+    "--eval-every",
+    "100",
+    "--eval-episodes",
+    "1",
+    "--batch-size",
+    "32",
+    "--hidden",
+    "32,32",
+    "--buffer-size",
+    "2000",
+    "--seeds",
+    "0-1",
+]
 GRID = ["--envs", "Pendulum-v1,InvertedPendulum-v5", "--algos", "td3,darc", "--coop", "none,I"]
 
 
 def sweep(out, extra=(), wait=True):
     cmd = [sys.executable, "-m", "coopac", "sweep", *GRID, *SMALL, "--out", out, "--no-progress", *extra]
     if not wait:
-        return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                start_new_session=True)
+        return subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+        )
     return subprocess.run(cmd, capture_output=True, text=True, timeout=900)
 
 
@@ -63,8 +81,11 @@ def test_sweep_killed_half_way_restarts_without_redoing(tmp_path):
     assert again.returncode == 0 and "16" not in again.stdout.split("to run")[0][-4:]
     assert "0 to run" in again.stdout
 
-    rep = subprocess.run([sys.executable, "-m", "coopac", "report", out, "--out", str(tmp_path / "rep"),
-                          "--reps", "200"], capture_output=True, text=True)
+    rep = subprocess.run(
+        [sys.executable, "-m", "coopac", "report", out, "--out", str(tmp_path / "rep"), "--reps", "200"],
+        capture_output=True,
+        text=True,
+    )
     assert rep.returncode == 0, rep.stderr
     table = open(tmp_path / "rep" / "table1.md").read()
     for row in ("| TD3 |", "| Our TD3 (I) |", "| DARC |", "| Our DARC (I) |"):
@@ -76,8 +97,25 @@ def test_sweep_killed_half_way_restarts_without_redoing(tmp_path):
 def test_ray_backend_on_a_local_instance(tmp_path):
     pytest.importorskip("ray", reason="Ray is not installed (pip install 'coopac[ray]')")
     out = str(tmp_path / "runs")
-    cmd = [sys.executable, "-m", "coopac", "sweep", "--envs", "Pendulum-v1", "--algos", "td3", "--coop", "none,II",
-           *SMALL, "--out", out, "--backend", "ray", "--threads", "1"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "coopac",
+        "sweep",
+        "--envs",
+        "Pendulum-v1",
+        "--algos",
+        "td3",
+        "--coop",
+        "none,II",
+        *SMALL,
+        "--out",
+        out,
+        "--backend",
+        "ray",
+        "--threads",
+        "1",
+    ]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stdout + res.stderr
     assert len(done_files(out)) == 4
@@ -95,8 +133,13 @@ def test_one_thread_job_environment_is_accepted_by_xla():
     assert tokens[-1] == "--xla_cpu_multi_thread_eigen=false"
     assert all(t.startswith("--") for t in tokens)
     assert env["OMP_NUM_THREADS"] == "1"
-    out = subprocess.run([sys.executable, "-c", "import jax.numpy as jnp; print(float((jnp.ones(4) @ jnp.ones(4))))"],
-                         env=env, capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", "import jax.numpy as jnp; print(float((jnp.ones(4) @ jnp.ones(4))))"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "4.0"
     assert thread_env(2).get("XLA_FLAGS") == os.environ.get("XLA_FLAGS")

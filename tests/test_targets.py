@@ -3,6 +3,7 @@
 The networks are replaced by analytic ones: target actor p outputs ``POLICY[p]`` everywhere and target
 critic c is Q'_c(s, a) = BIAS[c] + SLOPE[c] * sum(a). Smoothing noise is 0 unless a test says otherwise.
 """
+
 import math
 import types
 import warnings
@@ -29,7 +30,10 @@ class FakeCtx(Ctx):
     policy = target_policy
 
     def target_q(self, actions, obs=None):
-        return BIAS.reshape(-1, *([1] * (actions.ndim - 1))) + SLOPE.reshape(-1, *([1] * (actions.ndim - 1))) * actions.sum(-1)[None]
+        return (
+            BIAS.reshape(-1, *([1] * (actions.ndim - 1)))
+            + SLOPE.reshape(-1, *([1] * (actions.ndim - 1))) * actions.sum(-1)[None]
+        )
 
     def online_q(self, obs, action):
         return self.extra["online_q"]
@@ -37,10 +41,24 @@ class FakeCtx(Ctx):
 
 def make_ctx(consts=None, reward=1.0, discount=0.99, noise=0.0, it=0, steps=1_000_000, action=0.1, extra=None):
     cfg = types.SimpleNamespace(target_noise=noise, noise_clip=0.5, steps=steps, explore_noise=0.1, gamma=0.99)
-    batch = {"obs": jnp.zeros((1, 3)), "next_obs": jnp.zeros((1, 3)), "action": jnp.full((1, 1), action),
-             "reward": jnp.array([reward]), "discount": jnp.array([discount])}
-    return FakeCtx(batch=batch, actor=jnp.zeros((2, 1)), actor_target=None, critic=None, critic_target=None,
-                   extra=extra or {}, consts=consts or {}, cfg=cfg, it=jnp.asarray(it))
+    batch = {
+        "obs": jnp.zeros((1, 3)),
+        "next_obs": jnp.zeros((1, 3)),
+        "action": jnp.full((1, 1), action),
+        "reward": jnp.array([reward]),
+        "discount": jnp.array([discount]),
+    }
+    return FakeCtx(
+        batch=batch,
+        actor=jnp.zeros((2, 1)),
+        actor_target=None,
+        critic=None,
+        critic_target=None,
+        extra=extra or {},
+        consts=consts or {},
+        cfg=cfg,
+        it=jnp.asarray(it),
+    )
 
 
 KEY = jax.random.PRNGKey(0)
@@ -192,7 +210,9 @@ def test_osq_weight_known_covariance():
     # a singular covariance (every gap equal) falls back to w = 1
     assert float(osq.gaussian_similarity(jnp.ones((4, 2)), v)) == 1.0
     # two dims, mean (0.1, 0), covariance diag(0.1, 0.1): KL terms are .5 * mu^2 / v and .5 * mu^2 / v
-    gaps = jnp.array([[0.1 + v**0.5, v**0.5], [0.1 - v**0.5, -(v**0.5)], [0.1 + v**0.5, -(v**0.5)], [0.1 - v**0.5, v**0.5]])
+    gaps = jnp.array(
+        [[0.1 + v**0.5, v**0.5], [0.1 - v**0.5, -(v**0.5)], [0.1 + v**0.5, -(v**0.5)], [0.1 - v**0.5, v**0.5]]
+    )
     assert float(osq.gaussian_similarity(gaps, v)) == pytest.approx(math.exp(-0.5 * (0.05 + 0.05)), rel=1e-5)
 
 

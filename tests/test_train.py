@@ -1,4 +1,5 @@
 """End-to-end training: determinism, seed independence, truncation, learning to a threshold."""
+
 import filecmp
 import json
 import os
@@ -45,8 +46,9 @@ def test_same_seed_same_metrics(make_config, tmp_path):
 def assert_same_seed(a, k, b, j):
     """Seed k of trainer a and seed j of trainer b: byte-identical metrics.csv, bit-identical state."""
     assert filecmp.cmp(os.path.join(a.dirs[k], "metrics.csv"), os.path.join(b.dirs[j], "metrics.csv"), shallow=False)
-    for x, y in zip(jax.tree.leaves(a.learner.seed_trees(a.states)[k]),
-                    jax.tree.leaves(b.learner.seed_trees(b.states)[j])):
+    for x, y in zip(
+        jax.tree.leaves(a.learner.seed_trees(a.states)[k]), jax.tree.leaves(b.learner.seed_trees(b.states)[j])
+    ):
         assert np.array_equal(np.asarray(x), np.asarray(y))
 
 
@@ -62,8 +64,9 @@ def test_seeds_together_equal_seeds_alone(make_config, tmp_path, algo, coop):
 def test_threaded_seeds_equal_the_loop_bit_for_bit(make_config, tmp_path, algo, coop):
     """--seed-batching threads runs loop's per-seed program from several threads at once: same numbers."""
     loop, _ = run(make_config(algo=algo, coop=coop, seeds=[0, 1, 2], out=str(tmp_path / "loop"), seed_batching="loop"))
-    threads, _ = run(make_config(algo=algo, coop=coop, seeds=[0, 1, 2], out=str(tmp_path / "threads"),
-                                 seed_batching="threads"))
+    threads, _ = run(
+        make_config(algo=algo, coop=coop, seeds=[0, 1, 2], out=str(tmp_path / "threads"), seed_batching="threads")
+    )
     assert loop.learner._pool is None and threads.learner._pool is not None  # the pool did the stepping
     for k in range(3):
         assert_same_seed(loop, k, threads, k)
@@ -79,8 +82,17 @@ def _start_q(trainer):
 def test_truncation_bootstraps_termination_does_not(make_config):
     """Reward 1 forever, time limit 20, gamma 0.9: bootstrapping through truncation gives Q = 1/(1-0.9) = 10.
     Treating truncation as termination would give 1 / (1 - 0.9 * 19/20) ~ 6.9 on this unobserved clock."""
-    cfg = make_config(env="coopac-test/ConstantReward-v0", gamma=0.9, steps=2500, warmup=200, eval_every=2500,
-                      eval_episodes=1, checkpoint_every=0, tau=0.1, target_period=1)
+    cfg = make_config(
+        env="coopac-test/ConstantReward-v0",
+        gamma=0.9,
+        steps=2500,
+        warmup=200,
+        eval_every=2500,
+        eval_episodes=1,
+        checkpoint_every=0,
+        tau=0.1,
+        target_period=1,
+    )
     trainer, records = run(cfg)
     assert float(np.asarray(trainer.buffers[0].data["terminated"][: len(trainer.buffers[0])]).max()) == 0.0
     assert _start_q(trainer) == pytest.approx(10.0, rel=0.05)
@@ -90,7 +102,6 @@ def test_truncation_bootstraps_termination_does_not(make_config):
 def test_termination_is_not_bootstrapped(make_config):
     """Terminate after 1 step with reward 1 (Pendulum with a terminating wrapper): Q = r = 1 exactly."""
     import gymnasium as gym
-
     from conftest import ConstantRewardEnv
 
     class Terminating(ConstantRewardEnv):
@@ -99,16 +110,33 @@ def test_termination_is_not_bootstrapped(make_config):
 
     if "coopac-test/Terminating-v0" not in gym.envs.registry:
         gym.register("coopac-test/Terminating-v0", entry_point=Terminating, max_episode_steps=20)
-    cfg = make_config(env="coopac-test/Terminating-v0", gamma=0.9, steps=1500, warmup=200, eval_every=1500,
-                      eval_episodes=1, checkpoint_every=0, tau=0.1, target_period=1)
+    cfg = make_config(
+        env="coopac-test/Terminating-v0",
+        gamma=0.9,
+        steps=1500,
+        warmup=200,
+        eval_every=1500,
+        eval_episodes=1,
+        checkpoint_every=0,
+        tau=0.1,
+        target_period=1,
+    )
     trainer, _ = run(cfg)
     assert _start_q(trainer) == pytest.approx(1.0, abs=0.05)
 
 
 @pytest.mark.slow
 def test_td3_learns_pendulum(make_config):
-    cfg = make_config(steps=15_000, warmup=1000, eval_every=1000, eval_episodes=5, batch_size=256,
-                      hidden=[256, 256], buffer_size=1_000_000, checkpoint_every=0)
+    cfg = make_config(
+        steps=15_000,
+        warmup=1000,
+        eval_every=1000,
+        eval_episodes=5,
+        batch_size=256,
+        hidden=[256, 256],
+        buffer_size=1_000_000,
+        checkpoint_every=0,
+    )
     _, records = run(cfg)
     assert records[0]["final_return"] >= -250, records
 
@@ -116,8 +144,18 @@ def test_td3_learns_pendulum(make_config):
 @pytest.mark.slow
 @pytest.mark.parametrize("coop", ["I", "II"])
 def test_td3_two_pairs_with_coop_learns_pendulum(make_config, coop):
-    cfg = make_config(coop=coop, pairs=2, steps=15_000, warmup=1000, eval_every=1000, eval_episodes=5,
-                      batch_size=256, hidden=[256, 256], buffer_size=1_000_000, checkpoint_every=0)
+    cfg = make_config(
+        coop=coop,
+        pairs=2,
+        steps=15_000,
+        warmup=1000,
+        eval_every=1000,
+        eval_episodes=5,
+        batch_size=256,
+        hidden=[256, 256],
+        buffer_size=1_000_000,
+        checkpoint_every=0,
+    )
     trainer, records = run(cfg)
     assert records[0]["final_return"] >= -250, records
     rows = open(os.path.join(trainer.dirs[0], "metrics.csv")).read().splitlines()
@@ -135,9 +173,33 @@ def test_track_wandb_offline_smoke(tmp_path, monkeypatch):
     monkeypatch.setenv("WANDB_MODE", "offline")
     monkeypatch.setenv("WANDB_SILENT", "true")
     out = tmp_path / "runs"
-    assert main(["train", "--env", "Pendulum-v1", "--steps", "400", "--warmup", "200", "--eval-every", "200",
-                 "--eval-episodes", "1", "--batch-size", "16", "--hidden", "8,8", "--no-progress",
-                 "--track", "wandb", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--env",
+                "Pendulum-v1",
+                "--steps",
+                "400",
+                "--warmup",
+                "200",
+                "--eval-every",
+                "200",
+                "--eval-episodes",
+                "1",
+                "--batch-size",
+                "16",
+                "--hidden",
+                "8,8",
+                "--no-progress",
+                "--track",
+                "wandb",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     seed_dir = out / "Pendulum-v1" / "td3" / "seed0"
     runs = list((seed_dir / "wandb").glob("offline-run-*"))
     assert len(runs) == 1 and list(runs[0].glob("*.wandb"))

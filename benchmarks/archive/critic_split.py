@@ -19,10 +19,11 @@ values); the figure is the mean time per call (donated state, blocked on the res
 trainer's one host round trip per env step), median over ``--repeats`` rounds. A prototype to decide whether a
 sharded learner is worth building, not a code path of coopac.
 """
+
 from __future__ import annotations
 
-import sys
 import os
+import sys
 
 os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip()
 
@@ -35,9 +36,11 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import optax  # noqa: E402
-from jax.sharding import Mesh, NamedSharding, PartitionSpec as P  # noqa: E402
+from jax.sharding import Mesh, NamedSharding  # noqa: E402
+from jax.sharding import PartitionSpec as P
 
 from coopac import nets  # noqa: E402
+
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # benchmarks/common.py
 from common import save  # noqa: E402
 
@@ -49,9 +52,15 @@ def init(key, obs_dim, act_dim, hidden=(256, 256)):
     ka, kc = jax.random.split(key)
     actor = nets.mlp_init(ka, nets.actor_sizes(obs_dim, act_dim, list(hidden)))
     critic = nets.stacked_init(kc, 2, nets.critic_sizes(obs_dim, act_dim, list(hidden)))
-    return {"actor": actor, "actor_t": jax.tree.map(jnp.copy, actor), "actor_opt": adam.init(actor),
-            "critic": critic, "critic_t": jax.tree.map(jnp.copy, critic),
-            "critic_opt": jax.vmap(adam.init)(critic), "key": jax.random.PRNGKey(1)}
+    return {
+        "actor": actor,
+        "actor_t": jax.tree.map(jnp.copy, actor),
+        "actor_opt": adam.init(actor),
+        "critic": critic,
+        "critic_t": jax.tree.map(jnp.copy, critic),
+        "critic_opt": jax.vmap(adam.init)(critic),
+        "key": jax.random.PRNGKey(1),
+    }
 
 
 def td3_iteration(st, b, do_actor, pmin=None, gather=None, pmean=None, half=None):
@@ -93,11 +102,14 @@ def split_iteration(mesh, state_specs, do_actor):
         i = jax.lax.axis_index("c")
         n = b["obs"].shape[0] // 2
         return td3_iteration(
-            st, b, do_actor,
+            st,
+            b,
+            do_actor,
             pmin=lambda q: jax.lax.pmin(q, "c"),
             gather=lambda c: nets.index(jax.lax.all_gather(nets.index(c, 0), "c"), 0),
             pmean=lambda g: jax.lax.pmean(g, "c"),
-            half=lambda x: jax.lax.dynamic_slice_in_dim(x, i * n, n, axis=0))
+            half=lambda x: jax.lax.dynamic_slice_in_dim(x, i * n, n, axis=0),
+        )
 
     return jax.shard_map(body, mesh=mesh, in_specs=(state_specs, P()), out_specs=state_specs, check_vma=False)
 
@@ -124,9 +136,13 @@ def main():
     mesh = Mesh(np.array(devices[:2]), ("c",))
     rng = np.random.default_rng(0)
     b = 256
-    batch = {"obs": rng.normal(size=(b, args.obs_dim)), "action": rng.uniform(-1, 1, (b, args.act_dim)),
-             "reward": rng.normal(size=b), "next_obs": rng.normal(size=(b, args.obs_dim)),
-             "terminated": np.zeros(b)}
+    batch = {
+        "obs": rng.normal(size=(b, args.obs_dim)),
+        "action": rng.uniform(-1, 1, (b, args.act_dim)),
+        "reward": rng.normal(size=b),
+        "next_obs": rng.normal(size=(b, args.obs_dim)),
+        "terminated": np.zeros(b),
+    }
     batch = {k: jnp.asarray(v, jnp.float32) for k, v in batch.items()}
 
     state = init(jax.random.PRNGKey(0), args.obs_dim, args.act_dim)
@@ -146,8 +162,9 @@ def main():
     s2 = place(init(jax.random.PRNGKey(0), args.obs_dim, args.act_dim), True)  # own buffers: s1's get donated
     for c in range(2):
         s1, s2 = single[c](s1, batch), split[c](s2, batch)
-    gap = max(float(np.max(np.abs(np.asarray(x) - np.asarray(y))))
-              for x, y in zip(jax.tree.leaves(s1), jax.tree.leaves(s2)))
+    gap = max(
+        float(np.max(np.abs(np.asarray(x) - np.asarray(y)))) for x, y in zip(jax.tree.leaves(s1), jax.tree.leaves(s2))
+    )
     print(f"max |single - split| after 2 iterations: {gap:.2e}")
 
     results = {"single": [], "split": []}
@@ -163,8 +180,10 @@ def main():
     summary = {n: {"median_ms": statistics.median(v), "runs_ms": v} for n, v in results.items()}
     summary["speedup"] = summary["single"]["median_ms"] / summary["split"]["median_ms"]
     summary["max_abs_gap_after_2_iterations"] = gap
-    print(f"single {summary['single']['median_ms']:.3f} ms, split {summary['split']['median_ms']:.3f} ms, "
-          f"speedup {summary['speedup']:.2f}x")
+    print(
+        f"single {summary['single']['median_ms']:.3f} ms, split {summary['split']['median_ms']:.3f} ms, "
+        f"speedup {summary['speedup']:.2f}x"
+    )
     save(args.out, summary)
 
 

@@ -13,12 +13,13 @@ Both variants run in one process, in alternating order per round (ABBA), so the 
 the figure is the median over rounds of each variant's mean time per step, and the ratio is per round.
 Sampling is also timed alone.
 """
+
 from __future__ import annotations
 
-import sys
-import os
 import argparse
+import os
 import statistics
+import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # benchmarks/common.py
@@ -49,8 +50,10 @@ def main():
     nb, b = learner.n_batches, learner.cfg.batch_size
     obs = rng.normal(size=obs_dim).astype(np.float32)
     flag_sets = sorted({learner.flags(i) for i in range(1, 7)})
-    field_steps = {f: jax.jit(lambda st, bt, o, f=f: learner.train_step(st, bt, o, f[0], f[1]), donate_argnums=0)
-                   for f in flag_sets}
+    field_steps = {
+        f: jax.jit(lambda st, bt, o, f=f: learner.train_step(st, bt, o, f[0], f[1]), donate_argnums=0)
+        for f in flag_sets
+    }
 
     def sample_fields(r):
         idx = r.integers(0, args.size, size=(nb, b))
@@ -84,12 +87,20 @@ def main():
             fn()
         return (time.perf_counter() - t0) / 2000 * 1e6
 
-    res = {"size": args.size, "rounds": args.rounds, "calls": args.calls, "width": buf.layout.width,
-           "ms_per_step_rows": statistics.median(ms["rows"]), "ms_per_step_fields": statistics.median(ms["fields"]),
-           "runs_rows": ms["rows"], "runs_fields": ms["fields"], "fields_over_rows_per_round": ratios,
-           "fields_over_rows": statistics.median(ratios),
-           "sample_us_rows": sample_us(lambda: buf.sample(rng, nb, b)),
-           "sample_us_fields": sample_us(lambda: sample_fields(rng))}
+    res = {
+        "size": args.size,
+        "rounds": args.rounds,
+        "calls": args.calls,
+        "width": buf.layout.width,
+        "ms_per_step_rows": statistics.median(ms["rows"]),
+        "ms_per_step_fields": statistics.median(ms["fields"]),
+        "runs_rows": ms["rows"],
+        "runs_fields": ms["fields"],
+        "fields_over_rows_per_round": ratios,
+        "fields_over_rows": statistics.median(ratios),
+        "sample_us_rows": sample_us(lambda: buf.sample(rng, nb, b)),
+        "sample_us_fields": sample_us(lambda: sample_fields(rng)),
+    }
     for key, value in res.items():
         print(f"{key}: {[round(x, 3) for x in value] if isinstance(value, list) else value}")
     print("saved", save("replay_layout", res))

@@ -3,10 +3,11 @@
 Runs the same two TD3 HalfCheetah-v5 jobs (1000 warm-up + 1500 learning steps each) both ways through
 ``coopac sweep`` and reports the wall time of the whole grid, median of ``--repeats``.
 """
+
 from __future__ import annotations
 
-import os
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -19,10 +20,37 @@ from common import save
 
 def grid_seconds(workers: int, threads: int) -> float:
     with tempfile.TemporaryDirectory() as out:
-        cmd = [sys.executable, "-m", "coopac", "sweep", "--envs", "HalfCheetah-v5", "--algos", "td3", "--coop",
-               "none,I", "--seeds", "0", "--steps", "2500", "--warmup", "1000", "--eval-every", "2500",
-               "--eval-episodes", "1", "--checkpoint-every", "0", "--out", out, "--no-progress",
-               "--workers", str(workers), "--threads", str(threads)]
+        cmd = [
+            sys.executable,
+            "-m",
+            "coopac",
+            "sweep",
+            "--envs",
+            "HalfCheetah-v5",
+            "--algos",
+            "td3",
+            "--coop",
+            "none,I",
+            "--seeds",
+            "0",
+            "--steps",
+            "2500",
+            "--warmup",
+            "1000",
+            "--eval-every",
+            "2500",
+            "--eval-episodes",
+            "1",
+            "--checkpoint-every",
+            "0",
+            "--out",
+            out,
+            "--no-progress",
+            "--workers",
+            str(workers),
+            "--threads",
+            str(threads),
+        ]
         start = time.perf_counter()
         subprocess.run(cmd, check=True, capture_output=True)
         return time.perf_counter() - start

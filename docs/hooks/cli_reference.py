@@ -1,5 +1,6 @@
 """MkDocs hook: replace ``<!-- coopac-cli-reference -->`` in a page with every subcommand's ``--help``, taken
 from coopac's own argparse parser when the site is built (so the reference cannot drift from the code)."""
+
 import argparse
 import os
 

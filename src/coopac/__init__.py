@@ -7,6 +7,7 @@ Public API:
   - :class:`coopac.learner.Learner`, the jitted n-pair update;
   - :func:`coopac.load_policy` (:mod:`coopac.policy`): a trained run's greedy policy, NumPy in, NumPy out.
 """
+
 __version__ = "0.1.0"
 
 

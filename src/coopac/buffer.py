@@ -17,6 +17,7 @@ restoring a checkpoint replays the log backwards down to that checkpoint's ``add
 again exactly as it was, and resume stays bit-exact after wrap-around. ``prune_undo`` drops the records
 no kept checkpoint can need.
 """
+
 from __future__ import annotations
 
 import os
@@ -44,8 +45,9 @@ class Layout:
 
     def unpack(self, rows) -> dict:
         """Rows ``[..., width]`` -> {field: [..., dim]} (``reward`` and ``terminated``: ``[...]``), as views."""
-        return {name: rows[..., a] if name in SCALAR_FIELDS else rows[..., a:b]
-                for name, (a, b) in self.columns.items()}
+        return {
+            name: rows[..., a] if name in SCALAR_FIELDS else rows[..., a:b] for name, (a, b) in self.columns.items()
+        }
 
 
 class ReplayBuffer:
@@ -164,8 +166,9 @@ def _migrate_field_files(directory: str, layout: Layout, full: tuple[int, int]) 
     for name in FIELDS:
         old = np.load(os.path.join(directory, f"{name}.npy"), mmap_mode="r")
         if old.shape[0] != full[0] or old.shape[1:] != cols[name].shape[1:]:
-            raise ValueError(f"replay file {directory}/{name}.npy has shape {old.shape}, expected "
-                             f"{(full[0], *cols[name].shape[1:])}")
+            raise ValueError(
+                f"replay file {directory}/{name}.npy has shape {old.shape}, expected {(full[0], *cols[name].shape[1:])}"
+            )
         cols[name][:] = old
     rows.flush()
     del rows, cols

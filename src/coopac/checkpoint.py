@@ -11,6 +11,7 @@ A step directory is written under a temporary name, fsynced and renamed; only th
 (atomic rename). A crash at any moment leaves ``latest`` pointing at a complete checkpoint. The two newest
 are kept, so a multi-seed run can always find a step that every seed has.
 """
+
 from __future__ import annotations
 
 import json
@@ -45,8 +46,10 @@ def unflatten_like(template, arrays: dict[str, np.ndarray], what: str):
             raise UserError(f"{what}: checkpoint lacks {name}; it was written by a different config or version")
         value = arrays[name]
         if value.shape != np.shape(leaf) or value.dtype != np.asarray(leaf).dtype:
-            raise UserError(f"{what}: {name} has shape {value.shape} {value.dtype}, expected "
-                            f"{np.shape(leaf)} {np.asarray(leaf).dtype}; different config or version")
+            raise UserError(
+                f"{what}: {name} has shape {value.shape} {value.dtype}, expected "
+                f"{np.shape(leaf)} {np.asarray(leaf).dtype}; different config or version"
+            )
         out.append(value)
     extra = set(arrays) - {jax.tree_util.keystr(p) for p, _ in leaves}
     if extra:

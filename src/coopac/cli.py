@@ -3,6 +3,7 @@
 Every :class:`coopac.config.Config` field is a flag of ``train`` (``hidden`` -> ``--hidden 256,256``).
 Bad input prints one line ``coopac: error: ...`` and exits with status 2.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -16,57 +17,112 @@ from coopac.flags import Parser, add_config_flags, config_from_args, given_field
 
 
 def build_parser() -> Parser:
-    parser = Parser(prog="coopac", description="Competitive-cooperative actor-critic reinforcement learning "
-                     "(double-actor and multi-critic off-policy methods in JAX).")
+    parser = Parser(
+        prog="coopac",
+        description="Competitive-cooperative actor-critic reinforcement learning "
+        "(double-actor and multi-critic off-policy methods in JAX).",
+    )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
-    train = sub.add_parser("train", help="train one configuration (all its seeds in one process)",
-                           description="Train one configuration; every seed of --seeds runs in this process, "
-                           "vmapped. Defaults are the paper's protocol (spec section 1.3).")
+    train = sub.add_parser(
+        "train",
+        help="train one configuration (all its seeds in one process)",
+        description="Train one configuration; every seed of --seeds runs in this process, "
+        "vmapped. Defaults are the paper's protocol (spec section 1.3).",
+    )
     add_config_flags(train)
-    train.add_argument("--resume", metavar="RUN_DIR", default=None,
-                       help="continue the run in RUN_DIR (a seed directory) from its last checkpoint; its "
-                       "config.json supplies the configuration")
-    train.add_argument("--config", metavar="FILE", default=None,
-                       help="JSON file of config fields (flags given on the command line override it)")
+    train.add_argument(
+        "--resume",
+        metavar="RUN_DIR",
+        default=None,
+        help="continue the run in RUN_DIR (a seed directory) from its last checkpoint; its "
+        "config.json supplies the configuration",
+    )
+    train.add_argument(
+        "--config",
+        metavar="FILE",
+        default=None,
+        help="JSON file of config fields (flags given on the command line override it)",
+    )
     train.add_argument("--overwrite", action="store_true", help="replace existing run directories")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
-    train.add_argument("--stop-at", type=strict_int, default=None, metavar="STEP",
-                       help="stop after STEP environment steps (a multiple of the checkpoint period); --resume "
-                       "continues bit-exactly: a long run in chunks")
+    train.add_argument(
+        "--stop-at",
+        type=strict_int,
+        default=None,
+        metavar="STEP",
+        help="stop after STEP environment steps (a multiple of the checkpoint period); --resume "
+        "continues bit-exactly: a long run in chunks",
+    )
     train.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard events")
-    train.add_argument("--track", default="none", help="also log the scalars and the config to: none (default) "
-                       "or wandb (extra 'wandb'; offline unless WANDB_MODE or WANDB_API_KEY says otherwise)")
-    train.add_argument("--video-every", type=strict_int, default=0, metavar="K",
-                       help="film the first evaluation episode every K steps to <seed dir>/videos/step-<t>.mp4 "
-                       "(extra 'video'; default 0: never)")
-    train.add_argument("--max-memory", default="auto", metavar="SIZE", help="refuse a run whose estimated memory "
-                       "(parameters, optimiser, replay, the update's temporaries) exceeds SIZE, e.g. 8G "
-                       "(default auto: 85%% of the machine's RAM)")
+    train.add_argument(
+        "--track",
+        default="none",
+        help="also log the scalars and the config to: none (default) "
+        "or wandb (extra 'wandb'; offline unless WANDB_MODE or WANDB_API_KEY says otherwise)",
+    )
+    train.add_argument(
+        "--video-every",
+        type=strict_int,
+        default=0,
+        metavar="K",
+        help="film the first evaluation episode every K steps to <seed dir>/videos/step-<t>.mp4 "
+        "(extra 'video'; default 0: never)",
+    )
+    train.add_argument(
+        "--max-memory",
+        default="auto",
+        metavar="SIZE",
+        help="refuse a run whose estimated memory "
+        "(parameters, optimiser, replay, the update's temporaries) exceeds SIZE, e.g. 8G "
+        "(default auto: 85%% of the machine's RAM)",
+    )
 
-    ev = sub.add_parser("eval", help="evaluate a checkpoint's greedy policy again (optionally filmed)",
-                        description="Load a checkpoint, act as training evaluates (the competing pairs' "
-                        "selection, no noise) and report the returns and how often each pair acted.")
+    ev = sub.add_parser(
+        "eval",
+        help="evaluate a checkpoint's greedy policy again (optionally filmed)",
+        description="Load a checkpoint, act as training evaluates (the competing pairs' "
+        "selection, no noise) and report the returns and how often each pair acted.",
+    )
     ev.add_argument("run_dir", help="a seed directory, or a run root <out>/<env>/<method> with --seed")
     _policy_source_flags(ev)
-    ev.add_argument("--episodes", type=int, default=None, help="episodes (default: the run's own "
-                    "--eval-episodes, so that the numbers equal the run's evaluation)")
-    ev.add_argument("--env-seed", default="run", help="run (default: the reset seeds of the run's own "
-                    "evaluation at that checkpoint, so its numbers are reproduced) or an integer S (episode j "
-                    "resets with S + j)")
-    ev.add_argument("--video", metavar="FILE.mp4", default=None, help="film episode 0 to an MP4 (extra "
-                    "'video'; MuJoCo on a headless machine: MUJOCO_GL=egl)")
+    ev.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help="episodes (default: the run's own --eval-episodes, so that the numbers equal the run's evaluation)",
+    )
+    ev.add_argument(
+        "--env-seed",
+        default="run",
+        help="run (default: the reset seeds of the run's own "
+        "evaluation at that checkpoint, so its numbers are reproduced) or an integer S (episode j "
+        "resets with S + j)",
+    )
+    ev.add_argument(
+        "--video",
+        metavar="FILE.mp4",
+        default=None,
+        help="film episode 0 to an MP4 (extra 'video'; MuJoCo on a headless machine: MUJOCO_GL=egl)",
+    )
     ev.add_argument("--json", action="store_true", help="print the result as one JSON object")
     plugins.add_flag(ev)
     ev.set_defaults(handler=cmd_eval)
 
-    ex = sub.add_parser("export", help="write a checkpoint's policy (actors + selection critics) to .npz",
-                        description="Write the actors and the critics the competition reads, with a JSON "
-                        "description (shapes, env id, action bounds), loadable by coopac.load_policy.")
+    ex = sub.add_parser(
+        "export",
+        help="write a checkpoint's policy (actors + selection critics) to .npz",
+        description="Write the actors and the critics the competition reads, with a JSON "
+        "description (shapes, env id, action bounds), loadable by coopac.load_policy.",
+    )
     ex.add_argument("run_dir", help="a seed directory, or a run root with --seed")
     _policy_source_flags(ex)
-    ex.add_argument("--out", required=True, metavar="FILE.npz", help="the policy file (a .json beside it); "
-                    "never inside a run directory")
+    ex.add_argument(
+        "--out",
+        required=True,
+        metavar="FILE.npz",
+        help="the policy file (a .json beside it); never inside a run directory",
+    )
     ex.add_argument("--overwrite", action="store_true", help="replace an existing FILE.npz and its .json")
     plugins.add_flag(ex)
     ex.set_defaults(handler=cmd_export)
@@ -108,9 +164,11 @@ def cmd_eval(args) -> int:
         print(json.dumps(result))
         return 0
     picks = ", ".join(f"pair {i}: {f:.1%}" for i, f in enumerate(result["pick_fraction"]))
-    print(f"{result['env_id']} {result['source']} step {result['step']}: return {result['return_mean']:.2f} "
-          f"± {result['return_std']:.2f} (min {result['return_min']:.2f}, max {result['return_max']:.2f}) over "
-          f"{result['episodes']} episodes; acted: {picks}" + (f"; video {args.video}" if args.video else ""))
+    print(
+        f"{result['env_id']} {result['source']} step {result['step']}: return {result['return_mean']:.2f} "
+        f"± {result['return_std']:.2f} (min {result['return_min']:.2f}, max {result['return_max']:.2f}) over "
+        f"{result['episodes']} episodes; acted: {picks}" + (f"; video {args.video}" if args.video else "")
+    )
     return 0
 
 
@@ -120,8 +178,11 @@ def cmd_export(args) -> int:
     if not args.out.lower().endswith(".npz"):
         raise UserError(f"--out must name an .npz file, got {args.out!r}")
     meta = policy_mod.load_policy(args.run_dir, args.checkpoint, args.seed).save(args.out, overwrite=args.overwrite)
-    print(f"wrote {args.out} ({meta['n_pairs']} actor(s), {'critics for selection' if meta['n_pairs'] > 1 else 'no critic'}"
-          f", {meta['env_id']}, step {meta.get('step')}) and {args.out[:-4]}.json")
+    critics = "critics for selection" if meta["n_pairs"] > 1 else "no critic"
+    print(
+        f"wrote {args.out} ({meta['n_pairs']} actor(s), {critics}, {meta['env_id']}, step {meta.get('step')}) "
+        f"and {args.out[:-4]}.json"
+    )
     return 0
 
 
@@ -150,34 +211,53 @@ def config_file_keys(path: str) -> set:
 
 
 def cmd_train(args) -> int:
+    from coopac.resources import parse_size
     from coopac.train import Trainer
 
-    from coopac.resources import parse_size
-
-    max_memory = None if args.max_memory in ("none", "off") else (
-        "auto" if args.max_memory == "auto" else parse_size(args.max_memory))
+    max_memory = (
+        None
+        if args.max_memory in ("none", "off")
+        else ("auto" if args.max_memory == "auto" else parse_size(args.max_memory))
+    )
     if args.resume is not None:
         cfg = resume_config(args.resume)
         if any(getattr(args, f.name, None) is not None for f in dataclasses.fields(Config)):
             raise UserError("--resume takes the configuration from RUN_DIR/config.json; drop the other flags")
-        trainer = Trainer(cfg, resume=True, progress=not args.no_progress, tensorboard=not args.no_tensorboard,
-                          run_root=os.path.dirname(os.path.abspath(args.resume)), max_memory=max_memory,
-                          track=args.track, video_every=args.video_every, stop_at=args.stop_at)
+        trainer = Trainer(
+            cfg,
+            resume=True,
+            progress=not args.no_progress,
+            tensorboard=not args.no_tensorboard,
+            run_root=os.path.dirname(os.path.abspath(args.resume)),
+            max_memory=max_memory,
+            track=args.track,
+            video_every=args.video_every,
+            stop_at=args.stop_at,
+        )
     else:
         from coopac import presets
 
         cfg = config_from_args(args, load_config_file(args.config) if args.config else None)
         cfg = presets.apply(cfg, given_fields(args) | (config_file_keys(args.config) if args.config else set()))
-        trainer = Trainer(cfg, overwrite=args.overwrite, progress=not args.no_progress,
-                          tensorboard=not args.no_tensorboard, max_memory=max_memory, track=args.track,
-                          video_every=args.video_every, stop_at=args.stop_at)
+        trainer = Trainer(
+            cfg,
+            overwrite=args.overwrite,
+            progress=not args.no_progress,
+            tensorboard=not args.no_tensorboard,
+            max_memory=max_memory,
+            track=args.track,
+            video_every=args.video_every,
+            stop_at=args.stop_at,
+        )
     records = trainer.run()
     if not records:
         print(f"stopped at step {trainer.t} of {cfg.steps}; continue with: coopac train --resume {trainer.dirs[0]}")
         return 0
     for rec in records:
-        print(f"seed {rec['seed']}: final return {rec['final_return']:.2f} (mean of evaluations in the last "
-              f"{rec['final_window']} steps); last evaluation {rec['last_return']:.2f}")
+        print(
+            f"seed {rec['seed']}: final return {rec['final_return']:.2f} (mean of evaluations in the last "
+            f"{rec['final_window']} steps); last evaluation {rec['last_return']:.2f}"
+        )
     print(f"run directories: {', '.join(trainer.dirs)}")
     return 0
 
@@ -199,8 +279,10 @@ def resume_config(run_dir: str) -> Config:
     name = os.path.basename(os.path.normpath(run_dir))
     seed = record.get("seed")
     if name != f"seed{seed}":  # a run keeps its seeds in sibling directories seed<k>
-        raise UserError(f"--resume {run_dir!r}: config.json says seed {seed}, so the directory must be named "
-                        f"seed{seed}; rename it back")
+        raise UserError(
+            f"--resume {run_dir!r}: config.json says seed {seed}, so the directory must be named "
+            f"seed{seed}; rename it back"
+        )
     cfg.out = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(run_dir))))
     return cfg
 

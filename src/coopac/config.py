@@ -2,6 +2,7 @@
 
 The CLI is generated from this dataclass, so the help text of a flag is the ``help`` of its field.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -25,25 +26,40 @@ def _f(default, help: str, **kw):
 @dataclass
 class Config:
     algo: str = _f("td3", "base method: td3, cal, darc, sd3, gd3, sw, mc, nstep, osq or pc")
-    preset: str = _f("paper", "values for the flags not given: paper (the seed's protocol), native (each "
-                     "baseline's own authors' settings) or quick (a small budget, warm-up and evaluation "
-                     "scaled to --steps)")
+    preset: str = _f(
+        "paper",
+        "values for the flags not given: paper (the seed's protocol), native (each "
+        "baseline's own authors' settings) or quick (a small budget, warm-up and evaluation "
+        "scaled to --steps)",
+    )
     env: str = _f("HalfCheetah-v5", "Gymnasium environment id with a bounded Box action space")
-    coop: str = _f("none", "collaborative loss: none (the base method), I (Eq. 7), II (Eqs. 8-10), "
-                   "actor or critic (the Table 2 ablations)")
-    coop_reduction: str = _f("sum", "how the collaborative loss reduces the squared action gap over action "
-                             "dims: sum (squared L2 norm, spec A6) or mean")
-    pairs: int | None = _f(None, "number of actor-critic pairs n; default: the method's own layout with "
-                           "--coop none, the framework's n (spec 4.1) otherwise")
+    coop: str = _f(
+        "none",
+        "collaborative loss: none (the base method), I (Eq. 7), II (Eqs. 8-10), "
+        "actor or critic (the Table 2 ablations)",
+    )
+    coop_reduction: str = _f(
+        "sum",
+        "how the collaborative loss reduces the squared action gap over action "
+        "dims: sum (squared L2 norm, spec A6) or mean",
+    )
+    pairs: int | None = _f(
+        None,
+        "number of actor-critic pairs n; default: the method's own layout with "
+        "--coop none, the framework's n (spec 4.1) otherwise",
+    )
     seeds: list = _f([0], "seeds trained together in one process (vmapped), e.g. 0,1,2 or 0-4")
     steps: int = _f(1_000_000, "environment steps per seed, warm-up included")
     warmup: int = _f(10_000, "uniform-random steps before learning starts (no updates)")
     batch_size: int = _f(256, "minibatch size")
     buffer_size: int = _f(1_000_000, "replay capacity per seed (transitions)")
     hidden: list = _f([256, 256], "hidden widths of actors and critics")
-    value_net: str = _f("skip", "Implementation II's value net V (Eq. 10): skip (not built; V cancels from "
-                        "both advantages of Eq. 8, so actors and critics are the same as with train) or train "
-                        "(trained every iteration as the paper does, logged as value_loss, never read)")
+    value_net: str = _f(
+        "skip",
+        "Implementation II's value net V (Eq. 10): skip (not built; V cancels from "
+        "both advantages of Eq. 8, so actors and critics are the same as with train) or train "
+        "(trained every iteration as the paper does, logged as value_loss, never read)",
+    )
     value_hidden: list = _f([256, 256, 256, 256], "hidden widths of Implementation II's value network")
     lr_actor: float = _f(1e-3, "Adam learning rate of the actors")
     lr_critic: float = _f(1e-3, "Adam learning rate of the critics")
@@ -51,29 +67,39 @@ class Config:
     gamma: float = _f(0.99, "discount factor")
     tau: float = _f(0.005, "soft target-update rate")
     target_period: int = _f(2, "target networks are updated every this many training iterations")
-    actor_delay: int | None = _f(None, "actors are updated every this many iterations; default: the "
-                                 "method's native value (spec A18)")
+    actor_delay: int | None = _f(
+        None, "actors are updated every this many iterations; default: the method's native value (spec A18)"
+    )
     target_noise: float = _f(0.2, "std of target-policy smoothing noise, in units of the action bound")
     noise_clip: float = _f(0.5, "clip of the target-policy smoothing noise, in units of the action bound")
     explore_noise: float = _f(0.1, "std of Gaussian exploration noise, in units of the action bound")
-    noise_before_select: bool = _f(False, "add exploration noise to every actor before selection "
-                                   "(Algorithm 1 literally) instead of after (spec A19)")
+    noise_before_select: bool = _f(
+        False,
+        "add exploration noise to every actor before selection (Algorithm 1 literally) instead of after (spec A19)",
+    )
     eval_every: int = _f(10_000, "evaluate every this many environment steps")
     eval_episodes: int = _f(10, "episodes per evaluation (no noise, separate env seeded seed+100)")
-    checkpoint_every: int | None = _f(None, "checkpoint every this many steps; default: every evaluation; "
-                                      "0 disables checkpoints")
-    seed_batching: str = _f("auto", "how the seeds of a run are stepped: vmap (one batched call; best on "
-                             "a GPU), loop (one call per seed; bit-identical to running each seed alone), "
-                             "threads (loop's calls from one thread per core at once: the same numbers, "
-                             "faster with several seeds on a multi-core CPU) or auto (threads on a multi-core "
-                             "CPU, else loop; vmap on an accelerator)")
+    checkpoint_every: int | None = _f(
+        None, "checkpoint every this many steps; default: every evaluation; 0 disables checkpoints"
+    )
+    seed_batching: str = _f(
+        "auto",
+        "how the seeds of a run are stepped: vmap (one batched call; best on "
+        "a GPU), loop (one call per seed; bit-identical to running each seed alone), "
+        "threads (loop's calls from one thread per core at once: the same numbers, "
+        "faster with several seeds on a multi-core CPU) or auto (threads on a multi-core "
+        "CPU, else loop; vmap on an accelerator)",
+    )
     method_args: dict = _f({}, "method constants, NAME=VALUE, repeatable (e.g. lambda=0.2 for darc)")
-    imports: list = _f([], "Python modules imported first (your own methods and environments, coopac.plugins); "
-                       "recorded, so eval, export, --resume and load_policy import them again")
+    imports: list = _f(
+        [],
+        "Python modules imported first (your own methods and environments, coopac.plugins); "
+        "recorded, so eval, export, --resume and load_policy import them again",
+    )
     out: str = _f("runs", "root of the run directories")
 
     # ---------------------------------------------------------------------------------------------
-    def validate(self) -> "Config":
+    def validate(self) -> Config:
         """Raise :class:`UserError` naming the first bad value: its flag (or config key) and the value. Runs
         before anything is created on disk, for flags, ``--config`` files and recorded configs alike."""
         from coopac import methods
@@ -94,15 +120,17 @@ class Config:
         if self.value_net not in VALUE_NETS:
             raise UserError(f"unknown --value-net {self.value_net!r}; choose one of {', '.join(VALUE_NETS)}")
         if self.coop_reduction not in REDUCTIONS:
-            raise UserError(f"unknown --coop-reduction {self.coop_reduction!r}; choose one of "
-                            f"{', '.join(REDUCTIONS)}")
+            raise UserError(f"unknown --coop-reduction {self.coop_reduction!r}; choose one of {', '.join(REDUCTIONS)}")
         for name in ("steps", "batch_size", "buffer_size", "target_period", "eval_every", "eval_episodes"):
             _positive_int(name, getattr(self, name))
         if self.warmup < 0:
             raise UserError(f"--warmup must be >= 0, got {self.warmup}")
         if self.warmup >= self.steps:
-            hint = "; for a small budget, --preset quick scales the warm-up and evaluations to --steps" if (
-                self.preset != "quick") else ""
+            hint = (
+                "; for a small budget, --preset quick scales the warm-up and evaluations to --steps"
+                if (self.preset != "quick")
+                else ""
+            )
             raise UserError(f"--warmup ({self.warmup}) must be shorter than --steps ({self.steps}){hint}")
         for name in ("lr_actor", "lr_critic", "lr_value", "tau", "gamma"):
             value = getattr(self, name)
@@ -149,12 +177,15 @@ class Config:
             flag = "--method-arg" if f.name == "method_args" else "--" + f.name.replace("_", "-")
             kind = FIELD_KINDS.get(f.name, "str")
             ok = {
-                "int": _is_int(value), "int?": value is None or _is_int(value),
-                "float": _is_number(value), "bool": isinstance(value, bool), "str": isinstance(value, str),
+                "int": _is_int(value),
+                "int?": value is None or _is_int(value),
+                "float": _is_number(value),
+                "bool": isinstance(value, bool),
+                "str": isinstance(value, str),
                 "ints": isinstance(value, list) and all(_is_int(v) for v in value),
                 "strs": isinstance(value, list) and all(isinstance(v, str) for v in value),
-                "dict": isinstance(value, dict) and all(isinstance(k, str) and isinstance(v, (str, int, float, bool))
-                                                        for k, v in value.items()),
+                "dict": isinstance(value, dict)
+                and all(isinstance(k, str) and isinstance(v, (str, int, float, bool)) for k, v in value.items()),
             }[kind]
             if not ok:
                 raise UserError(f"{flag} (config key {f.name!r}) must be {KIND_TEXT[kind]}, got {value!r}")
@@ -163,14 +194,14 @@ class Config:
         return dataclasses.asdict(self)
 
     @classmethod
-    def with_preset(cls, preset: str, **fields) -> "Config":
+    def with_preset(cls, preset: str, **fields) -> Config:
         """A config from ``preset``'s values (``coopac.presets``) for every field not given in ``fields``."""
         from coopac import presets
 
         return presets.apply(cls(preset=preset, **fields), set(fields))
 
     @classmethod
-    def from_dict(cls, data: dict) -> "Config":
+    def from_dict(cls, data: dict) -> Config:
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = set(data) - names
         if unknown:
@@ -178,7 +209,7 @@ class Config:
         return cls(**data)
 
     @classmethod
-    def from_record(cls, data: dict) -> "Config":
+    def from_record(cls, data: dict) -> Config:
         """A config as an earlier run recorded it: a field it lacks takes the value that run computed
         (``RECORDED_BEFORE_FIELD``), else its default."""
         return cls.from_dict({**{k: v for k, v in RECORDED_BEFORE_FIELD.items() if k not in data}, **data})
@@ -200,14 +231,35 @@ class Config:
 
 
 # The JSON type of each field (flags are parsed to these; a --config file must hold them).
-FIELD_KINDS = {"imports": "strs", "pairs": "int?", "actor_delay": "int?", "checkpoint_every": "int?", "seeds": "ints",
-               "hidden": "ints", "value_hidden": "ints", "method_args": "dict", "noise_before_select": "bool",
-               **{n: "int" for n in ("steps", "warmup", "batch_size", "buffer_size", "target_period", "eval_every",
-                                    "eval_episodes")},
-               **{n: "float" for n in ("lr_actor", "lr_critic", "lr_value", "gamma", "tau", "target_noise",
-                                      "noise_clip", "explore_noise")}}
-KIND_TEXT = {"int": "an integer", "int?": "an integer or null", "float": "a number", "bool": "true or false",
-             "str": "a string", "ints": "a list of integers", "strs": "a list of strings", "dict": "an object of NAME: value"}
+FIELD_KINDS = {
+    "imports": "strs",
+    "pairs": "int?",
+    "actor_delay": "int?",
+    "checkpoint_every": "int?",
+    "seeds": "ints",
+    "hidden": "ints",
+    "value_hidden": "ints",
+    "method_args": "dict",
+    "noise_before_select": "bool",
+    **{
+        n: "int"
+        for n in ("steps", "warmup", "batch_size", "buffer_size", "target_period", "eval_every", "eval_episodes")
+    },
+    **{
+        n: "float"
+        for n in ("lr_actor", "lr_critic", "lr_value", "gamma", "tau", "target_noise", "noise_clip", "explore_noise")
+    },
+}
+KIND_TEXT = {
+    "int": "an integer",
+    "int?": "an integer or null",
+    "float": "a number",
+    "bool": "true or false",
+    "str": "a string",
+    "ints": "a list of integers",
+    "strs": "a list of strings",
+    "dict": "an object of NAME: value",
+}
 
 
 def _is_int(value) -> bool:

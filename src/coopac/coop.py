@@ -22,6 +22,7 @@ test checks it bit for bit).
 Passing ``value`` here evaluates the paper's literal A_ik > A_ii instead; it differs from the V-free form
 only where float rounding of the two subtractions flips a near-tie.
 """
+
 from __future__ import annotations
 
 import jax

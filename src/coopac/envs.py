@@ -3,6 +3,7 @@
 Policies act in the normalised box [-1, 1]^m; ``to_env`` maps an action to the env's bounds. Time-limit
 truncation is *not* termination: the buffer stores ``terminated`` only, so targets bootstrap on truncation.
 """
+
 from __future__ import annotations
 
 import difflib
@@ -14,7 +15,6 @@ import gymnasium as gym
 import numpy as np
 
 from coopac.errors import UserError
-
 
 _MUJOCO_SEEN: set[str] = set()
 
@@ -55,8 +55,10 @@ def make_env(env_id: str, **kwargs) -> gym.Env:
     except (ImportError, gym.error.Error, TypeError, ValueError) as exc:  # e.g. the mujoco-py -v2/-v3 envs
         hint = ""
         if re.search(r"-v[23]$", env_id):
-            hint = (f"; the paper's -v2 envs need mujoco-py, which Gymnasium no longer ships: use "
-                    f"{re.sub(r'-v[23]$', '-v5', env_id)}")
+            hint = (
+                f"; the paper's -v2 envs need mujoco-py, which Gymnasium no longer ships: use "
+                f"{re.sub(r'-v[23]$', '-v5', env_id)}"
+            )
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise UserError(f"cannot make environment {env_id!r}: {first}{hint}") from None
     check_spaces(env_id, env)
@@ -94,8 +96,9 @@ def eval_reset_seed(seed: int, evaluation: int, episode: int) -> int:
     return int(np.random.SeedSequence([seed + 100, evaluation, episode]).generate_state(1)[0])
 
 
-def run_episodes(act, envs: list[list[gym.Env]], reset_seeds: list[list[int]], to_env, n_pairs: int,
-                 render=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+def run_episodes(
+    act, envs: list[list[gym.Env]], reset_seeds: list[list[int]], to_env, n_pairs: int, render=None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     """Greedy episodes stepped together, one per env of the grid ``envs[s][j]`` (S groups of E), each reset with
     ``reset_seeds[s][j]``: the one episode loop behind the training's evaluation, its videos and ``coopac eval``.
 
@@ -166,12 +169,53 @@ def set_env_state(env: gym.Env, snap: dict) -> None:
 # (Ant's torso xpos, Humanoid's xipos, contact forces...). Restoring them without an mj_forward leaves mjData
 # as the uninterrupted run had it, so the next step is the same to the last bit.
 MUJOCO_FIELDS = (
-    "time", "qpos", "qvel", "act", "qacc_warmstart", "ctrl", "qfrc_applied", "xfrc_applied", "mocap_pos",
-    "mocap_quat", "userdata", "plugin_state", "qacc", "act_dot", "sensordata", "xpos", "xquat", "xmat", "xipos",
-    "ximat", "xanchor", "xaxis", "geom_xpos", "geom_xmat", "site_xpos", "site_xmat", "cinert", "cdof", "cvel",
-    "cacc", "cfrc_int", "cfrc_ext", "subtree_com", "subtree_linvel", "subtree_angmom", "qfrc_actuator",
-    "qfrc_bias", "qfrc_passive", "qfrc_constraint", "qfrc_smooth", "qacc_smooth", "actuator_force",
-    "actuator_length", "actuator_velocity", "ten_length", "ten_velocity", "energy",
+    "time",
+    "qpos",
+    "qvel",
+    "act",
+    "qacc_warmstart",
+    "ctrl",
+    "qfrc_applied",
+    "xfrc_applied",
+    "mocap_pos",
+    "mocap_quat",
+    "userdata",
+    "plugin_state",
+    "qacc",
+    "act_dot",
+    "sensordata",
+    "xpos",
+    "xquat",
+    "xmat",
+    "xipos",
+    "ximat",
+    "xanchor",
+    "xaxis",
+    "geom_xpos",
+    "geom_xmat",
+    "site_xpos",
+    "site_xmat",
+    "cinert",
+    "cdof",
+    "cvel",
+    "cacc",
+    "cfrc_int",
+    "cfrc_ext",
+    "subtree_com",
+    "subtree_linvel",
+    "subtree_angmom",
+    "qfrc_actuator",
+    "qfrc_bias",
+    "qfrc_passive",
+    "qfrc_constraint",
+    "qfrc_smooth",
+    "qacc_smooth",
+    "actuator_force",
+    "actuator_length",
+    "actuator_velocity",
+    "ten_length",
+    "ten_velocity",
+    "energy",
 )
 
 

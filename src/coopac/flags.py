@@ -2,6 +2,7 @@
 and back, and for the value parsers they use, shared by ``coopac train`` (``cli.py``) and ``coopac sweep``
 (``sweep.py``), which both build on it and so need not import each other.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -46,7 +47,7 @@ def strict_int(text: str) -> int:
         except ValueError:
             raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
         if not value.is_integer():
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}")
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
         return int(value)
 
 
@@ -76,14 +77,23 @@ def add_config_flags(parser: argparse.ArgumentParser, skip: tuple = ()) -> None:
 
             add_flag(parser)
         elif f.name == "method_args":
-            parser.add_argument("--method-arg", dest="method_args", type=key_value, action="append",
-                                default=None, metavar="NAME=VALUE", help=help_text)
+            parser.add_argument(
+                "--method-arg",
+                dest="method_args",
+                type=key_value,
+                action="append",
+                default=None,
+                metavar="NAME=VALUE",
+                help=help_text,
+            )
         elif kind is bool:
-            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None,
-                                help=f"{help_text} (default: {default})")
+            parser.add_argument(
+                flag, action=argparse.BooleanOptionalAction, default=None, help=f"{help_text} (default: {default})"
+            )
         elif f.name in ("hidden", "value_hidden"):
-            parser.add_argument(flag, type=int_list, default=None,
-                                help=f"{help_text} (default: {','.join(map(str, default))})")
+            parser.add_argument(
+                flag, type=int_list, default=None, help=f"{help_text} (default: {','.join(map(str, default))})"
+            )
         else:
             base = kind if kind in (int, float, str) else typing.get_args(kind)[0]
             conv = {int: strict_int, float: finite_float, str: str}[base]

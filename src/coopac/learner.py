@@ -24,12 +24,13 @@ computed (XLA drops the unused branch). ``update`` and ``act`` are pure function
 ``Learner`` vmaps them over a leading seed axis and fuses "update, then act on the next observation" into
 one compiled call per environment step.
 """
+
 from __future__ import annotations
 
 import contextlib
 import signal
-from concurrent.futures import ThreadPoolExecutor
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 
 import jax
@@ -157,9 +158,17 @@ class Learner:
 
     def ctx(self, state: dict, batch: dict) -> Ctx:
         batch = dict(batch, discount=self.cfg.gamma * (1.0 - batch["terminated"]))
-        return Ctx(batch=batch, actor=state["actor"], actor_target=state.get("actor_target"),
-                   critic=state["critic"], critic_target=state["critic_target"], extra=state["extra"],
-                   consts=self.consts, cfg=self.cfg, it=state["it"])
+        return Ctx(
+            batch=batch,
+            actor=state["actor"],
+            actor_target=state.get("actor_target"),
+            critic=state["critic"],
+            critic_target=state["critic_target"],
+            extra=state["extra"],
+            consts=self.consts,
+            cfg=self.cfg,
+            it=state["it"],
+        )
 
     def _pair_targets(self, ctx: Ctx, key) -> jax.Array:
         """Every pair's critic target with one key (one shared noise draw): [n_actors, B]."""
@@ -203,6 +212,7 @@ class Learner:
         the target is the min over pairs (spec A13). Where each pair draws its own (DARC, SD3, GD3), V fits
         the first pair's minibatch and that pair's min(Q~, Q^): the min over pairs would need every other
         pair's target on it (K = 50 samples each for SD3 and GD3), and V is never read."""
+
         def loss_fn(vp):
             return jnp.mean((nets.value_apply(vp, obs) - v_hat) ** 2)
 
@@ -268,8 +278,9 @@ class Learner:
                     cross = None
                     if self.coop == "II":
                         cross = self._cross_values(own_critics, b["obs"], actions, self_q, i)
-                    return coop_loss(self.coop, i, a[i], actions, self_q, cross, q_live=q[i],
-                                     reduction=self.coop_reduction)
+                    return coop_loss(
+                        self.coop, i, a[i], actions, self_q, cross, q_live=q[i], reduction=self.coop_reduction
+                    )
 
                 coop = jax.vmap(loss_i)(pairs).sum()
                 return base + coop, (base, coop)
@@ -300,8 +311,9 @@ class Learner:
             c_loss, grads = jax.value_and_grad(critic_loss_fn)(cp)
             updates, copt = self.critic_opt.update(grads, copt, cp)
             cp = optax.apply_updates(cp, updates)
-            st = dict(st, critic=nets.set_index(st["critic"], p, cp),
-                      critic_opt=nets.set_index(st["critic_opt"], p, copt))
+            st = dict(
+                st, critic=nets.set_index(st["critic"], p, cp), critic_opt=nets.set_index(st["critic_opt"], p, copt)
+            )
             out = {"critic_loss": c_loss, "q": y.mean()}
             if self.train_value:  # before critic p's update: Q~ with the critics this pair's target saw
                 if self.n_batches == 1:
@@ -326,8 +338,7 @@ class Learner:
                     actions = jnp.concatenate([sg(a)[None], partner_actions])
                     self_q = jnp.concatenate([own_q, partner_q])
                     cross = None if partner_cross is None else jnp.concatenate([own_q, partner_cross])
-                    coop = coop_loss(self.coop, 0, a, actions, self_q, cross, q_live=q,
-                                     reduction=self.coop_reduction)
+                    coop = coop_loss(self.coop, 0, a, actions, self_q, cross, q_live=q, reduction=self.coop_reduction)
                     return base + coop, (base, coop)
 
                 (_, (a_loss, co_loss)), grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(ap)
@@ -338,11 +349,14 @@ class Learner:
                 out.update(actor_loss=a_loss, coop_loss=co_loss)
             if do_target:
                 st["critic_target"] = nets.set_index(
-                    st["critic_target"], p, nets.soft_update(nets.index(st["critic_target"], p), cp, tau))
+                    st["critic_target"], p, nets.soft_update(nets.index(st["critic_target"], p), cp, tau)
+                )
                 if m.target_actors:
                     st["actor_target"] = nets.set_index(
-                        st["actor_target"], p,
-                        nets.soft_update(nets.index(st["actor_target"], p), nets.index(st["actor"], p), tau))
+                        st["actor_target"],
+                        p,
+                        nets.soft_update(nets.index(st["actor_target"], p), nets.index(st["actor"], p), tau),
+                    )
             return st, out
 
         keys = jax.random.split(key, self.n_actors)
@@ -406,6 +420,7 @@ class Learner:
     def jitted_step(self, flags):
         """The jitted fused step ``(state, rows, obs) -> (state, action, pick)`` for (actor?, target?) flags
         (``.lower(...)`` gives XLA's cost analysis; benchmarks use it)."""
+
         def step(state, rows, obs):  # the replay rows are unpacked inside: one transfer per call
             return self.train_step(state, self.layout.unpack(rows), obs, flags[0], flags[1])
 
@@ -436,8 +451,7 @@ class Learner:
             outs = self._threaded(fn, states, rows, obs)
         else:
             outs = [fn(st, rows[s], obs[s]) for s, st in enumerate(states)]
-        return ([o[0] for o in outs], np.stack([np.asarray(o[1]) for o in outs]),
-                np.array([int(o[2]) for o in outs]))
+        return ([o[0] for o in outs], np.stack([np.asarray(o[1]) for o in outs]), np.array([int(o[2]) for o in outs]))
 
     def _threaded(self, fn, states, rows, obs):
         """``threads``: the seeds' calls (loop's compiled program, one per seed) from a pool of
@@ -448,8 +462,9 @@ class Learner:
         ``loop``: the same program on the same inputs."""
 
         if self._pool is None:
-            self._pool = ThreadPoolExecutor(max_workers=max(1, min(len(states), seed_threads())),
-                                            thread_name_prefix="coopac-seed")
+            self._pool = ThreadPoolExecutor(
+                max_workers=max(1, min(len(states), seed_threads())), thread_name_prefix="coopac-seed"
+            )
         first = fn(states[0], rows[0], obs[0])  # here: a first call compiles on the main thread
 
         def run(s):
@@ -464,8 +479,11 @@ class Learner:
             states, action, pick = self._act(states, obs[:, None])
             return states, np.asarray(action[:, 0]), np.asarray(pick[:, 0])
         outs = [self._act(st, obs[s][None]) for s, st in enumerate(states)]
-        return ([o[0] for o in outs], np.stack([np.asarray(o[1][0]) for o in outs]),
-                np.array([int(o[2][0]) for o in outs]))
+        return (
+            [o[0] for o in outs],
+            np.stack([np.asarray(o[1][0]) for o in outs]),
+            np.array([int(o[2][0]) for o in outs]),
+        )
 
     def act_eval_seeds(self, states, obs):
         """Greedy actions for obs [S, N, o] -> (action [S, N, m], pick [S, N]); the states are unchanged."""

@@ -5,9 +5,10 @@ n critics) are *stacked*: each array gains a leading axis, so evaluating all of 
 Initialisation follows PyTorch's ``nn.Linear`` default, U(-1/sqrt(fan_in), 1/sqrt(fan_in)) for weights and
 biases, as the spec asks (section 1.2).
 """
+
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp

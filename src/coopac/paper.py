@@ -3,6 +3,7 @@
 ``TABLE1[(algo, coop)][env_family] = (mean, std)``; ``TABLE2`` likewise for the ablations. Cells the spec
 marks uncertain carry a ``?`` in ``UNCERTAIN``; "Our N-Step (II)" is missing from the paper.
 """
+
 ENVS = ("HalfCheetah", "Hopper", "Walker2d", "Ant")
 
 
@@ -46,9 +47,16 @@ TABLE2 = {
     ("mc", "actor"): _row((11499.04, 952.45), (3190.57, 432.46), (4101.6, 743.19), (2107.74, 527.67)),
     ("mc", "critic"): _row((11555.08, 681.24), (2788.35, 720.81), (4600.22, 440.05), (2286.06, 1121.8)),
 }
-UNCERTAIN = {("darc", "none", "HalfCheetah"), ("darc", "I", "HalfCheetah"), ("darc", "none", "Walker2d"),
-             ("gd3", "II", "Ant"), ("sd3", "I", "Ant"), ("sd3", "II", "HalfCheetah"), ("sd3", "II", "Hopper"),
-             ("sd3", "II", "Ant")}
+UNCERTAIN = {
+    ("darc", "none", "HalfCheetah"),
+    ("darc", "I", "HalfCheetah"),
+    ("darc", "none", "Walker2d"),
+    ("gd3", "II", "Ant"),
+    ("sd3", "I", "Ant"),
+    ("sd3", "II", "HalfCheetah"),
+    ("sd3", "II", "Hopper"),
+    ("sd3", "II", "Ant"),
+}
 
 
 def lookup(algo: str, coop: str, family: str):

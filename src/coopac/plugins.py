@@ -7,6 +7,7 @@ subcommand, repeatable); ``train`` records it in ``config.json`` (``imports``), 
 ``sys.path`` and in the current directory. An installed package can instead declare an entry point in the
 group ``coopac.plugins``; every such entry point is imported the first time a plugin is loaded.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -49,11 +50,18 @@ def _load_entry_points() -> None:
         try:
             ep.load()
         except Exception as exc:  # noqa: BLE001
-            raise UserError(f"plugin entry point {ep.name!r} ({ep.value}) failed to load: "
-                            f"{type(exc).__name__}: {exc}") from None
+            raise UserError(
+                f"plugin entry point {ep.name!r} ({ep.value}) failed to load: {type(exc).__name__}: {exc}"
+            ) from None
 
 
 def add_flag(parser) -> None:
-    parser.add_argument("--import", dest="imports", action="append", default=None, metavar="MODULE",
-                        help="import MODULE first: it registers your own methods or environments (repeatable; "
-                        "recorded in config.json by train)")
+    parser.add_argument(
+        "--import",
+        dest="imports",
+        action="append",
+        default=None,
+        metavar="MODULE",
+        help="import MODULE first: it registers your own methods or environments (repeatable; "
+        "recorded in config.json by train)",
+    )

@@ -11,6 +11,7 @@ The policy acts as training evaluates: every actor proposes an action, the compe
 and the critics that selection reads are kept (none for a one-actor method). Loading reads ``.npz`` files
 with ``allow_pickle=False`` and JSON; nothing is unpickled.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -76,12 +77,15 @@ class Policy:
         return int(self.action_low.shape[0])
 
     def __repr__(self) -> str:
-        return (f"Policy({self.info.get('algo', '?')}, coop {self.info.get('coop', '?')}, {self.n_pairs} pair(s), "
-                f"{self.env_id}, obs {self.obs_dim}, act {self.act_dim}, step {self.info.get('step')})")
+        return (
+            f"Policy({self.info.get('algo', '?')}, coop {self.info.get('coop', '?')}, {self.n_pairs} pair(s), "
+            f"{self.env_id}, obs {self.obs_dim}, act {self.act_dim}, step {self.info.get('step')})"
+        )
 
     def act(self, obs, check: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """(action in [-1, 1], shape ``[N, m]``; acting pair ``[N]``) for observations ``obs [N, o]``. ``check`` (default)
-        refuses NaN or infinite observations, which would give NaN actions and an arbitrary pair."""
+        """(action in [-1, 1], shape ``[N, m]``; acting pair ``[N]``) for observations ``obs [N, o]``.
+        ``check`` (default) refuses NaN or infinite observations, which would give NaN actions and an
+        arbitrary pair."""
         obs = np.asarray(obs, np.float32)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
             raise ValueError(f"expected observations of shape [N, {self.obs_dim}], got {tuple(obs.shape)}")
@@ -98,8 +102,9 @@ class Policy:
         obs = np.asarray(obs, np.float32)
         single = obs.ndim == 1
         if obs.ndim not in (1, 2) or obs.shape[-1] != self.obs_dim:
-            raise ValueError(f"expected an observation of shape [{self.obs_dim}] or [N, {self.obs_dim}], got "
-                             f"{tuple(obs.shape)}")
+            raise ValueError(
+                f"expected an observation of shape [{self.obs_dim}] or [N, {self.obs_dim}], got {tuple(obs.shape)}"
+            )
         action, _ = self.act(obs[None] if single else obs, check)
         action = self.to_env(action)
         return action[0] if single else action
@@ -114,10 +119,15 @@ class Policy:
             raise UserError(f"--out must name an .npz file, got {path!r}")
         targets = [path, os.path.splitext(path)[0] + ".json"]
         directory = os.path.dirname(os.path.abspath(path))
-        if os.path.exists(os.path.join(directory, "config.json")) or os.path.basename(directory) in (
-                "checkpoint", "replay", "tb") or os.path.basename(targets[1]) in ("config.json", "done.json"):
-            raise UserError(f"--out {path!r} is inside a run directory ({directory}); export elsewhere, so that "
-                            "the run's own files are never replaced")
+        if (
+            os.path.exists(os.path.join(directory, "config.json"))
+            or os.path.basename(directory) in ("checkpoint", "replay", "tb")
+            or os.path.basename(targets[1]) in ("config.json", "done.json")
+        ):
+            raise UserError(
+                f"--out {path!r} is inside a run directory ({directory}); export elsewhere, so that "
+                "the run's own files are never replaced"
+            )
         for target in targets:
             if os.path.isdir(target):
                 raise UserError(f"--out {path!r}: {target!r} is a directory")
@@ -126,10 +136,18 @@ class Policy:
         arrays = {f"actor/{k}": np.asarray(v) for k, v in self.params.items()}
         if self.critic_params is not None:
             arrays.update({f"critic/{k}": np.asarray(v) for k, v in self.critic_params.items()})
-        meta = {"format": EXPORT_FORMAT, "env_id": self.env_id, "selection": self.selection,
-                "n_pairs": self.n_pairs, "obs_dim": self.obs_dim, "act_dim": self.act_dim,
-                "action_low": self.action_low.tolist(), "action_high": self.action_high.tolist(),
-                "shapes": {k: list(v.shape) for k, v in arrays.items()}, **self.info}
+        meta = {
+            "format": EXPORT_FORMAT,
+            "env_id": self.env_id,
+            "selection": self.selection,
+            "n_pairs": self.n_pairs,
+            "obs_dim": self.obs_dim,
+            "act_dim": self.act_dim,
+            "action_low": self.action_low.tolist(),
+            "action_high": self.action_high.tolist(),
+            "shapes": {k: list(v.shape) for k, v in arrays.items()},
+            **self.info,
+        }
         text = json.dumps(meta, indent=1, sort_keys=True)
         tmps = [f"{path}.tmp.npz", f"{targets[1]}.tmp"]
         try:
@@ -165,8 +183,11 @@ def seed_dir(run_dir: str, seed: int | None = None) -> str:
         if seed is not None and os.path.basename(os.path.normpath(run_dir)) != f"seed{seed}":
             raise UserError(f"{run_dir!r} is a seed directory of another seed than --seed {seed}")
         return run_dir
-    seeds = sorted(d for d in os.listdir(run_dir) if re.fullmatch(r"seed\d+", d)
-                   and os.path.exists(os.path.join(run_dir, d, "config.json")))
+    seeds = sorted(
+        d
+        for d in os.listdir(run_dir)
+        if re.fullmatch(r"seed\d+", d) and os.path.exists(os.path.join(run_dir, d, "config.json"))
+    )
     if not seeds:
         raise UserError(f"{run_dir!r} holds no run (no config.json, no seed<k>/ directories)")
     if seed is None:
@@ -198,8 +219,9 @@ def checkpoint_step(directory: str, checkpoint: str = "latest") -> int:
         raise UserError(f"--checkpoint must be latest or step-N, got {checkpoint!r}")
     step = int(match.group(1))
     if step not in available:
-        raise UserError(f"{directory!r} has no checkpoint {checkpoint} (it has "
-                        f"{', '.join(f'step-{s}' for s in available)})")
+        raise UserError(
+            f"{directory!r} has no checkpoint {checkpoint} (it has {', '.join(f'step-{s}' for s in available)})"
+        )
     return step
 
 
@@ -221,8 +243,10 @@ def load_policy(path: str, checkpoint: str = "latest", seed: int | None = None) 
 
     plugins.load(cfg.imports)  # the run's own methods and environments
     if cfg.algo not in methods.available():
-        raise UserError(f"{directory} was trained with method {cfg.algo!r}, which is not registered here; "
-                        "import the module that registers it (--import MODULE)")
+        raise UserError(
+            f"{directory} was trained with method {cfg.algo!r}, which is not registered here; "
+            "import the module that registers it (--import MODULE)"
+        )
     step = checkpoint_step(directory, checkpoint)
     arrays, _, meta = ckpt.load(os.path.join(directory, "checkpoint"), step)
     trees: dict = {"actor": {}, "critic": {}}
@@ -242,9 +266,16 @@ def load_policy(path: str, checkpoint: str = "latest", seed: int | None = None) 
         low, high = env.action_space.low, env.action_space.high
     finally:
         env.close()
-    info = {"algo": cfg.algo, "coop": cfg.coop, "seed": int(record.get("seed", cfg.seeds[0])), "step": step,
-            "eval_index": int(meta.get("eval_index", 0)), "hidden": list(cfg.hidden), "source": directory,
-            "eval_episodes": cfg.eval_episodes}
+    info = {
+        "algo": cfg.algo,
+        "coop": cfg.coop,
+        "seed": int(record.get("seed", cfg.seeds[0])),
+        "step": step,
+        "eval_index": int(meta.get("eval_index", 0)),
+        "hidden": list(cfg.hidden),
+        "source": directory,
+        "eval_episodes": cfg.eval_episodes,
+    }
     return Policy(trees["actor"], critic, method.selection, cfg.env, low, high, info)
 
 
@@ -259,15 +290,27 @@ def _load_export(path: str) -> Policy:
         raise UserError(f"{path!r} has an unknown policy format")
     actor = {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("actor/")}
     critic = {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("critic/")} or None
-    info = {k: v for k, v in meta.items() if k not in ("format", "env_id", "selection", "n_pairs", "obs_dim",
-                                                       "act_dim", "action_low", "action_high", "shapes")}
-    return Policy(actor, critic, meta["selection"], meta["env_id"], np.array(meta["action_low"]),
-                  np.array(meta["action_high"]), info)
+    info = {
+        k: v
+        for k, v in meta.items()
+        if k
+        not in ("format", "env_id", "selection", "n_pairs", "obs_dim", "act_dim", "action_low", "action_high", "shapes")
+    }
+    return Policy(
+        actor,
+        critic,
+        meta["selection"],
+        meta["env_id"],
+        np.array(meta["action_low"]),
+        np.array(meta["action_high"]),
+        info,
+    )
 
 
 # -- evaluation and video -------------------------------------------------------------------------------
-def evaluate(policy: Policy, episodes: int = 10, env_seed: int | str = "run", video: str | None = None,
-             fps: int | None = None) -> dict:
+def evaluate(
+    policy: Policy, episodes: int = 10, env_seed: int | str = "run", video: str | None = None, fps: int | None = None
+) -> dict:
     """Run ``episodes`` greedy episodes, stepped together as training evaluates them.
 
     ``env_seed="run"``: episode j resets with the seed the run's own evaluation at this checkpoint used
@@ -280,8 +323,9 @@ def evaluate(policy: Policy, episodes: int = 10, env_seed: int | str = "run", vi
         raise UserError(f"--episodes must be a positive integer, got {episodes}")
     if env_seed == "run":
         if "eval_index" not in policy.info:
-            raise UserError("--env-seed run needs a run directory's checkpoint; give an integer seed for an "
-                            "exported policy")
+            raise UserError(
+                "--env-seed run needs a run directory's checkpoint; give an integer seed for an exported policy"
+            )
         evaluation = policy.info["eval_index"] - 1
         seeds = [envs.eval_reset_seed(policy.info["seed"], evaluation, j) for j in range(episodes)]
     else:
@@ -291,12 +335,14 @@ def evaluate(policy: Policy, episodes: int = 10, env_seed: int | str = "run", vi
     kwargs = [{"render_mode": "rgb_array"} if video and j == 0 else {} for j in range(episodes)]
     envs_list = [envs.make_env(policy.env_id, **kw) for kw in kwargs]
     try:
+
         def act(obs):
             action, pick = policy.act(obs[0])
             return action[None], pick[None]
 
-        returns, lengths, picks, filmed = envs.run_episodes(act, [envs_list], [seeds], policy.to_env,
-                                                            policy.n_pairs, render if video else None)
+        returns, lengths, picks, filmed = envs.run_episodes(
+            act, [envs_list], [seeds], policy.to_env, policy.n_pairs, render if video else None
+        )
         returns, lengths, picks = returns[0], lengths[0], picks[0]
         frames = filmed.get((0, 0), [])
         if video:
@@ -304,12 +350,23 @@ def evaluate(policy: Policy, episodes: int = 10, env_seed: int | str = "run", vi
     finally:
         for e in envs_list:
             e.close()
-    return {"env_id": policy.env_id, "source": policy.info.get("source"), "step": policy.info.get("step"),
-            "episodes": episodes, "reset_seeds": seeds, "return_mean": float(returns.mean()),
-            "return_std": float(returns.std()), "return_min": float(returns.min()),
-            "return_max": float(returns.max()), "returns": returns.tolist(), "lengths": lengths.tolist(), "length_mean": float(lengths.mean()),
-            "pick_fraction": (picks / max(picks.sum(), 1)).tolist(), "video": video,
-            "video_frames": len(frames) if video else 0}
+    return {
+        "env_id": policy.env_id,
+        "source": policy.info.get("source"),
+        "step": policy.info.get("step"),
+        "episodes": episodes,
+        "reset_seeds": seeds,
+        "return_mean": float(returns.mean()),
+        "return_std": float(returns.std()),
+        "return_min": float(returns.min()),
+        "return_max": float(returns.max()),
+        "returns": returns.tolist(),
+        "lengths": lengths.tolist(),
+        "length_mean": float(lengths.mean()),
+        "pick_fraction": (picks / max(picks.sum(), 1)).tolist(),
+        "video": video,
+        "video_frames": len(frames) if video else 0,
+    }
 
 
 def default_render_backend() -> None:
@@ -324,9 +381,11 @@ def render(env) -> np.ndarray:
         frame = env.render()
     except Exception as exc:  # MuJoCo without an OpenGL back-end, pygame missing, ...
         backend = os.environ.get("MUJOCO_GL", "(unset)")
-        raise UserError(f"cannot render {env.spec.id if env.spec else env}: {type(exc).__name__}: {exc}. "
-                        f"MUJOCO_GL is {backend}; on a headless machine set MUJOCO_GL=egl (Mesa's EGL) or "
-                        "osmesa") from None
+        raise UserError(
+            f"cannot render {env.spec.id if env.spec else env}: {type(exc).__name__}: {exc}. "
+            f"MUJOCO_GL is {backend}; on a headless machine set MUJOCO_GL=egl (Mesa's EGL) or "
+            "osmesa"
+        ) from None
     if frame is None:
         raise UserError("the env rendered no frame (render_mode rgb_array unsupported?)")
     return np.asarray(frame)

@@ -12,6 +12,7 @@
 An explicit flag (or ``--config`` key) always wins over the preset; ``config.json`` records the preset and
 every resolved value.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -20,10 +21,23 @@ from coopac.errors import UserError
 
 PRESETS = ("paper", "native", "quick")
 
-_TD3_FAMILY = {"hidden": [256, 256], "lr_actor": 3e-4, "lr_critic": 3e-4, "batch_size": 256, "warmup": 25_000,
-               "target_period": 2}
-_DARC_FAMILY = {"hidden": [400, 300], "lr_actor": 1e-3, "lr_critic": 1e-3, "batch_size": 100, "warmup": 10_000,
-                "eval_every": 5_000, "target_period": 1}
+_TD3_FAMILY = {
+    "hidden": [256, 256],
+    "lr_actor": 3e-4,
+    "lr_critic": 3e-4,
+    "batch_size": 256,
+    "warmup": 25_000,
+    "target_period": 2,
+}
+_DARC_FAMILY = {
+    "hidden": [400, 300],
+    "lr_actor": 1e-3,
+    "lr_critic": 1e-3,
+    "batch_size": 100,
+    "warmup": 10_000,
+    "eval_every": 5_000,
+    "target_period": 1,
+}
 NATIVE = {
     "td3": {**_TD3_FAMILY, "eval_every": 5_000},
     "cal": {**_TD3_FAMILY, "gamma": 0.98, "target_period": 1},
@@ -32,8 +46,15 @@ NATIVE = {
     "gd3": _DARC_FAMILY,
     "sw": {**_TD3_FAMILY, "eval_every": 1_000},
     "osq": {**_TD3_FAMILY, "eval_every": 1_000},  # start steps: 25k in the help text (the script uses 1000)
-    "nstep": {"hidden": [256, 256], "lr_actor": 1e-3, "lr_critic": 1e-3, "batch_size": 256, "warmup": 10_000,
-              "eval_every": 5_000, "target_period": 2},
+    "nstep": {
+        "hidden": [256, 256],
+        "lr_actor": 1e-3,
+        "lr_critic": 1e-3,
+        "batch_size": 256,
+        "warmup": 10_000,
+        "eval_every": 5_000,
+        "target_period": 2,
+    },
     "mc": {},  # reconstructions: no official code, so no native values
     "pc": {},
 }
@@ -49,8 +70,12 @@ def values(preset: str, algo: str, steps: int | None) -> dict:
     if preset == "native":
         return dict(NATIVE.get(algo, {}))
     steps = QUICK_STEPS if steps is None else steps
-    return {"steps": steps, "warmup": min(10_000, max(1, steps // 10)), "eval_every": max(1, steps // 20),
-            "eval_episodes": 5}
+    return {
+        "steps": steps,
+        "warmup": min(10_000, max(1, steps // 10)),
+        "eval_every": max(1, steps // 20),
+        "eval_episodes": 5,
+    }
 
 
 def apply(cfg, explicit: set):

@@ -21,6 +21,7 @@ Definitions (written into every report):
     variant over its base, performance profiles; rliable) use only cells with at least ``--min-seeds``
     seeds (default 3: the bootstrap resamples seeds), and are left out, saying why, where none has.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -40,10 +41,25 @@ from coopac.errors import UserError
 from coopac.methods.constants import env_family
 from coopac.train import final_window
 
-VARIANT_NAMES = {"none": "{X}", "I": "Our {X} (I)", "II": "Our {X} (II)", "actor": "Our Actor ({X})",
-                 "critic": "Our Critic ({X})"}
-TITLES = {"td3": "TD3", "cal": "CAL", "darc": "DARC", "sd3": "SD3", "gd3": "GD3", "sw": "SW", "mc": "MC",
-          "nstep": "N-Step", "osq": "OSQ", "pc": "PC"}
+VARIANT_NAMES = {
+    "none": "{X}",
+    "I": "Our {X} (I)",
+    "II": "Our {X} (II)",
+    "actor": "Our Actor ({X})",
+    "critic": "Our Critic ({X})",
+}
+TITLES = {
+    "td3": "TD3",
+    "cal": "CAL",
+    "darc": "DARC",
+    "sd3": "SD3",
+    "gd3": "GD3",
+    "sw": "SW",
+    "mc": "MC",
+    "nstep": "N-Step",
+    "osq": "OSQ",
+    "pc": "PC",
+}
 
 
 @dataclass
@@ -101,8 +117,15 @@ class Run:
 NOT_SETTINGS = ("env", "algo", "seeds", "out", "seed_batching", "checkpoint_every", "imports", "preset")
 # The collaborative-loss keys: they tell variants of one base method apart and mean nothing for coop none.
 COOP_SETTINGS = ("coop", "pairs", "coop_reduction", "value_net", "value_hidden")
-SETTING_NAMES = {"batch_size": "batch", "lr_actor": "lr actor", "lr_critic": "lr critic", "method_args": "args",
-                 "actor_delay": "actor delay", "target_period": "target period", "eval_every": "eval every"}
+SETTING_NAMES = {
+    "batch_size": "batch",
+    "lr_actor": "lr actor",
+    "lr_critic": "lr critic",
+    "method_args": "args",
+    "actor_delay": "actor delay",
+    "target_period": "target period",
+    "eval_every": "eval every",
+}
 
 
 def settings_of(cfg: dict) -> dict:
@@ -122,7 +145,7 @@ def _setting_text(key: str, value) -> str:
     return f"{SETTING_NAMES.get(key, key)} {value}"
 
 
-def _differing(runs: list["Run"], keys) -> list[str]:
+def _differing(runs: list[Run], keys) -> list[str]:
     values = defaultdict(set)
     for r in runs:
         for k in keys:
@@ -168,9 +191,17 @@ def scan(root: str, skipped: list | None = None) -> list[Run]:
         try:
             record = rundir.read_json(os.path.join(dirpath, "config.json"))
             cfg = record["config"]
-            run = Run(dirpath, cfg["env"], cfg["algo"], cfg["coop"], cfg.get("pairs"), int(record["seed"]),
-                      int(cfg["steps"]), int(cfg["eval_every"]),
-                      settings=settings_of(cfg))
+            run = Run(
+                dirpath,
+                cfg["env"],
+                cfg["algo"],
+                cfg["coop"],
+                cfg.get("pairs"),
+                int(record["seed"]),
+                int(cfg["steps"]),
+                int(cfg["eval_every"]),
+                settings=settings_of(cfg),
+            )
             if run.eval_every < 1 or run.steps < 1:
                 raise ValueError
         except (UserError, KeyError, TypeError, ValueError):
@@ -211,8 +242,7 @@ def scan(root: str, skipped: list | None = None) -> list[Run]:
     for r in runs:  # os.walk order is sorted, so the first copy kept is the same every time
         first = seen.setdefault(r.key + (r.seed,), r)
         if first is not r:
-            skipped.append((r.path, f"duplicate of {first.path} (same configuration and seed {r.seed}); "
-                                    "counted once"))
+            skipped.append((r.path, f"duplicate of {first.path} (same configuration and seed {r.seed}); counted once"))
             continue
         unique.append(r)
     return unique
@@ -241,8 +271,14 @@ def cell(runs: list[Run]) -> Cell | None:
         return None
     pooled = np.concatenate([r.window_values() for r in runs])
     finals = np.array([r.final for r in runs])
-    return Cell(float(pooled.mean()), float(pooled.std()), float(finals.std()), len(runs), any(r.partial for r in runs),
-                len(pooled))
+    return Cell(
+        float(pooled.mean()),
+        float(pooled.std()),
+        float(finals.std()),
+        len(runs),
+        any(r.partial for r in runs),
+        len(pooled),
+    )
 
 
 def group(runs: list[Run]) -> dict:
@@ -254,7 +290,7 @@ def group(runs: list[Run]) -> dict:
 
 
 def variant_name(algo: str, coop: str, pairs: int | None = None, tag: str = "", coop_tag: str = "") -> str:
-    """"Our DARC (II)", with the pair count and the settings that set the run apart, e.g. "TD3 [batch 100]"."""
+    """ "Our DARC (II)", with the pair count and the settings that set the run apart, e.g. "TD3 [batch 100]"."""
     name = VARIANT_NAMES.get(coop, "{X} " + coop).format(X=TITLES.get(algo, algo))
     name += "" if pairs is None else f" n={pairs}"
     extra = ", ".join(t for t in (tag, coop_tag) if t)
@@ -326,21 +362,29 @@ def difference(runs: list[Run], base_runs: list[Run], min_seeds: int, reps: int)
         with rliable_seeded(0) as rng:
             pair = {"p": [np.array(x)[:, None], np.array(y)[:, None]]}
             point, ci = rly.get_interval_estimates(
-                pair, lambda a, b: np.array([metrics.probability_of_improvement(a, b)]), reps=reps,
-                random_state=rng)
+                pair, lambda a, b: np.array([metrics.probability_of_improvement(a, b)]), reps=reps, random_state=rng
+            )
         d.poi = (float(point["p"][0]), float(ci["p"][0][0]), float(ci["p"][1][0]))
     except ImportError:
         pass
     return d
 
 
-def _table(runs: list[Run], variants: tuple[str, ...], base_variant: str, min_seeds: int = 3,
-           bold: str = "interval", reps: int = 2000) -> tuple[list[Row], list[str]]:
+def _table(
+    runs: list[Run],
+    variants: tuple[str, ...],
+    base_variant: str,
+    min_seeds: int = 3,
+    bold: str = "interval",
+    reps: int = 2000,
+) -> tuple[list[Row], list[str]]:
     """The rows, and the envs in the paper's order. A row is one configuration (``Run.key`` less the env);
     its differences are to the base method with the same non-coop settings. Bold: the difference's interval
     lies above 0 (``bold="interval"``) or the mean is above the base's (``"mean"``)."""
     groups = group(runs)
-    envs = sorted({r.env for r in runs}, key=lambda e: (paper.ENVS.index(env_family(e)) if env_family(e) in paper.ENVS else 99, e))
+    envs = sorted(
+        {r.env for r in runs}, key=lambda e: (paper.ENVS.index(env_family(e)) if env_family(e) in paper.ENVS else 99, e)
+    )
     algos = [a for a in TITLES if any(r.algo == a for r in runs)] + sorted({r.algo for r in runs} - set(TITLES))
     rows = []
     for algo in algos:
@@ -400,14 +444,17 @@ BOLD_CAPTIONS = {
 }
 
 
-def render(rows, envs, title: str, runs: list[Run], fmt: str, with_paper: bool, bold: str = "interval",
-           min_seeds: int = 3) -> str:
+def render(
+    rows, envs, title: str, runs: list[Run], fmt: str, with_paper: bool, bold: str = "interval", min_seeds: int = 3
+) -> str:
     paper_ok = with_paper and all(r.steps == 1_000_000 for r in runs)
     header = ["Method"] + [e for e in envs]
     lines = []
     if fmt == "md":
-        lines.append(f"**{title}** — {budget_note(runs)}. Cells: mean ± std of the pooled final-window "
-                     f"evaluations over seeds; {BOLD_CAPTIONS[bold]}.")
+        lines.append(
+            f"**{title}** — {budget_note(runs)}. Cells: mean ± std of the pooled final-window "
+            f"evaluations over seeds; {BOLD_CAPTIONS[bold]}."
+        )
         lines.append("")
         cols = header + ([f"paper {env_family(e)} (-v2)" for e in envs] if paper_ok else [])
         lines.append("| " + " | ".join(cols) + " |")
@@ -424,13 +471,20 @@ def render(rows, envs, title: str, runs: list[Run], fmt: str, with_paper: bool, 
             lines += ["", "(1 evaluation): the cell's final window holds a single evaluation, so it has no spread."]
         if paper_ok:
             lines.append("")
-            lines.append("Paper columns: the seed paper's numbers on MuJoCo -v2 (mujoco-py); ours run Gymnasium -v5, "
-                         "so they are a rough reference only. `?` = cell the spec marks uncertain.")
+            lines.append(
+                "Paper columns: the seed paper's numbers on MuJoCo -v2 (mujoco-py); ours run Gymnasium -v5, "
+                "so they are a rough reference only. `?` = cell the spec marks uncertain."
+            )
         diff_rows = [(row.name, row.diffs) for row in rows if row.diffs]
         if diff_rows:
-            lines += ["", f"Differences to the base method (mean final return over seeds, 95% bootstrap interval, "
-                      f"seeds; intervals and P(X>Y) need at least {min_seeds} seeds in both cells):", "",
-                      "| Method | " + " | ".join(envs) + " |", "|" + "---|" * (len(envs) + 1)]
+            lines += [
+                "",
+                f"Differences to the base method (mean final return over seeds, 95% bootstrap interval, "
+                f"seeds; intervals and P(X>Y) need at least {min_seeds} seeds in both cells):",
+                "",
+                "| Method | " + " | ".join(envs) + " |",
+                "|" + "---|" * (len(envs) + 1),
+            ]
             for name, diffs in diff_rows:
                 lines.append("| " + " | ".join([name] + [diffs[e].text() if e in diffs else "—" for e in envs]) + " |")
         return "\n".join(lines) + "\n"
@@ -457,8 +511,10 @@ def render(rows, envs, title: str, runs: list[Run], fmt: str, with_paper: bool, 
             lines.append(" & ".join([row.name.replace("_", "\\_")] + vals) + " \\\\")
         lines.append("\\bottomrule")
         lines.append("\\end{tabular}")
-        lines.append("% " + BOLD_CAPTIONS[bold].replace("**", "") + "; in parentheses: difference to the base "
-                     "and its 95% bootstrap interval over seeds")
+        lines.append(
+            "% " + BOLD_CAPTIONS[bold].replace("**", "") + "; in parentheses: difference to the base "
+            "and its 95% bootstrap interval over seeds"
+        )
         return "\n".join(lines) + "\n"
     raise ValueError(fmt)
 
@@ -466,9 +522,29 @@ def render(rows, envs, title: str, runs: list[Run], fmt: str, with_paper: bool, 
 def table_csv(rows) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["method", "algo", "coop", "env", "mean", "std_pooled", "std_over_seed_finals", "seeds",
-                "partial", "bold", "diff_to_base", "diff_ci_low", "diff_ci_high", "base_seeds", "poi", "poi_ci_low",
-                "poi_ci_high", "paper_mean", "paper_std"])
+    w.writerow(
+        [
+            "method",
+            "algo",
+            "coop",
+            "env",
+            "mean",
+            "std_pooled",
+            "std_over_seed_finals",
+            "seeds",
+            "partial",
+            "bold",
+            "diff_to_base",
+            "diff_ci_low",
+            "diff_ci_high",
+            "base_seeds",
+            "poi",
+            "poi_ci_low",
+            "poi_ci_high",
+            "paper_mean",
+            "paper_std",
+        ]
+    )
     opt = lambda x: "" if x is None else repr(x)  # noqa: E731
     for row in rows:
         for env, c in row.cells.items():
@@ -476,9 +552,24 @@ def table_csv(rows) -> str:
             d = row.diffs.get(env)
             diff = ["", "", "", ""] if d is None else [repr(d.diff), opt(d.lo), opt(d.hi), d.base_seeds]
             poi = ["", "", ""] if d is None or d.poi is None else [repr(x) for x in d.poi]
-            w.writerow([row.name, row.algo, row.coop, env, repr(c.mean), repr(c.std), repr(c.seed_std), c.seeds,
-                        int(c.partial), int(row.better.get(env, False)), *diff, *poi,
-                        "" if ref is None else ref[0], "" if ref is None else ref[1]])
+            w.writerow(
+                [
+                    row.name,
+                    row.algo,
+                    row.coop,
+                    env,
+                    repr(c.mean),
+                    repr(c.std),
+                    repr(c.seed_std),
+                    c.seeds,
+                    int(c.partial),
+                    int(row.better.get(env, False)),
+                    *diff,
+                    *poi,
+                    "" if ref is None else ref[0],
+                    "" if ref is None else ref[1],
+                ]
+            )
     return buf.getvalue()
 
 
@@ -513,8 +604,16 @@ def aggregates(runs: list[Run], reps: int = 2000, seed: int = 0, min_seeds: int 
     norm, refs, few = normalised_finals(runs, normalise, min_seeds)
     coops = sorted({k[2] for k in norm}, key=lambda c: list(VARIANT_NAMES).index(c) if c in VARIANT_NAMES else 9)
     base_tasks = sorted({(k[0], k[1]) for k in norm if k[2] == "none"})
-    result = {"iqm": {}, "poi": {}, "tasks": base_tasks, "profiles": {}, "references": refs, "left_out": few,
-              "normalise": normalise, "min_seeds": min_seeds}
+    result = {
+        "iqm": {},
+        "poi": {},
+        "tasks": base_tasks,
+        "profiles": {},
+        "references": refs,
+        "left_out": few,
+        "normalise": normalise,
+        "min_seeds": min_seeds,
+    }
     matrices = {}
     for coop in coops:
         tasks = base_tasks if coop == "none" else sorted({(k[0], k[1]) for k in norm if k[2] == coop})
@@ -531,8 +630,9 @@ def _aggregate(result: dict, norm: dict, matrices: dict, rng, reps: int) -> dict
     from rliable import library as rly
     from rliable import metrics
 
-    point, interval = rly.get_interval_estimates(matrices, lambda x: np.array([metrics.aggregate_iqm(x)]),
-                                                 reps=reps, random_state=rng)
+    point, interval = rly.get_interval_estimates(
+        matrices, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps, random_state=rng
+    )
     for coop in matrices:
         result["iqm"][coop] = (float(point[coop][0]), float(interval[coop][0][0]), float(interval[coop][1][0]))
     pairs = {}
@@ -547,7 +647,8 @@ def _aggregate(result: dict, norm: dict, matrices: dict, rng, reps: int) -> dict
         pairs[f"{coop} > none"] = [x[:n], y[:n]]
     if pairs:
         point, interval = rly.get_interval_estimates(
-            pairs, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]), reps=reps, random_state=rng)
+            pairs, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]), reps=reps, random_state=rng
+        )
         for name in pairs:
             result["poi"][name] = (float(point[name][0]), float(interval[name][0][0]), float(interval[name][1][0]))
     taus = profile_taus(matrices)
@@ -567,24 +668,33 @@ def profile_taus(matrices: dict, points: int = 101) -> np.ndarray:
 
 NORMALISE_TEXT = {
     "base": "normalised per (env, method) task as (x - random) / (base - random): random = the env's "
-            "uniform-random-policy return, base = the task's base-method mean final return (so the base "
-            "method scores 1)",
+    "uniform-random-policy return, base = the task's base-method mean final return (so the base "
+    "method scores 1)",
     "minmax": "normalised per env as (x - min) / (max - min) over the env's runs in this report (0 = worst, "
-              "1 = best run; every score moves when a run is added)",
+    "1 = best run; every score moves when a run is added)",
     "none": "raw final returns (not normalised)",
 }
 
 
 def aggregates_markdown(agg: dict) -> str:
-    lines = [f"**Aggregates** over (env, base method) tasks; final returns {NORMALISE_TEXT[agg['normalise']]}; "
-             "95% stratified-bootstrap intervals (rliable).", ""]
+    lines = [
+        f"**Aggregates** over (env, base method) tasks; final returns {NORMALISE_TEXT[agg['normalise']]}; "
+        "95% stratified-bootstrap intervals (rliable).",
+        "",
+    ]
     if agg["references"] and agg["normalise"] != "none":
-        refs = "; ".join(f"{k if isinstance(k, str) else ' '.join(k)}: {z:.2f} -> {o:.2f}"
-                         for k, (z, o) in sorted(agg["references"].items()))
+        refs = "; ".join(
+            f"{k if isinstance(k, str) else ' '.join(k)}: {z:.2f} -> {o:.2f}"
+            for k, (z, o) in sorted(agg["references"].items())
+        )
         lines += [f"References (0 -> 1): {refs}.", ""]
     if agg["left_out"]:
-        lines += [f"Left out for fewer than {agg['min_seeds']} seeds: "
-                  + ", ".join(" ".join(k) for k in agg["left_out"]) + ".", ""]
+        lines += [
+            f"Left out for fewer than {agg['min_seeds']} seeds: "
+            + ", ".join(" ".join(k) for k in agg["left_out"])
+            + ".",
+            "",
+        ]
     lines += ["| variant | IQM | 95% CI |", "|---|---|---|"]
     for coop, (p, lo, hi) in agg["iqm"].items():
         lines.append(f"| {coop} | {p:.3f} | [{lo:.3f}, {hi:.3f}] |")
@@ -596,11 +706,12 @@ def aggregates_markdown(agg: dict) -> str:
 
 
 def no_aggregates_reason(runs: list[Run], min_seeds: int) -> str:
-    most = max((len(v) for v in group([r for r in runs if r.window_values() and r.pairs is None]).values()),
-               default=0)
-    return (f"Aggregates (IQM, probability of improvement, performance profiles) are left out: they need at least "
-            f"{min_seeds} seeds in a cell (the bootstrap resamples seeds), and the most this report has is "
-            f"{most} (`--min-seeds` sets the minimum).\n")
+    most = max((len(v) for v in group([r for r in runs if r.window_values() and r.pairs is None]).values()), default=0)
+    return (
+        f"Aggregates (IQM, probability of improvement, performance profiles) are left out: they need at least "
+        f"{min_seeds} seeds in a cell (the bootstrap resamples seeds), and the most this report has is "
+        f"{most} (`--min-seeds` sets the minimum).\n"
+    )
 
 
 # -- figures ------------------------------------------------------------------------------------------
@@ -614,10 +725,16 @@ def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
     envs = sorted({r.env for r in mine})
     if not envs:
         return False
+
     def order(label):  # by configuration, the base method first, then the variants in the paper's order
         coop, pairs, tag, coop_tag = label
-        return (tag, list(VARIANT_NAMES).index(coop) if coop in VARIANT_NAMES else len(VARIANT_NAMES), pairs or 0,
-                coop, coop_tag)
+        return (
+            tag,
+            list(VARIANT_NAMES).index(coop) if coop in VARIANT_NAMES else len(VARIANT_NAMES),
+            pairs or 0,
+            coop,
+            coop_tag,
+        )
 
     def label_of(r):
         return (r.coop, r.pairs, r.tag, r.coop_tag)
@@ -646,16 +763,26 @@ def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
             budget = max(r.steps for r in members)
             for step, ref_mean, ref_std, text in paper.curve_points(algo, coop, env_family(env), budget):
                 published = True
-                ax.errorbar([step], [ref_mean], yerr=[ref_std], fmt="s", ms=4, capsize=3, color=line.get_color(),
-                            markerfacecolor="white", label=f"{name}: {text}")
+                ax.errorbar(
+                    [step],
+                    [ref_mean],
+                    yerr=[ref_std],
+                    fmt="s",
+                    ms=4,
+                    capsize=3,
+                    color=line.get_color(),
+                    markerfacecolor="white",
+                    label=f"{name}: {text}",
+                )
         ax.set_title(env)
         ax.set_xlabel("environment steps")
         ax.set_ylabel("evaluation return")
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)
     squares = "\nsquares: published mean ± std" if published else ""
-    fig.suptitle(f"{TITLES.get(algo, algo)}: mean over seeds; band: 95% bootstrap interval of the mean{squares}",
-                 fontsize=8)
+    fig.suptitle(
+        f"{TITLES.get(algo, algo)}: mean over seeds; band: 95% bootstrap interval of the mean{squares}", fontsize=8
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -679,8 +806,11 @@ def profile_plot(agg: dict, path: str) -> bool:
     if agg["normalise"] == "base":
         ax.axvline(1.0, color="grey", lw=0.8, ls="--")
     ax.set_title("Performance profiles (band: 95% stratified-bootstrap interval)", fontsize=8)
-    xlabel = {"base": "score τ (random policy 0, base method 1)", "minmax": "score τ (min-max per env)",
-              "none": "final return τ"}
+    xlabel = {
+        "base": "score τ (random policy 0, base method 1)",
+        "minmax": "score τ (min-max per env)",
+        "none": "final return τ",
+    }
     ax.set_xlabel(xlabel.get(agg["normalise"], "score τ"))
     ax.set_ylabel("fraction of runs with score > τ")
     ax.legend()
@@ -692,8 +822,9 @@ def profile_plot(agg: dict, path: str) -> bool:
 
 
 # -- command --------------------------------------------------------------------------------------------
-def make_report(root: str, out: str, reps: int = 2000, min_seeds: int = 3, normalise: str = "base",
-                bold: str = "interval") -> dict:
+def make_report(
+    root: str, out: str, reps: int = 2000, min_seeds: int = 3, normalise: str = "base", bold: str = "interval"
+) -> dict:
     """Write report.md, the tables (md, tex, csv), aggregates and figures for the runs below ``root``."""
     if not isinstance(reps, int) or reps < 1:
         raise UserError(f"--reps must be a positive integer, got {reps}")
@@ -713,11 +844,16 @@ def make_report(root: str, out: str, reps: int = 2000, min_seeds: int = 3, norma
     parts = [f"# coopac report: {root}\n", __doc__.split("\n\n", 1)[1], ""]
     most_seeds = max(len(v) for v in group(runs).values())
     if most_seeds == 1:
-        parts += ["**Single runs.** Every cell of this report holds one seed: the tables and curves show single "
-                  "runs and support no claim that one method is better than another (differences carry no "
-                  "interval, nothing is bold, and no aggregates are computed from one seed).\n", ""]
-    for name, variants, title in (("table1", ("none", "I", "II"), "Table 1 (final return)"),
-                                  ("table2", ("I", "actor", "critic"), "Table 2 (ablations, Implementation I)")):
+        parts += [
+            "**Single runs.** Every cell of this report holds one seed: the tables and curves show single "
+            "runs and support no claim that one method is better than another (differences carry no "
+            "interval, nothing is bold, and no aggregates are computed from one seed).\n",
+            "",
+        ]
+    for name, variants, title in (
+        ("table1", ("none", "I", "II"), "Table 1 (final return)"),
+        ("table2", ("I", "actor", "critic"), "Table 2 (ablations, Implementation I)"),
+    ):
         rows, envs = _table(runs, variants, variants[0], min_seeds=min_seeds, bold=bold, reps=reps)
         if not rows:
             continue
@@ -741,7 +877,9 @@ def make_report(root: str, out: str, reps: int = 2000, min_seeds: int = 3, norma
         rundir.atomic_write_text(os.path.join(out, "aggregates.md"), md)
         rows = [["kind", "name", "point", "ci_low", "ci_high"]]
         rows += [["iqm", k, *v] for k, v in agg["iqm"].items()] + [["poi", k, *v] for k, v in agg["poi"].items()]
-        rundir.atomic_write_text(os.path.join(out, "aggregates.csv"), "\n".join(",".join(map(str, r)) for r in rows) + "\n")
+        rundir.atomic_write_text(
+            os.path.join(out, "aggregates.csv"), "\n".join(",".join(map(str, r)) for r in rows) + "\n"
+        )
         if profile_plot(agg, os.path.join(out, "profiles.png")):
             parts.append("![performance profiles](profiles.png)\n")
             written["profiles.png"] = os.path.join(out, "profiles.png")
@@ -760,17 +898,30 @@ def make_report(root: str, out: str, reps: int = 2000, min_seeds: int = 3, norma
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("report", help="tables (paper's Table 1/2 shape), rliable aggregates and curves",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "report",
+        help="tables (paper's Table 1/2 shape), rliable aggregates and curves",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("runs", help="root of the run directories (e.g. runs/)")
     p.add_argument("--out", default="report", help="output directory (default: report/)")
     p.add_argument("--reps", type=int, default=2000, help="bootstrap repetitions (default 2000)")
-    p.add_argument("--min-seeds", type=int, default=3, help="seeds a cell needs for intervals, P(X>Y) and "
-                   "aggregates (default 3)")
-    p.add_argument("--normalise", default="base", help="aggregates' normalisation: base (default; random "
-                   "policy -> 0, the task's base method -> 1), minmax (over the report's runs) or none")
-    p.add_argument("--bold", default="interval", help="bold marks a cell whose difference interval lies above "
-                   "0 (interval, default) or whose mean is above the base's (mean, the paper's convention)")
+    p.add_argument(
+        "--min-seeds", type=int, default=3, help="seeds a cell needs for intervals, P(X>Y) and aggregates (default 3)"
+    )
+    p.add_argument(
+        "--normalise",
+        default="base",
+        help="aggregates' normalisation: base (default; random "
+        "policy -> 0, the task's base method -> 1), minmax (over the report's runs) or none",
+    )
+    p.add_argument(
+        "--bold",
+        default="interval",
+        help="bold marks a cell whose difference interval lies above "
+        "0 (interval, default) or whose mean is above the base's (mean, the paper's convention)",
+    )
     p.set_defaults(handler=cmd_report)
 
 

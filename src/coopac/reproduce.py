@@ -18,6 +18,7 @@ skipped, one with a checkpoint resumes bit-exactly. ``collect`` copies each seed
 running too, with the run root recorded relative to the campaign, so that no evidence depends on the machine
 that made it; ``run`` collects after every job and when it stops.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,8 +36,24 @@ ENV_IDS = {"HalfCheetah": "HalfCheetah-v5", "Hopper": "Hopper-v5", "Walker2d": "
 TABLE_VARIANTS = {1: ("none", "II", "I"), 2: ("I", "actor", "critic")}
 
 # The seed paper's protocol (spec 1.3), written out so that a campaign does not move when a default does.
-PROTOCOL_1M = ("--steps", "1000000", "--warmup", "10000", "--eval-every", "10000", "--eval-episodes", "10",
-               "--hidden", "256,256", "--batch-size", "256", "--lr-actor", "1e-3", "--lr-critic", "1e-3")
+PROTOCOL_1M = (
+    "--steps",
+    "1000000",
+    "--warmup",
+    "10000",
+    "--eval-every",
+    "10000",
+    "--eval-episodes",
+    "10",
+    "--hidden",
+    "256,256",
+    "--batch-size",
+    "256",
+    "--lr-actor",
+    "1e-3",
+    "--lr-critic",
+    "1e-3",
+)
 # The same at 100k steps, evaluated every 5k (the short campaigns that preceded the 1M ones).
 PROTOCOL_100K = ("--steps", "100000", "--warmup", "10000", "--eval-every", "5000", "--eval-episodes", "10")
 
@@ -74,7 +91,7 @@ def paper_cells(tables=(1, 2)) -> tuple:
     for table in tables:
         source = paper.TABLE1 if table == 1 else paper.TABLE2
         algos = dict.fromkeys(a for a, _ in source)
-        for family, env in ENV_IDS.items():
+        for env in ENV_IDS.values():
             for algo in algos:
                 for coop in TABLE_VARIANTS[table]:
                     if (env, algo, coop) not in cells:
@@ -82,28 +99,69 @@ def paper_cells(tables=(1, 2)) -> tuple:
     return tuple(cells)
 
 
-CAMPAIGNS = {c.name: c for c in (
-    Campaign("paper", "Every cell of the seed paper's Tables 1 and 2 at its protocol: 10 methods x 4 MuJoCo "
-             "tasks x base / Our X (II) / Our X (I) (and the actor/critic ablations of CAL and MC), 5 seeds x "
-             "1M steps.", paper_cells(), stages=(("none", "II"), ("I", "actor", "critic"))),
-    Campaign("paper-sw-halfcheetah-1m", "Table 1's SW / HalfCheetah cell at the paper's budget: SW vs Our SW "
-             "(II) vs Our SW (I), the seed protocol exactly; final return = mean of the evaluations in "
-             "(900k, 1M]. SW and Our SW (II) first, then Our SW (I).",
-             _grid(["HalfCheetah-v5"], ["sw"], ["none", "II", "I"]), stages=(("none", "II"), ("I",))),
-    Campaign("td3-paper-100k", "TD3 with the TD3 paper's settings (400-300 MLPs, batch 100, Adam 1e-3, 10k "
-             "uniform start steps, eval every 5k with 10 episodes, target noise 0.2 clip 0.5, exploration 0.1, "
-             "policy delay 2), 100k steps. Reference (TD3 paper, MuJoCo v1, 10 seeds): mean of each seed's "
-             "evaluations in [90k, 100k] 5403 (std 471); evaluation at 100k 5514 (584).",
-             _grid(["HalfCheetah-v5"], ["td3"], ["none"]),
-             flags=PROTOCOL_100K + ("--hidden", "400,300", "--batch-size", "100", "--lr-actor", "1e-3",
-                                    "--lr-critic", "1e-3", "--target-noise", "0.2", "--noise-clip", "0.5",
-                                    "--explore-noise", "0.1", "--actor-delay", "2", "--target-period", "2")),
-    Campaign("coop-td3-100k", "TD3 vs Our TD3 (I) vs Our TD3 (II), the paper's protocol networks (256-256, "
-             "batch 256, 10k warm-up), eval every 5k steps, 100k steps.",
-             _grid(["HalfCheetah-v5", "Hopper-v5"], ["td3"], ["none", "I", "II"]), flags=PROTOCOL_100K),
-    Campaign("coop-darc-100k", "DARC vs Our DARC (I) vs Our DARC (II), settings as coop-td3-100k.",
-             _grid(["HalfCheetah-v5", "Hopper-v5"], ["darc"], ["none", "I", "II"]), flags=PROTOCOL_100K),
-)}
+CAMPAIGNS = {
+    c.name: c
+    for c in (
+        Campaign(
+            "paper",
+            "Every cell of the seed paper's Tables 1 and 2 at its protocol: 10 methods x 4 MuJoCo "
+            "tasks x base / Our X (II) / Our X (I) (and the actor/critic ablations of CAL and MC), 5 seeds x "
+            "1M steps.",
+            paper_cells(),
+            stages=(("none", "II"), ("I", "actor", "critic")),
+        ),
+        Campaign(
+            "paper-sw-halfcheetah-1m",
+            "Table 1's SW / HalfCheetah cell at the paper's budget: SW vs Our SW "
+            "(II) vs Our SW (I), the seed protocol exactly; final return = mean of the evaluations in "
+            "(900k, 1M]. SW and Our SW (II) first, then Our SW (I).",
+            _grid(["HalfCheetah-v5"], ["sw"], ["none", "II", "I"]),
+            stages=(("none", "II"), ("I",)),
+        ),
+        Campaign(
+            "td3-paper-100k",
+            "TD3 with the TD3 paper's settings (400-300 MLPs, batch 100, Adam 1e-3, 10k "
+            "uniform start steps, eval every 5k with 10 episodes, target noise 0.2 clip 0.5, exploration 0.1, "
+            "policy delay 2), 100k steps. Reference (TD3 paper, MuJoCo v1, 10 seeds): mean of each seed's "
+            "evaluations in [90k, 100k] 5403 (std 471); evaluation at 100k 5514 (584).",
+            _grid(["HalfCheetah-v5"], ["td3"], ["none"]),
+            flags=PROTOCOL_100K
+            + (
+                "--hidden",
+                "400,300",
+                "--batch-size",
+                "100",
+                "--lr-actor",
+                "1e-3",
+                "--lr-critic",
+                "1e-3",
+                "--target-noise",
+                "0.2",
+                "--noise-clip",
+                "0.5",
+                "--explore-noise",
+                "0.1",
+                "--actor-delay",
+                "2",
+                "--target-period",
+                "2",
+            ),
+        ),
+        Campaign(
+            "coop-td3-100k",
+            "TD3 vs Our TD3 (I) vs Our TD3 (II), the paper's protocol networks (256-256, "
+            "batch 256, 10k warm-up), eval every 5k steps, 100k steps.",
+            _grid(["HalfCheetah-v5", "Hopper-v5"], ["td3"], ["none", "I", "II"]),
+            flags=PROTOCOL_100K,
+        ),
+        Campaign(
+            "coop-darc-100k",
+            "DARC vs Our DARC (I) vs Our DARC (II), settings as coop-td3-100k.",
+            _grid(["HalfCheetah-v5", "Hopper-v5"], ["darc"], ["none", "I", "II"]),
+            flags=PROTOCOL_100K,
+        ),
+    )
+}
 
 
 def campaign(name: str) -> Campaign:
@@ -169,8 +227,7 @@ def build_jobs(c: Campaign, selected: list, base: Config) -> list:
 
     jobs = []
     for env, algo, coop, seed in selected:
-        cfg = dataclasses.replace(base, env=env, algo=algo, coop=coop, seeds=[seed],
-                                  method_args=dict(base.method_args))
+        cfg = dataclasses.replace(base, env=env, algo=algo, coop=coop, seeds=[seed], method_args=dict(base.method_args))
         cfg.validate()
         check_constants(cfg)
         jobs.append(Job(cfg))
@@ -233,10 +290,13 @@ def compare_rows(collected_path: str, run_path: str) -> tuple[bool, str]:
         return False, "" if mismatch is None else f"rows differ from the collected ones at step {mismatch}; replaced"
     mismatch = next((r["step"] for r, o in zip(new, old) if r != o), None)
     if mismatch is not None:
-        return True, (f"rerun DIFFERS from the collected rows at step {mismatch}; the collected {len(old)} "
-                      "evaluation(s) kept")
-    return True, (f"rerun reproduced the first {len(new)} of {len(old)} collected evaluation(s) exactly; the "
-                  "collected rows are kept until it passes them")
+        return True, (
+            f"rerun DIFFERS from the collected rows at step {mismatch}; the collected {len(old)} evaluation(s) kept"
+        )
+    return True, (
+        f"rerun reproduced the first {len(new)} of {len(old)} collected evaluation(s) exactly; the "
+        "collected rows are kept until it passes them"
+    )
 
 
 # -- status -------------------------------------------------------------------------------------------------
@@ -335,28 +395,40 @@ def status_text(rows: list[SeedStatus], total: float | None, workers: int) -> st
     for s in rows:
         last = "" if s.last_return is None else f"{s.last_return:.1f}"
         rate = "" if not s.rate else f"{s.rate:.1f}"
-        lines.append(f"{s.job:<44} {s.state:<8} {s.done:>9,} {s.steps:>9,} {last:>10} {rate:>8} "
-                     f"{_hours(s.seconds_left):>8}")
+        lines.append(
+            f"{s.job:<44} {s.state:<8} {s.done:>9,} {s.steps:>9,} {last:>10} {rate:>8} {_hours(s.seconds_left):>8}"
+        )
     counts = {k: sum(s.state == k for s in rows) for k in ("done", "running", "stopped", "new")}
-    lines.append(", ".join(f"{v} {k}" for k, v in counts.items()) + f"; time left on {workers} worker(s): "
-                 f"{_hours(total)}")
+    lines.append(
+        ", ".join(f"{v} {k}" for k, v in counts.items()) + f"; time left on {workers} worker(s): {_hours(total)}"
+    )
     return "\n".join(lines)
 
 
 # -- command ------------------------------------------------------------------------------------------------
 def add_parser(sub) -> None:
-    p = sub.add_parser("reproduce", help="the seed paper's experiment: campaigns as data, run, status, collect",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "reproduce",
+        help="the seed paper's experiment: campaigns as data, run, status, collect",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     cmds = p.add_subparsers(dest="reproduce_command", required=True, parser_class=Parser)
     cmds.add_parser("list", help="the campaigns and the paper's cells with their published numbers")
-    for name, text in (("run", "run a campaign (or part of it); resumable"),
-                       ("status", "per seed: steps, last evaluation, steps/s, time left"),
-                       ("collect", "copy every seed's evidence (no checkpoints) into the results directory")):
+    for name, text in (
+        ("run", "run a campaign (or part of it); resumable"),
+        ("status", "per seed: steps, last evaluation, steps/s, time left"),
+        ("collect", "copy every seed's evidence (no checkpoints) into the results directory"),
+    ):
         q = cmds.add_parser(name, help=text)
         q.add_argument("campaign", nargs="?", default="paper", help="campaign name (default: paper)")
         q.add_argument("--runs", default=None, help="run root (default: runs/<campaign>)")
-        q.add_argument("--results", default=None, help="the evidence's root: seeds are collected into (and a seed "
-                       "finished there is not run again) <results>/<campaign> (default: results)")
+        q.add_argument(
+            "--results",
+            default=None,
+            help="the evidence's root: seeds are collected into (and a seed "
+            "finished there is not run again) <results>/<campaign> (default: results)",
+        )
         q.add_argument("--table", default=None, help="keep the cells of Table 1, 2 or 1,2")
         q.add_argument("--rows", default=None, help="keep these base methods, e.g. sw,darc")
         q.add_argument("--cells", default=None, help="keep these cells, METHOD:ENV, e.g. sw:HalfCheetah")
@@ -366,12 +438,18 @@ def add_parser(sub) -> None:
         q.add_argument("--workers", type=int, default=None, help="parallel jobs (default: one per core)")
         if name == "run":
             q.add_argument("--threads", type=int, default=1, help="compute threads per job (default 1)")
-            q.add_argument("--backend", choices=("local", "ray"), default="local",
-                           help="local processes (default) or Ray tasks (coopac sweep's engine)")
+            q.add_argument(
+                "--backend",
+                choices=("local", "ray"),
+                default="local",
+                help="local processes (default) or Ray tasks (coopac sweep's engine)",
+            )
             q.add_argument("--ray-address", default=None, help="ray: a running cluster (default: start one here)")
             q.add_argument("--retries", type=int, default=3, help="ray: retries of a failed job (it resumes)")
-            g = q.add_argument_group("overrides", "config flags that replace the campaign's own (a different "
-                                     "experiment: give it its own --runs)")
+            g = q.add_argument_group(
+                "overrides",
+                "config flags that replace the campaign's own (a different experiment: give it its own --runs)",
+            )
             add_config_flags(g, skip=("algo", "env", "coop", "seeds", "out"))
     p.set_defaults(handler=cmd_reproduce)
 
@@ -409,16 +487,26 @@ def _run(jobs: list, args, runs: str, results: str, workers: int) -> int:
     rundir.check_out_dir(runs)
     elsewhere = [j for j in jobs if j.status() != "done" and finished(j, runs, results)]
     jobs = [j for j in jobs if j not in elsewhere]
-    print(f"coopac reproduce {args.campaign}: {len(jobs)} job(s) into {runs}, {len(elsewhere)} finished in "
-          f"{results} already; evidence into {results}", flush=True)
+    print(
+        f"coopac reproduce {args.campaign}: {len(jobs)} job(s) into {runs}, {len(elsewhere)} finished in "
+        f"{results} already; evidence into {results}",
+        flush=True,
+    )
     notes: list = []
     try:
         if args.backend == "ray":
-            out = sweep.run_ray(jobs, args.ray_address, args.threads, args.retries, workers=args.workers,
-                                on_done=lambda *_: collect(runs, results, notes))
+            out = sweep.run_ray(
+                jobs,
+                args.ray_address,
+                args.threads,
+                args.retries,
+                workers=args.workers,
+                on_done=lambda *_: collect(runs, results, notes),
+            )
         else:
-            out = sweep.run_local(jobs, workers, args.threads, progress=False,
-                                  on_done=lambda *_: collect(runs, results, notes))
+            out = sweep.run_local(
+                jobs, workers, args.threads, progress=False, on_done=lambda *_: collect(runs, results, notes)
+            )
     finally:  # however the run stops, the rows of every seed so far are kept
         _print_collected(collect(runs, results, notes), results, notes)
     failed = [r for r in out if r[1] != 0]
@@ -437,13 +525,21 @@ def list_text() -> str:
     lines = []
     for c in CAMPAIGNS.values():
         jobs = c.jobs()
-        lines += [f"{c.name}: {len(jobs)} jobs ({len(c.cells)} configurations x seeds {c.seeds})",
-                  f"  {c.about}", f"  flags: {' '.join(c.flags)}"]
-    lines += ["", "The paper's cells (spec section 5; MuJoCo -v2, 1M steps, 5 seeds; '?' = uncertain in the "
-              "transcription), select with --cells METHOD:ENV:"]
+        lines += [
+            f"{c.name}: {len(jobs)} jobs ({len(c.cells)} configurations x seeds {c.seeds})",
+            f"  {c.about}",
+            f"  flags: {' '.join(c.flags)}",
+        ]
+    lines += [
+        "",
+        "The paper's cells (spec section 5; MuJoCo -v2, 1M steps, 5 seeds; '?' = uncertain in the "
+        "transcription), select with --cells METHOD:ENV:",
+    ]
     for table, source in ((1, paper.TABLE1), (2, paper.TABLE2)):
         for (algo, coop), row in source.items():
-            cells = "  ".join(f"{fam} {m:.0f}±{s:.0f}" + ("?" if (algo, coop, fam) in paper.UNCERTAIN else "")
-                              for fam, (m, s) in row.items())
+            cells = "  ".join(
+                f"{fam} {m:.0f}±{s:.0f}" + ("?" if (algo, coop, fam) in paper.UNCERTAIN else "")
+                for fam, (m, s) in row.items()
+            )
             lines.append(f"  table {table}  {algo:>5} {coop:<6} {cells}")
     return "\n".join(lines)

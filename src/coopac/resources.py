@@ -20,6 +20,7 @@ campaign jobs). The estimate leaves out XLA's compiler, so it is a floor. So ``-
 update evaluates every critic on every other actor's action (n(n - 1) = 4032 passes), and ``Trainer`` says so before it
 compiles.
 """
+
 from __future__ import annotations
 
 import os
@@ -77,7 +78,7 @@ def estimate_memory(learner, cfg, seeds: int, capacity: int) -> dict:
 
     o, m, hid = learner.obs_dim, learner.act_dim, list(cfg.hidden)
     n, c = learner.n_actors, learner.n_critics
-    weights = (n * _mlp_weights(nets.actor_sizes(o, m, hid)) + c * _mlp_weights(nets.critic_sizes(o, m, hid)))
+    weights = n * _mlp_weights(nets.actor_sizes(o, m, hid)) + c * _mlp_weights(nets.critic_sizes(o, m, hid))
     params = 4 * 4 * weights  # float32 value, target copy, two Adam moments
     if learner.train_value:
         params += 3 * 4 * _mlp_weights(nets.value_sizes(o, list(cfg.value_hidden)))
@@ -90,8 +91,12 @@ def estimate_memory(learner, cfg, seeds: int, capacity: int) -> dict:
         evaluated = 2 * n + (n if learner.coop == "II" else 0)
     temporaries = 3 * 4 * cfg.batch_size * learner.n_batches * width * evaluated
     batched = {"vmap": seeds, "threads": min(seeds, seed_threads())}.get(learner.seed_batching, 1)
-    out = {"runtime": RUNTIME_BYTES, "parameters": seeds * params,
-           "replay": seeds * capacity * learner.layout.width * 4, "temporaries": batched * temporaries}
+    out = {
+        "runtime": RUNTIME_BYTES,
+        "parameters": seeds * params,
+        "replay": seeds * capacity * learner.layout.width * 4,
+        "temporaries": batched * temporaries,
+    }
     out["total"] = sum(out.values())
     return out
 
@@ -99,6 +104,8 @@ def estimate_memory(learner, cfg, seeds: int, capacity: int) -> dict:
 def check_memory(estimate: dict, limit: int | None) -> None:
     if limit is not None and estimate["total"] > limit:
         parts = ", ".join(f"{k} {v / 2**30:.2f} GB" for k, v in estimate.items() if k != "total")
-        raise UserError(f"this run needs about {estimate['total'] / 2**30:.1f} GB ({parts}), more than "
-                        f"--max-memory {limit / 2**30:.1f} GB; use fewer pairs, seeds or a smaller --buffer-size, "
-                        "or raise --max-memory")
+        raise UserError(
+            f"this run needs about {estimate['total'] / 2**30:.1f} GB ({parts}), more than "
+            f"--max-memory {limit / 2**30:.1f} GB; use fewer pairs, seeds or a smaller --buffer-size, "
+            "or raise --max-memory"
+        )

@@ -6,6 +6,7 @@ it passed over, and continues all seeds from the newest step that each of them h
 newest is later (a kill between two seeds' writes) recomputes those steps bit for bit. Where checkpoints
 exist but no step is common to every seed, nothing is changed and the resume refuses.
 """
+
 from __future__ import annotations
 
 import sys
@@ -40,17 +41,22 @@ def resume_step(seeds: list[int], roots: list[str], intact: list[dict]) -> int |
     common = set.intersection(*[set(x) for x in intact])
     if not common:
         if any(ckpt.steps(r) for r in roots):  # there is (or was) work to keep: never restart from step 0
-            have = "; ".join(f"seed {s}: {', '.join(f'step-{t}' for t in sorted(x)) or 'none intact'}"
-                             for s, x in zip(seeds, intact))
-            raise UserError(f"cannot resume: no checkpoint that every seed has intact ({have}); nothing was "
-                            "changed; start again with --overwrite")
+            have = "; ".join(
+                f"seed {s}: {', '.join(f'step-{t}' for t in sorted(x)) or 'none intact'}" for s, x in zip(seeds, intact)
+            )
+            raise UserError(
+                f"cannot resume: no checkpoint that every seed has intact ({have}); nothing was "
+                "changed; start again with --overwrite"
+            )
         return None
     step = max(common)
     for seed, x in zip(seeds, intact):
         if max(x) > step:
-            print(f"coopac: note: seed {seed} has a checkpoint at step {max(x)}, the other seeds only up to "
-                  f"{step}; every seed continues from {step} (seed {seed} recomputes its later steps exactly)",
-                  file=sys.stderr)
+            print(
+                f"coopac: note: seed {seed} has a checkpoint at step {max(x)}, the other seeds only up to "
+                f"{step}; every seed continues from {step} (seed {seed} recomputes its later steps exactly)",
+                file=sys.stderr,
+            )
     return step
 
 
@@ -59,21 +65,33 @@ def check_written_by(meta: dict, run_key: dict, root: str) -> None:
     if Config.stored_run_key(meta.get("config") or {}) != run_key:
         raise UserError(f"checkpoint in {root} was written by a different config; use --overwrite")
     if meta.get("version") != coopac.__version__:
-        raise UserError(f"checkpoint in {root} was written by coopac {meta.get('version')}, this is "
-                        f"{coopac.__version__}; use --overwrite to start again")
+        raise UserError(
+            f"checkpoint in {root} was written by coopac {meta.get('version')}, this is "
+            f"{coopac.__version__}; use --overwrite to start again"
+        )
 
 
 def staged_arrays(staged: list[tuple], obs_dim: int, act_dim: int) -> dict[str, np.ndarray]:
     """N-Step's current episode (obs, action, reward, next obs, terminal) as five float64 arrays (float64
     holds the env's float64 observations and rewards exactly)."""
     widths = (obs_dim, act_dim, 1, obs_dim, 1)
-    return {f"staged_{i}": np.array([tr[i] for tr in staged], np.float64).reshape(len(staged), width)
-            for i, width in enumerate(widths)}
+    return {
+        f"staged_{i}": np.array([tr[i] for tr in staged], np.float64).reshape(len(staged), width)
+        for i, width in enumerate(widths)
+    }
 
 
 def staged_from(host: dict) -> list[tuple]:
-    return [(host["staged_0"][i], host["staged_1"][i], float(host["staged_2"][i, 0]), host["staged_3"][i],
-             bool(host["staged_4"][i, 0])) for i in range(host["staged_0"].shape[0])]
+    return [
+        (
+            host["staged_0"][i],
+            host["staged_1"][i],
+            float(host["staged_2"][i, 0]),
+            host["staged_3"][i],
+            bool(host["staged_4"][i, 0]),
+        )
+        for i in range(host["staged_0"].shape[0])
+    ]
 
 
 def jsonable(obj):

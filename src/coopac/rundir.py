@@ -1,13 +1,14 @@
 """The run directory contract (see README): one directory per (env, method, coop, seed).
 
-    <out>/<env>/<method>[-<coop>][-p<n>]/seed<k>/
-      config.json   resolved config, seed, coopac/jax/gymnasium/mujoco versions, git revision
-      metrics.csv   one row per evaluation (deterministic: same seed, same file)
-      timing.csv    steps/s and wall-clock time per evaluation (not deterministic, so kept apart)
-      tb/           TensorBoard events
-      checkpoint/   written atomically (temp dir + rename), loadable without pickle
-      done.json     written last, with the final return
+<out>/<env>/<method>[-<coop>][-p<n>]/seed<k>/
+  config.json   resolved config, seed, coopac/jax/gymnasium/mujoco versions, git revision
+  metrics.csv   one row per evaluation (deterministic: same seed, same file)
+  timing.csv    steps/s and wall-clock time per evaluation (not deterministic, so kept apart)
+  tb/           TensorBoard events
+  checkpoint/   written atomically (temp dir + rename), loadable without pickle
+  done.json     written last, with the final return
 """
+
 from __future__ import annotations
 
 import csv
@@ -37,8 +38,14 @@ def versions() -> dict:
 
     import coopac
 
-    return {"coopac": coopac.__version__, "git": git_revision(), "jax": jax.__version__,
-            "gymnasium": gymnasium.__version__, "mujoco": mujoco.__version__, "numpy": numpy.__version__}
+    return {
+        "coopac": coopac.__version__,
+        "git": git_revision(),
+        "jax": jax.__version__,
+        "gymnasium": gymnasium.__version__,
+        "mujoco": mujoco.__version__,
+        "numpy": numpy.__version__,
+    }
 
 
 def git_revision() -> str | None:
@@ -180,8 +187,9 @@ class RunLock:
             self.file.seek(0)
             holder = self.file.read().strip() or "unknown"
             self.file.close()
-            raise UserError(f"{seed_dir} is in use by another coopac process (pid {holder}); wait for it to "
-                            "finish or stop it first") from None
+            raise UserError(
+                f"{seed_dir} is in use by another coopac process (pid {holder}); wait for it to finish or stop it first"
+            ) from None
         self.file.seek(0)
         self.file.truncate()
         self.file.write(f"{os.getpid()}\n")

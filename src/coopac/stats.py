@@ -4,6 +4,7 @@ intervals over seeds, and the random-policy returns that anchor the normalisatio
 Everything here is deterministic (fixed bootstrap seeds), so a report rebuilt from the same runs prints the
 same numbers.
 """
+
 from __future__ import annotations
 
 import json
@@ -69,8 +70,10 @@ def random_return(env_id: str) -> float:
         try:
             cache[env_id] = random_policy_return(env_id)
         except Exception as exc:  # an env this machine cannot make: say which and why
-            raise UserError(f"cannot compute the random-policy return of {env_id!r} for --normalise base "
-                            f"({type(exc).__name__}: {exc}); use --normalise minmax or none") from None
+            raise UserError(
+                f"cannot compute the random-policy return of {env_id!r} for --normalise base "
+                f"({type(exc).__name__}: {exc}); use --normalise minmax or none"
+            ) from None
         os.makedirs(os.path.dirname(path), exist_ok=True)
         tmp = f"{path}.{os.getpid()}.tmp"
         with open(tmp, "w") as f:
@@ -110,8 +113,10 @@ def normalise(finals: dict, mode: str, random_of=random_return) -> tuple[dict, d
                 continue
             zero, one = random_of(env), float(np.mean(base))
             if one == zero:
-                raise UserError(f"{env} {algo}: the base method's mean final return equals the random "
-                                "policy's; --normalise base has no scale (use minmax or none)")
+                raise UserError(
+                    f"{env} {algo}: the base method's mean final return equals the random "
+                    "policy's; --normalise base has no scale (use minmax or none)"
+                )
         refs[env if mode == "minmax" else (env, algo)] = (zero, one)
         out[key] = (np.asarray(values, dtype=float) - zero) / (one - zero)
     return out, refs

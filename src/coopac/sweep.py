@@ -6,6 +6,7 @@ resumed from its checkpoint (``coopac train --resume``); the others start fresh.
 ``python -m coopac train`` processes, so a crash of one never takes the grid down, and results land in the
 ordinary run directories whatever the backend.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -61,8 +62,15 @@ class Job:
         return ["train", "--config", path, "--overwrite", "--no-progress", *self.train_flags]
 
 
-def build_jobs(base: Config, envs: list[str], algos: list[str], coops: list[str], split_seeds: bool,
-               train_flags: tuple = (), explicit: set = frozenset()) -> list[Job]:
+def build_jobs(
+    base: Config,
+    envs: list[str],
+    algos: list[str],
+    coops: list[str],
+    split_seeds: bool,
+    train_flags: tuple = (),
+    explicit: set = frozenset(),
+) -> list[Job]:
     """One job per (env, algo, coop) (and seed, with ``split_seeds``); each job's ``--preset`` values are
     those of its own algo, for the fields not in ``explicit``."""
     from coopac import presets
@@ -71,8 +79,9 @@ def build_jobs(base: Config, envs: list[str], algos: list[str], coops: list[str]
     for env, algo, coop in itertools.product(envs, algos, coops):
         groups = [[s] for s in base.seeds] if split_seeds else [list(base.seeds)]
         for seeds in groups:
-            cfg = dataclasses.replace(base, env=env, algo=algo, coop=coop, seeds=seeds,
-                                      method_args=dict(base.method_args))
+            cfg = dataclasses.replace(
+                base, env=env, algo=algo, coop=coop, seeds=seeds, method_args=dict(base.method_args)
+            )
             cfg = presets.apply(cfg, set(explicit))
             cfg.validate()
             check_constants(cfg)
@@ -114,8 +123,9 @@ def run_job_process(job: Job, threads: int) -> tuple[int, str]:
     with open(log, "a") as f:
         f.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(job.argv())}\n")
         f.flush()
-        code = subprocess.call([sys.executable, "-m", "coopac", *job.argv()], stdout=f, stderr=subprocess.STDOUT,
-                               env=thread_env(threads))
+        code = subprocess.call(
+            [sys.executable, "-m", "coopac", *job.argv()], stdout=f, stderr=subprocess.STDOUT, env=thread_env(threads)
+        )
     return code, log
 
 
@@ -134,13 +144,17 @@ def _todo(jobs: list[Job], backend: str) -> list[Job]:
         print(f"busy   {j.name}: another coopac process holds its run directory; left to it", flush=True)
     todo = [j for j in jobs if status[id(j)] not in ("done", "busy")]
     done = sum(status[id(j)] == "done" for j in jobs)
-    print(f"coopac sweep{'' if backend == 'local' else f' ({backend})'}: {len(jobs)} jobs, {done} already done, "
-          f"{len(busy)} busy elsewhere, {len(todo)} to run", flush=True)
+    print(
+        f"coopac sweep{'' if backend == 'local' else f' ({backend})'}: {len(jobs)} jobs, {done} already done, "
+        f"{len(busy)} busy elsewhere, {len(todo)} to run",
+        flush=True,
+    )
     return todo
 
 
-def run_local(jobs: list[Job], workers: int, threads: int, progress: bool = True,
-              on_done=None) -> list[tuple[Job, int, str]]:
+def run_local(
+    jobs: list[Job], workers: int, threads: int, progress: bool = True, on_done=None
+) -> list[tuple[Job, int, str]]:
     """Run the jobs not done on ``workers`` parallel processes; ``on_done(job, code, log)`` after each."""
     todo = _todo(jobs, "local")
     print(f"coopac sweep: {workers} workers x {threads} threads", flush=True)
@@ -166,8 +180,9 @@ def run_local(jobs: list[Job], workers: int, threads: int, progress: bool = True
     return results
 
 
-def run_ray(jobs: list[Job], address: str | None, threads: int, retries: int, workers: int | None = None,
-            on_done=None) -> list[tuple[Job, int, str]]:
+def run_ray(
+    jobs: list[Job], address: str | None, threads: int, retries: int, workers: int | None = None, on_done=None
+) -> list[tuple[Job, int, str]]:
     """The jobs as Ray tasks of ``threads`` CPUs each; without ``address`` a local Ray instance with
     ``workers * threads`` CPUs (default: every CPU), so at most ``workers`` jobs run at once."""
     try:
@@ -225,19 +240,29 @@ def parse_list(text: str) -> list[str]:
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("sweep", help="run a grid of envs x algos x coop variants x seeds",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "sweep",
+        help="run a grid of envs x algos x coop variants x seeds",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--envs", required=True, type=parse_list, help="comma-separated Gymnasium ids")
     p.add_argument("--algos", required=True, type=parse_list, help="comma-separated base methods")
-    p.add_argument("--coop", dest="coops", type=parse_list, default=["none"],
-                   help="comma-separated coop variants (default: none)")
+    p.add_argument(
+        "--coop", dest="coops", type=parse_list, default=["none"], help="comma-separated coop variants (default: none)"
+    )
     p.add_argument("--split-seeds", action="store_true", help="one process per seed instead of per configuration")
-    p.add_argument("--backend", choices=("local", "ray"), default="local",
-                   help="local processes (default) or Ray tasks (a running cluster with --ray-address)")
+    p.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="local processes (default) or Ray tasks (a running cluster with --ray-address)",
+    )
     p.add_argument("--workers", type=int, default=None, help="local: parallel jobs (default: one per core)")
     p.add_argument("--threads", type=int, default=None, help="compute threads per job (default: 1)")
-    p.add_argument("--ray-address", default=None, help="ray: address of a running cluster (default: start a "
-                   "local Ray instance)")
+    p.add_argument(
+        "--ray-address", default=None, help="ray: address of a running cluster (default: start a local Ray instance)"
+    )
     p.add_argument("--retries", type=int, default=3, help="ray: retries of a failed trial (it resumes)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar over the jobs")
     add_job_flags(p)
@@ -249,10 +274,19 @@ def add_job_flags(p) -> None:
     """The train flags that are not config but make sense per job; passed on to every job's train."""
     p.add_argument("--no-tensorboard", action="store_true", help="jobs write no TensorBoard events")
     p.add_argument("--track", default=None, help="jobs also log to: none (default) or wandb")
-    p.add_argument("--video-every", type=strict_int, default=None, metavar="K",
-                   help="jobs film an evaluation episode every K steps (extra 'video')")
-    p.add_argument("--max-memory", default=None, metavar="SIZE", help="jobs refuse to start above SIZE, e.g. 8G "
-                   "(default auto: 85%% of the machine's RAM)")
+    p.add_argument(
+        "--video-every",
+        type=strict_int,
+        default=None,
+        metavar="K",
+        help="jobs film an evaluation episode every K steps (extra 'video')",
+    )
+    p.add_argument(
+        "--max-memory",
+        default=None,
+        metavar="SIZE",
+        help="jobs refuse to start above SIZE, e.g. 8G (default auto: 85%% of the machine's RAM)",
+    )
 
 
 def job_flags(args) -> tuple:
@@ -282,8 +316,7 @@ def cmd_sweep(args) -> int:
         from coopac.envs import make_env
 
         make_env(env).close()
-    jobs = build_jobs(base, args.envs, args.algos, args.coops, args.split_seeds, job_flags(args),
-                      given_fields(args))
+    jobs = build_jobs(base, args.envs, args.algos, args.coops, args.split_seeds, job_flags(args), given_fields(args))
     rundir.check_out_dir(base.out)
     workers, threads = default_workers()
     workers = workers if args.workers is None else args.workers

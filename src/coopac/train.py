@@ -5,6 +5,7 @@ and each environment step makes one compiled call (update every seed, then act f
 has its own env, eval envs, replay buffer, NumPy generator and PRNG stream, so its numbers do not depend on
 which seeds share the process.
 """
+
 from __future__ import annotations
 
 import os
@@ -39,9 +40,19 @@ class Trainer:
     defaults to ``<out>/<env>/<method>``; a resume passes where the run is now, so a moved run resumes in
     place. A run directory is locked for the Trainer's life (``rundir.RunLock``): one writer per run."""
 
-    def __init__(self, cfg: Config, resume: bool = False, overwrite: bool = False, progress: bool = True,
-                 tensorboard: bool = True, run_root: str | None = None, max_memory: int | str | None = "auto",
-                 track: str = "none", video_every: int = 0, stop_at: int | None = None):
+    def __init__(
+        self,
+        cfg: Config,
+        resume: bool = False,
+        overwrite: bool = False,
+        progress: bool = True,
+        tensorboard: bool = True,
+        run_root: str | None = None,
+        max_memory: int | str | None = "auto",
+        track: str = "none",
+        video_every: int = 0,
+        stop_at: int | None = None,
+    ):
         cfg.validate()
         self.cfg, self.progress, self.tensorboard = cfg, progress, tensorboard
         if stop_at is not None and (not isinstance(stop_at, int) or isinstance(stop_at, bool) or stop_at < 1):
@@ -57,8 +68,9 @@ class Trainer:
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
-                self.consts = resolve_constants(cfg.algo, cfg.env, cfg.method_args, self.method.choices,
-                                                self.method.constants)
+                self.consts = resolve_constants(
+                    cfg.algo, cfg.env, cfg.method_args, self.method.choices, self.method.constants
+                )
         except ValueError as exc:
             raise UserError(str(exc)) from None
         for w in caught:
@@ -69,8 +81,9 @@ class Trainer:
         except ValueError as exc:
             raise UserError(str(exc)) from None
         if cfg.pairs is not None and (
-                (cfg.coop != "none" and cfg.pairs == layout.wrapped_pairs)
-                or (cfg.coop == "none" and cfg.pairs == layout.actors == layout.critics)):
+            (cfg.coop != "none" and cfg.pairs == layout.wrapped_pairs)
+            or (cfg.coop == "none" and cfg.pairs == layout.actors == layout.critics)
+        ):
             cfg.pairs = None
         probe = envs_mod.make_env(cfg.env)
         self.obs_dim, self.act_dim = envs_mod.dims(probe)
@@ -82,10 +95,13 @@ class Trainer:
         limit = resources.default_limit() if max_memory == "auto" else max_memory
         resources.check_memory(self.memory, resources.parse_size(limit) if isinstance(limit, str) else limit)
         if self.learner.n_actors > 8 and cfg.coop != "none":  # the cost grows with n^2: say so before compiling
-            print(f"coopac: note: {self.learner.n_actors} pairs with --coop {cfg.coop}: each update evaluates "
-                  f"every pair's networks for every pair ({self.learner.n_actors ** 2} actor and critic passes "
-                  f"and more); estimated memory {self.memory['total'] / 2**30:.1f} GiB; expect minutes of "
-                  "compilation before the first learning step", file=sys.stderr)
+            print(
+                f"coopac: note: {self.learner.n_actors} pairs with --coop {cfg.coop}: each update evaluates "
+                f"every pair's networks for every pair ({self.learner.n_actors**2} actor and critic passes "
+                f"and more); estimated memory {self.memory['total'] / 2**30:.1f} GiB; expect minutes of "
+                "compilation before the first learning step",
+                file=sys.stderr,
+            )
         self.moved = run_root is not None
         if run_root is None:
             self.dirs = [rundir.run_path(cfg.out, cfg.env, cfg.algo, cfg.coop, cfg.pairs, s) for s in cfg.seeds]
@@ -94,16 +110,28 @@ class Trainer:
         self.locks: list = []
         self.ckpt_every = cfg.eval_every if cfg.checkpoint_every is None else cfg.checkpoint_every
         if stop_at is not None and stop_at < cfg.steps and self.ckpt_every and stop_at % self.ckpt_every:
-            raise UserError(f"--stop-at {stop_at} must be a multiple of the checkpoint period ({self.ckpt_every}), "
-                            "so that the run can be resumed from there")
+            raise UserError(
+                f"--stop-at {stop_at} must be a multiple of the checkpoint period ({self.ckpt_every}), "
+                "so that the run can be resumed from there"
+            )
         self._prepare_dirs(resume, overwrite)
 
     # -- run directories ----------------------------------------------------------------------------
     def _config_record(self, seed: int) -> dict:
-        return {"config": self.cfg.to_dict(), "seed": seed, "versions": rundir.versions(),
-                "method": {"name": self.method.name, "title": self.method.title, "constants": self.consts,
-                           "actors": self.learner.n_actors, "critics": self.learner.n_critics,
-                           "actor_delay": self.learner.actor_delay, "confidence": self.method.confidence}}
+        return {
+            "config": self.cfg.to_dict(),
+            "seed": seed,
+            "versions": rundir.versions(),
+            "method": {
+                "name": self.method.name,
+                "title": self.method.title,
+                "constants": self.consts,
+                "actors": self.learner.n_actors,
+                "critics": self.learner.n_critics,
+                "actor_delay": self.learner.actor_delay,
+                "confidence": self.method.confidence,
+            },
+        }
 
     def _prepare_dirs(self, resume: bool, overwrite: bool) -> None:
         if not self.moved:
@@ -121,13 +149,16 @@ class Trainer:
         key = self.cfg.run_key()
         existing = [d for d in self.dirs if os.path.exists(os.path.join(d, "config.json"))]
         if existing and not (resume or overwrite):
-            raise UserError(f"{existing[0]} already holds a run; pass --resume to continue it or --overwrite "
-                            "to replace it")
+            raise UserError(
+                f"{existing[0]} already holds a run; pass --resume to continue it or --overwrite to replace it"
+            )
         if resume and existing and len(existing) < len(self.dirs):
             missing = [f"seed {s} ({d})" for s, d in zip(self.cfg.seeds, self.dirs) if d not in existing]
-            raise UserError(f"cannot resume: {', '.join(missing)} is missing, and --resume continues every seed "
-                            "of the run together; the other seeds' files are untouched. Put the directory back, "
-                            "or train the missing seed on its own")
+            raise UserError(
+                f"cannot resume: {', '.join(missing)} is missing, and --resume continues every seed "
+                "of the run together; the other seeds' files are untouched. Put the directory back, "
+                "or train the missing seed on its own"
+            )
         if resume:
             for d in existing:
                 old = rundir.read_json(os.path.join(d, "config.json")).get("config", {})
@@ -135,8 +166,9 @@ class Trainer:
                 old = Config.stored_run_key(old) or old  # fields added since the run: their defaults
                 if old != key:
                     diff = sorted(k for k in set(old) | set(key) if old.get(k) != key.get(k))
-                    raise UserError(f"{d} holds a different run (differs in {', '.join(diff)}); "
-                                    "use --overwrite to replace it")
+                    raise UserError(
+                        f"{d} holds a different run (differs in {', '.join(diff)}); use --overwrite to replace it"
+                    )
         self.resuming = resume and len(existing) == len(self.dirs)
         if overwrite:
             for d in existing:
@@ -156,8 +188,10 @@ class Trainer:
         self.eval_envs = [[envs_mod.make_env(cfg.env) for _ in range(cfg.eval_episodes)] for _ in cfg.seeds]
         keep = self.ckpt_every > 0
         cap = min(cfg.buffer_size, cfg.steps)
-        self.buffers = [ReplayBuffer(cap, self.obs_dim, self.act_dim,
-                                     os.path.join(d, "replay") if keep else None) for d in self.dirs]
+        self.buffers = [
+            ReplayBuffer(cap, self.obs_dim, self.act_dim, os.path.join(d, "replay") if keep else None)
+            for d in self.dirs
+        ]
         self.rngs = [np.random.default_rng(s) for s in cfg.seeds]
         self.states = self.learner.init_seeds(cfg.seeds)
         self.obs = np.stack([env.reset(seed=s)[0] for env, s in zip(self.envs, cfg.seeds)]).astype(np.float32)
@@ -177,7 +211,9 @@ class Trainer:
             self._restore()
         else:
             tracking.RunLog.remove(self.dirs)
-        records = [rundir.read_json(os.path.join(d, "config.json")) for d in self.dirs] if self.track != "none" else None
+        records = (
+            [rundir.read_json(os.path.join(d, "config.json")) for d in self.dirs] if self.track != "none" else None
+        )
         self.log = tracking.RunLog(self.dirs, self.learner.n_actors, self.t, self.tensorboard, self.track, records)
 
     # -- main loop ------------------------------------------------------------------------------------
@@ -201,8 +237,14 @@ class Trainer:
         if self.progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=cfg.steps, initial=self.t, unit="step", dynamic_ncols=True, file=sys.stderr,
-                       desc=f"{cfg.env} {rundir.method_label(cfg.algo, cfg.coop, cfg.pairs)} x{self.S}")
+            bar = tqdm(
+                total=cfg.steps,
+                initial=self.t,
+                unit="step",
+                dynamic_ncols=True,
+                file=sys.stderr,
+                desc=f"{cfg.env} {rundir.method_label(cfg.algo, cfg.coop, cfg.pairs)} x{self.S}",
+            )
         self.wall0 = time.time()
         self.mark = (self.t, time.time())
         smooth = self.method.episode_rewards
@@ -270,11 +312,17 @@ class Trainer:
     def evaluate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``eval_episodes`` noiseless episodes per seed, stepped together: returns, lengths [S, E] and
         pick counts [S, n]. Episode j of evaluation k resets with a seed drawn from (seed + 100, k, j)."""
-        seeds = [[envs_mod.eval_reset_seed(seed, self.eval_index, j) for j in range(self.cfg.eval_episodes)]
-                 for seed in self.cfg.seeds]
+        seeds = [
+            [envs_mod.eval_reset_seed(seed, self.eval_index, j) for j in range(self.cfg.eval_episodes)]
+            for seed in self.cfg.seeds
+        ]
         returns, lengths, picks, _ = envs_mod.run_episodes(
-            lambda obs: self.learner.act_eval_seeds(self.states, obs), self.eval_envs, seeds, self.scaler.to_env,
-            self.learner.n_actors)
+            lambda obs: self.learner.act_eval_seeds(self.states, obs),
+            self.eval_envs,
+            seeds,
+            self.scaler.to_env,
+            self.learner.n_actors,
+        )
         self.eval_index += 1
         return returns, lengths, picks
 
@@ -287,8 +335,14 @@ class Trainer:
         envs = [[envs_mod.make_env(self.cfg.env, render_mode="rgb_array")] for _ in self.cfg.seeds]
         try:
             seeds = [[envs_mod.eval_reset_seed(seed, self.eval_index - 1, 0)] for seed in self.cfg.seeds]
-            *_, frames = envs_mod.run_episodes(lambda obs: self.learner.act_eval_seeds(self.states, obs), envs,
-                                               seeds, self.scaler.to_env, self.learner.n_actors, policy_mod.render)
+            *_, frames = envs_mod.run_episodes(
+                lambda obs: self.learner.act_eval_seeds(self.states, obs),
+                envs,
+                seeds,
+                self.scaler.to_env,
+                self.learner.n_actors,
+                policy_mod.render,
+            )
         finally:
             for group in envs:
                 group[0].close()
@@ -308,9 +362,17 @@ class Trainer:
         eval_seconds = time.time() - now
         stats = self.learner.stats(self.states)
         for s in range(self.S):
-            row = tracking.metrics_row(self.t, returns[s], lengths[s], self.window_returns[s], self.picks[s],
-                                       eval_picks[s], {k: v[s] for k, v in stats.items()},
-                                       self.learner.train_value, self.cfg.seeds[s])
+            row = tracking.metrics_row(
+                self.t,
+                returns[s],
+                lengths[s],
+                self.window_returns[s],
+                self.picks[s],
+                eval_picks[s],
+                {k: v[s] for k, v in stats.items()},
+                self.learner.train_value,
+                self.cfg.seeds[s],
+            )
             self.log.append(s, row, sps, eval_seconds, time.time() - self.wall0)
         self.window_returns = [[] for _ in self.cfg.seeds]
         self.picks[:] = 0
@@ -324,8 +386,9 @@ class Trainer:
         for name in ("actor", "critic"):
             for leaf in jax.tree.leaves([t[name] for t in trees]):
                 if not np.all(np.isfinite(leaf)):
-                    raise NumericalError(f"non-finite {name} parameters at step {self.t}; the last good "
-                                         "checkpoint is kept")
+                    raise NumericalError(
+                        f"non-finite {name} parameters at step {self.t}; the last good checkpoint is kept"
+                    )
 
     def save_checkpoint(self) -> None:
         trees = jax.device_get(self.learner.seed_trees(self.states))
@@ -333,14 +396,26 @@ class Trainer:
         for s, d in enumerate(self.dirs):
             self.buffers[s].flush()
             state = ckpt.flatten(trees[s])
-            host = {"obs": self.obs[s], "pending": self.pending[s], "pending_pick": self.pending_pick[s],
-                    "picks": self.picks[s], "ep_return": self.ep_return[s], "ep_length": self.ep_length[s],
-                    "window_returns": np.array(self.window_returns[s], np.float64),
-                    **resume_mod.staged_arrays(self.staged[s], self.obs_dim, self.act_dim)}
-            meta = {"t": self.t, "iteration": self.iteration, "eval_index": self.eval_index,
-                    "rng": self.rngs[s].bit_generator.state, "buffer": self.buffers[s].state(),
-                    "env": resume_mod.jsonable(envs_mod.get_env_state(self.envs[s])),
-                    "config": self.cfg.run_key(), "version": coopac.__version__}
+            host = {
+                "obs": self.obs[s],
+                "pending": self.pending[s],
+                "pending_pick": self.pending_pick[s],
+                "picks": self.picks[s],
+                "ep_return": self.ep_return[s],
+                "ep_length": self.ep_length[s],
+                "window_returns": np.array(self.window_returns[s], np.float64),
+                **resume_mod.staged_arrays(self.staged[s], self.obs_dim, self.act_dim),
+            }
+            meta = {
+                "t": self.t,
+                "iteration": self.iteration,
+                "eval_index": self.eval_index,
+                "rng": self.rngs[s].bit_generator.state,
+                "buffer": self.buffers[s].state(),
+                "env": resume_mod.jsonable(envs_mod.get_env_state(self.envs[s])),
+                "config": self.cfg.run_key(),
+                "version": coopac.__version__,
+            }
             root = os.path.join(d, "checkpoint")
             ckpt.save(root, self.t, state, host, meta)
             self.buffers[s].prune_undo(ckpt.oldest_buffer_added(root))
@@ -392,10 +467,14 @@ class Trainer:
         for s, d in enumerate(self.dirs):
             rows = rundir.read_csv(os.path.join(d, "metrics.csv"))
             last = [float(r["return_mean"]) for r in rows if int(r["step"]) > self.cfg.steps - window]
-            record = {"seed": self.cfg.seeds[s], "steps": self.cfg.steps, "final_return": float(np.mean(last)),
-                      "final_window": window, "evaluations": len(rows),
-                      "last_return": float(rows[-1]["return_mean"])}
+            record = {
+                "seed": self.cfg.seeds[s],
+                "steps": self.cfg.steps,
+                "final_return": float(np.mean(last)),
+                "final_window": window,
+                "evaluations": len(rows),
+                "last_return": float(rows[-1]["return_mean"]),
+            }
             rundir.write_json(os.path.join(d, "done.json"), record)
             records.append(record)
         return records
-

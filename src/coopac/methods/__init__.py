@@ -1,4 +1,5 @@
 """Registry of the base methods (``--algo``). One module per paper; see each module's docstring."""
+
 from __future__ import annotations
 
 import importlib

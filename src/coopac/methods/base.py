@@ -7,11 +7,13 @@ weight, its action-selection rule, its schedule, and optional extra state (N-Ste
 Hooks receive a :class:`Ctx` that holds the minibatch and the current parameters. All of them are traced
 inside one ``jax.jit``; ``p`` (the pair) may be a traced integer.
 """
+
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -41,7 +43,7 @@ class Ctx:
     cfg: Any
     it: jax.Array
 
-    def replace(self, **changes) -> "Ctx":
+    def replace(self, **changes) -> Ctx:
         return dataclasses.replace(self, **changes)
 
     # -- building blocks shared by the target rules -------------------------------------------------
@@ -134,7 +136,7 @@ class Method:
     choices: dict = field(default_factory=dict)  # constant name -> its allowed values (checked up front)
     constants: dict = field(default_factory=dict)  # a registered method's constants and defaults (--method-arg)
 
-    def resolved(self, consts: dict) -> "Method":
+    def resolved(self, consts: dict) -> Method:
         return self if self.configure is None else self.configure(self, consts)
 
 

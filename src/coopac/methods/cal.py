@@ -1,6 +1,7 @@
 """CAL = SDQ-CAL (Li et al. 2022, arXiv 2205.03819; spec 2.2): two actors without target actors, two
 critics with targets, cross-critic "simultaneous double Q" targets plus a conservative advantage-learning
 bonus, a joint update of both pairs every iteration, and selection by the *sum* of the critics."""
+
 import jax
 import jax.numpy as jnp
 
@@ -40,6 +41,8 @@ METHOD = Method(
     selection="critic_sum",
     source="Li et al. 2022 (SDQ-CAL), official code LQNew/SDQ-CAL",
     notes="native gamma 0.98 is replaced by the protocol's 0.99 (spec A22)",
-    options={"beta": "conservative advantage-learning coefficient (0.019)",
-             "pure_al": "bonus beta (Q'_p(s,a) - Q'_p(s,a^_p)) instead of the min of the critics"},
+    options={
+        "beta": "conservative advantage-learning coefficient (0.019)",
+        "pure_al": "bonus beta (Q'_p(s,a) - Q'_p(s,a^_p)) instead of the min of the critics",
+    },
 )

@@ -5,6 +5,7 @@ the row of the environment family (``HalfCheetah-v5`` -> ``HalfCheetah``), updat
 ``--method-arg NAME=VALUE``. An environment without a row uses the defaults, with a warning for methods that
 have per-environment values. Sources are in spec section 2 (``docs/algorithms.md``).
 """
+
 from __future__ import annotations
 
 import math
@@ -35,7 +36,16 @@ TABLE: dict[str, dict[str, dict]] = {
         "LunarLanderContinuous": {"beta": 0.5},
         "Swimmer": {"beta": 500.0},
     },
-    "gd3": {"default": {"activation": "poly", "beta": 2.0, "alpha": 0.05, "bias": 0.0, "root": 2.718281828459045, "samples": 50}},
+    "gd3": {
+        "default": {
+            "activation": "poly",
+            "beta": 2.0,
+            "alpha": 0.05,
+            "bias": 0.0,
+            "root": 2.718281828459045,
+            "samples": 50,
+        }
+    },
     "sw": {"default": {"beta_high": 0.5, "alpha": 0.05, "num_critics": 2}},
     "mc": {"default": {"num_critics": 3, "combiner": "min", "triplet_beta": 0.5}},
     "nstep": {
@@ -80,8 +90,9 @@ def parse_value(text: str, like):
     return text
 
 
-def resolve(algo: str, env_id: str, overrides: dict | None = None, choices: dict | None = None,
-            defaults: dict | None = None) -> dict:
+def resolve(
+    algo: str, env_id: str, overrides: dict | None = None, choices: dict | None = None, defaults: dict | None = None
+) -> dict:
     """The constants of ``algo`` on ``env_id``: the defaults, the env's row, then ``overrides`` (strings are
     parsed to the default's type). ``choices`` (constant -> allowed values) rejects a value outside them;
     ``defaults`` are a registered method's own constants (``Method.constants``), for an algo this table
@@ -100,17 +111,20 @@ def resolve(algo: str, env_id: str, overrides: dict | None = None, choices: dict
             consts[name] = parse_value(value, like) if isinstance(value, str) else value
         except ValueError:
             kind = "true or false" if isinstance(like, bool) else type(like).__name__
-            raise ValueError(f"--method-arg {name}={value}: {algo}'s {name} is {kind} (default {like!r}), "
-                             f"got {value!r}") from None
+            raise ValueError(
+                f"--method-arg {name}={value}: {algo}'s {name} is {kind} (default {like!r}), got {value!r}"
+            ) from None
         if isinstance(consts[name], float) and not math.isfinite(consts[name]):
             raise ValueError(f"--method-arg {name}={value}: must be finite")
     for name, allowed in (choices or {}).items():
         if consts.get(name) not in allowed:
-            raise ValueError(f"--method-arg {name}={consts.get(name)}: {algo}'s {name} must be one of "
-                             f"{', '.join(map(str, allowed))}")
+            raise ValueError(
+                f"--method-arg {name}={consts.get(name)}: {algo}'s {name} must be one of {', '.join(map(str, allowed))}"
+            )
     if family not in rows and len(rows) > 1:
         overridden = sorted(overrides or {})
         text = f"; --method-arg sets {', '.join(overridden)}" if overridden else ""
-        warnings.warn(f"{algo}: no per-environment constants for {env_id!r}; using the defaults{text}: {consts}",
-                      stacklevel=2)
+        warnings.warn(
+            f"{algo}: no per-environment constants for {env_id!r}; using the defaults{text}: {consts}", stacklevel=2
+        )
     return consts

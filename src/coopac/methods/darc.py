@@ -1,6 +1,7 @@
 """DARC (Lyu et al., AAAI 2022; spec 2.3): double actors, double critics, a lambda-mix of the two actors'
 clipped values as the shared target, a critic regulariser toward the other critic, and pair-by-pair
 "cross" updates each on its own minibatch, without actor delay."""
+
 import jax
 import jax.numpy as jnp
 

@@ -11,6 +11,7 @@ Weights g(Delta_k) of Delta_k = q_k - max_l q_l <= 0, y = r + gamma (1-d) sum_k 
 All weights equal to 0 (poly or relu with bias 0 on equal samples) falls back to the plain mean instead of
 0/0. (coopac clamped relu's g at 0 before; with bias 0 that made every weight 0, the plain mean, and beta
 inert.) The per-task activations of the paper could not be read (spec Q3): poly/2 is the default for all."""
+
 import jax.numpy as jnp
 
 from coopac.methods.base import Ctx, Method, sampled_min_q, weighted_mean_over_samples
@@ -48,8 +49,13 @@ METHOD = Method(
     fresh_batch_per_pair=True,
     confidence="medium",
     source="Lyu et al. 2023, official code dmksjfl/GD3 (README command: poly, beta 2)",
-    options={"activation": "exponential, poly, tanh or relu", "beta": "activation slope/exponent",
-             "alpha": "poly scale (0.05)", "bias": "activation bias (0)", "root": "exponential base (e)",
-             "samples": "K target samples (50)"},
+    options={
+        "activation": "exponential, poly, tanh or relu",
+        "beta": "activation slope/exponent",
+        "alpha": "poly scale (0.05)",
+        "bias": "activation bias (0)",
+        "root": "exponential base (e)",
+        "samples": "K target samples (50)",
+    },
     choices={"activation": ACTIVATIONS},
 )

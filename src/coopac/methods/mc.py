@@ -8,6 +8,7 @@ r + gamma (1-d) C(Q'_1, ..., Q'_N) at the smoothed target action, with combiner 
   redq     min of a random pair of critics, drawn per update (REDQ-style, M = 2)
   triplet  beta min(Q'_1, Q'_2) + (1 - beta) Q'_3
 Treat MC numbers as those of this reconstruction, not of the paper's method."""
+
 import jax
 import jax.numpy as jnp
 
@@ -55,6 +56,9 @@ METHOD = Method(
     configure=configure,
     confidence="low (reconstruction)",
     source="not found; reconstruction of spec 2.7",
-    options={"num_critics": "number of critics (3)", "combiner": "min, mean, redq or triplet",
-             "triplet_beta": "beta of the triplet combiner (0.5)"},
+    options={
+        "num_critics": "number of critics (3)",
+        "combiner": "min, mean, redq or triplet",
+        "triplet_beta": "beta of the triplet combiner (0.5)",
+    },
 )

@@ -6,6 +6,7 @@ r~_t = (1 - lambda) / (1 - lambda^N_t) * sum_{m < N_t} lambda^m r_{t+m}, N_t = m
 1), so the replay buffer lags one episode. Device side, every iteration first fits V_N(s) to
 r~ + gamma (1-d) V'_N(s'), then each critic minimises MSE(Q, y) + alpha MSE(Q, sg[r~ + gamma (1-d) V_N(s')]).
 V'_N follows V_N with the other target networks."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -33,8 +34,11 @@ def _value_opt(cfg):
 
 def init_extra(key, obs_dim, act_dim, cfg):
     params = nets.mlp_init(key, nets.value_sizes(obs_dim, list(cfg.hidden)))
-    return {"v": params, "v_target": jax.tree.map(lambda x: jnp.array(x, copy=True), params),
-            "v_opt": _value_opt(cfg).init(params)}
+    return {
+        "v": params,
+        "v_target": jax.tree.map(lambda x: jnp.array(x, copy=True), params),
+        "v_opt": _value_opt(cfg).init(params),
+    }
 
 
 def update_value(ctx: Ctx, extra, key):
@@ -76,6 +80,9 @@ METHOD = Method(
     episode_rewards=smooth_rewards,
     confidence="medium-high",
     source="Zhang et al. 2024 (N-TD3), official code MiaomiaoZhang97/Multi-steps (per-env README settings)",
-    options={"n": "smoothing horizon N (per env)", "alpha": "weight of the V_N regulariser (per env)",
-             "lambda": "smoothing decay (per env)"},
+    options={
+        "n": "smoothing horizon N (per env)",
+        "alpha": "weight of the V_N regulariser (per env)",
+        "lambda": "smoothing decay (per env)",
+    },
 )

@@ -4,12 +4,12 @@ a_j - mu(s_j) and the exploration noise N(0, sigma_ref^2 I), D the symmetric Gau
 
 Default: the paper's intent (unnormalised w times the loss). ``normalize=true`` reproduces the official
 code, where w cancels and the method equals TD3 exactly (w = 1 here)."""
+
 import jax
 import jax.numpy as jnp
 import jax.scipy.linalg
 
 from coopac.methods.base import Ctx, Method, min_over_critics_target, mse_critic_loss
-
 
 # A covariance counts as singular when a Cholesky pivot squared falls below this fraction of the largest
 # variance. Singular in exact arithmetic (an action dim constant over the batch) comes out of float32 with a
@@ -62,6 +62,8 @@ METHOD = Method(
     actor_delay=2,
     source="Saglam et al. 2024a (AC-Off-POC), official code baturaysaglam/AC-Off-POC",
     notes="the official code normalises w away (== TD3); default is the paper's unnormalised weight",
-    options={"normalize": "true: official code, w cancels (== TD3)",
-             "ref_variance": "variance of the reference Gaussian (0.1, as the script)"},
+    options={
+        "normalize": "true: official code, w cancels (== TD3)",
+        "ref_variance": "variance of the reference Gaussian (0.1, as the script)",
+    },
 )

@@ -7,6 +7,7 @@ Probably "Policy Correction and State-Conditioned Action Evaluation for Few-Shot
       sigma_e the exploration std, self-normalised to mean 1, so transitions far from the current policy
       count less ("policy correction").
 Both switches off is TD3. Treat PC numbers as those of this reconstruction."""
+
 import jax
 import jax.numpy as jnp
 
@@ -48,6 +49,10 @@ METHOD = Method(
     actor_delay=2,
     confidence="low (reconstruction)",
     source="probably Xu et al. 2024 (TNNLS), abstract only; reconstruction of spec 2.10",
-    options={"softmax_target": "SD3-style softmax target (on)", "discrepancy_weight": "policy-proximity "
-             "critic weights (on)", "beta": "softmax beta (SD3's per-env table)", "samples": "K samples (50)"},
+    options={
+        "softmax_target": "SD3-style softmax target (on)",
+        "discrepancy_weight": "policy-proximity critic weights (on)",
+        "beta": "softmax beta (SD3's per-env table)",
+        "samples": "K samples (50)",
+    },
 )

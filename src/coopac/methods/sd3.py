@@ -1,5 +1,6 @@
 """SD3 (Pan et al., NeurIPS 2020; spec 2.4): double actors and critics, the softmax operator over K = 50
 smoothed target actions instead of the max, pair-by-pair updates on fresh minibatches, no actor delay."""
+
 import jax.numpy as jnp
 
 from coopac.methods.base import Ctx, Method, sampled_min_q, softmax_operator
@@ -26,6 +27,9 @@ METHOD = Method(
     actor_delay=1,
     fresh_batch_per_pair=True,
     source="Pan et al. 2020, official code ling-pan/SD3 (per-env beta, its lookup-table typos fixed)",
-    options={"beta": "softmax inverse temperature (per env)", "samples": "K target samples (50)",
-             "importance_sampling": "divide the weights by the noise density (off)"},
+    options={
+        "beta": "softmax inverse temperature (per env)",
+        "samples": "K target samples (50)",
+        "importance_sampling": "divide the weights by the noise density (off)",
+    },
 )

@@ -2,6 +2,7 @@
 double-Q value with the actor's own critic by a stochastic weight beta ~ U[beta_lo, beta_high], where
 beta_lo falls linearly from beta_high to alpha over training. The source has 2 critics; the seed calls it
 triple-critic, so ``num_critics=3`` is offered (spec A27)."""
+
 import jax
 import jax.numpy as jnp
 
@@ -39,6 +40,9 @@ METHOD = Method(
     actor_delay=2,
     configure=configure,
     source="Saglam et al. 2024b (SWTD3), official code baturaysaglam/SWTD3",
-    options={"beta_high": "upper end of the beta range (0.5)", "alpha": "final lower end (0.05)",
-             "num_critics": "2 (source) or 3 (the seed's triple-critic reading)"},
+    options={
+        "beta_high": "upper end of the beta range (0.5)",
+        "alpha": "final lower end (0.05)",
+        "num_critics": "2 (source) or 3 (the seed's triple-critic reading)",
+    },
 )

@@ -1,5 +1,6 @@
 """TD3 (Fujimoto et al., ICML 2018; spec 2.1): one actor, twin critics, clipped double-Q target,
 delayed actor and target updates. It is also the paper's illustration of the framework (Algorithm 1)."""
+
 from coopac.methods.base import Method, min_over_critics_target
 
 METHOD = Method(
