@@ -227,6 +227,14 @@ BAD_TRAIN = [  # (extra train argv, text the one line must contain)
     (["--eval-every", "0"], "--eval-every"),
     (["--eval-episodes", "0"], "--eval-episodes"),
     (["--resume", "/nonexistent/seed0"], "--resume"),
+    (["--seeds", "99999999999999999999"], "--seeds must be in [0, 2^32)"),
+    (["--max-memory", "inf"], "--max-memory must be a positive, finite size"),
+    (["--max-memory", "1e400"], "--max-memory must be a positive, finite size"),
+    (["--max-memory", "1M"], "more than --max-memory 1.0 MB"),
+    (["--preset", "fast"], "--preset"),
+    (["--import", "no_such_plugin_module"], "--import no_such_plugin_module"),
+    (["--stop-at", "0"], "--stop-at"),
+    (["--stop-at", "150"], "--stop-at 150 must be a multiple of the checkpoint period"),
 ]
 BAD_CONFIG = [  # (config file fields, text)
     ({"hidden": "abc"}, "hidden"),
@@ -253,6 +261,11 @@ BAD_OTHER = [  # (full argv with {out} and {runs}, text)
     (["eval", "{runs}/nothing-here"], "nothing-here"),
     (["eval", "{runs}", "--episodes", "0"], "--episodes"),
     (["export", "{runs}", "--out", "{out}/p.txt"], ".npz"),
+    (["eval", "{runs}", "--env-seed=-5"], "--env-seed must be run or an integer >= 0"),
+    (["eval", "{runs}", "--seed", "0", "--video", "/proc/no/such/v.mp4"], "cannot create its directory"),
+    (["sweep", "--envs", "Pendulum-v1", "--algos", "td3", "--max-memory", "inf", "--out", "{out}"], "--max-memory"),
+    (["reproduce", "run", "paper", "--cells", "sw:Cheetah", "--runs", "{out}"], "METHOD:ENV"),
+    (["reproduce", "status", "nope"], "unknown campaign 'nope'"),
 ]
 
 
@@ -295,6 +308,20 @@ def test_bad_sweep_report_eval_input(tmp_path, capsys, a_run, argv, message):
     rc = main(argv)
     _assert_one_line_and_nothing_written(capsys, rc, message, tmp_path, {})
     assert tree_digest(a_run) == before
+
+
+@pytest.mark.parametrize("value", ["abc", "0", "-2"])
+def test_bad_seed_threads_variable_is_one_line(tmp_path, capsys, monkeypatch, value):
+    monkeypatch.setenv("COOPAC_SEED_THREADS", value)
+    rc = main(["train", "--env", "Pendulum-v1", *SMALL, "--seeds", "0,1", "--out", str(tmp_path / "out")])
+    _assert_one_line_and_nothing_written(capsys, rc, "COOPAC_SEED_THREADS must be a positive integer", tmp_path, {})
+
+
+def test_a_config_files_values_are_checked_even_where_a_flag_overrides_them(tmp_path, capsys):
+    path = _config_file(tmp_path, steps="many")
+    before = tree_digest(tmp_path)
+    rc = main(["train", "--config", path, "--steps", "1200", "--out", str(tmp_path / "out"), "--no-progress"])
+    _assert_one_line_and_nothing_written(capsys, rc, "steps", tmp_path, before)
 
 
 def test_run_subdirectory_that_cannot_be_created(tmp_path, capsys):

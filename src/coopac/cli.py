@@ -153,10 +153,17 @@ def cmd_eval(args) -> int:
             env_seed = int(env_seed)
         except ValueError:
             raise UserError(f"--env-seed must be run or an integer, got {args.env_seed!r}") from None
+        if env_seed < 0:
+            raise UserError(f"--env-seed must be run or an integer >= 0, got {env_seed}")
     if args.episodes is not None and args.episodes < 1:
         raise UserError(f"--episodes must be a positive integer, got {args.episodes}")
     if args.video is not None and not args.video.lower().endswith(".mp4"):
         raise UserError(f"--video must name an .mp4 file, got {args.video!r}")
+    if args.video is not None:
+        try:
+            os.makedirs(os.path.dirname(os.path.abspath(args.video)), exist_ok=True)
+        except OSError as exc:
+            raise UserError(f"--video {args.video!r}: cannot create its directory: {exc.strerror}") from None
     pol = policy_mod.load_policy(args.run_dir, args.checkpoint, args.seed)
     episodes = args.episodes if args.episodes is not None else int(pol.info.get("eval_episodes", 10))
     result = policy_mod.evaluate(pol, episodes, env_seed, args.video)
@@ -199,9 +206,11 @@ def load_config_file(path: str) -> Config:
     if not isinstance(data, dict):
         raise UserError(f"--config {path!r} must hold a JSON object of config fields, got {type(data).__name__}")
     try:
-        return Config.from_dict(data)
+        cfg = Config.from_dict(data)
+        cfg._check_types()  # the file's own values, even those a flag will override
     except (TypeError, UserError) as exc:
         raise UserError(f"--config {path!r}: {exc}") from None
+    return cfg
 
 
 def config_file_keys(path: str) -> set:

@@ -109,6 +109,9 @@ class Config:
         from coopac import plugins
 
         plugins.load(self.imports)
+        from coopac.resources import seed_threads
+
+        seed_threads()  # a bad COOPAC_SEED_THREADS is one line here, before anything is written
         if self.algo not in methods.available():
             raise UserError(f"unknown --algo {self.algo!r}; choose one of {', '.join(methods.available())}")
         from coopac.presets import PRESETS
@@ -158,8 +161,8 @@ class Config:
             raise UserError("--seeds is empty")
         if len(set(self.seeds)) != len(self.seeds):
             raise UserError(f"--seeds lists a seed twice: {self.seeds}")
-        if any(s < 0 for s in self.seeds):
-            raise UserError(f"--seeds must be >= 0, got {self.seeds}")
+        if any(s < 0 or s >= 2**32 for s in self.seeds):
+            raise UserError(f"--seeds must be in [0, 2^32), got {self.seeds}")
         if self.batch_size > self.buffer_size:
             raise UserError(f"--batch-size ({self.batch_size}) is larger than --buffer-size ({self.buffer_size})")
         for name in ("hidden", "value_hidden"):

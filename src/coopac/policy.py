@@ -380,11 +380,16 @@ def render(env) -> np.ndarray:
     try:
         frame = env.render()
     except Exception as exc:  # MuJoCo without an OpenGL back-end, pygame missing, ...
+        import gymnasium as gym
+
+        name = env.spec.id if env.spec else env
+        if isinstance(exc, (gym.error.DependencyNotInstalled, ImportError)):
+            hint = "pip install 'coopac[video]'"
+            raise UserError(f"cannot render {name}: a package is missing: {exc} (or {hint})") from None
         backend = os.environ.get("MUJOCO_GL", "(unset)")
         raise UserError(
-            f"cannot render {env.spec.id if env.spec else env}: {type(exc).__name__}: {exc}. "
-            f"MUJOCO_GL is {backend}; on a headless machine set MUJOCO_GL=egl (Mesa's EGL) or "
-            "osmesa"
+            f"cannot render {name}: {type(exc).__name__}: {exc}. MUJOCO_GL is {backend}; on a headless machine "
+            "set MUJOCO_GL=egl (Mesa's EGL) or osmesa"
         ) from None
     if frame is None:
         raise UserError("the env rendered no frame (render_mode rgb_array unsupported?)")

@@ -55,12 +55,27 @@ def machine_memory() -> int | None:
 def seed_threads() -> int:
     """Threads for ``--seed-batching threads``: ``COOPAC_SEED_THREADS`` (a sweep job sets it to its
     ``--threads``), else the cores this process may run on."""
-    if os.environ.get("COOPAC_SEED_THREADS", "").strip():
-        return max(1, int(os.environ["COOPAC_SEED_THREADS"]))
+    text = os.environ.get("COOPAC_SEED_THREADS", "").strip()
+    if text:
+        try:
+            value = int(text)
+        except ValueError:
+            value = 0
+        if value < 1:
+            raise UserError(f"COOPAC_SEED_THREADS must be a positive integer, got {text!r}")
+        return value
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         return os.cpu_count() or 1
+
+
+def _size(nbytes: float) -> str:
+    """A byte count in the unit that shows it: 0.6 GB, 12.0 MB, 512 B."""
+    for unit, scale in (("GB", 2**30), ("MB", 2**20), ("KB", 2**10)):
+        if nbytes >= 0.1 * scale:
+            return f"{nbytes / scale:.1f} {unit}"
+    return f"{int(nbytes)} B"
 
 
 def default_limit() -> int | None:
@@ -103,9 +118,9 @@ def estimate_memory(learner, cfg, seeds: int, capacity: int) -> dict:
 
 def check_memory(estimate: dict, limit: int | None) -> None:
     if limit is not None and estimate["total"] > limit:
-        parts = ", ".join(f"{k} {v / 2**30:.2f} GB" for k, v in estimate.items() if k != "total")
+        parts = ", ".join(f"{k} {_size(v)}" for k, v in estimate.items() if k != "total")
         raise UserError(
-            f"this run needs about {estimate['total'] / 2**30:.1f} GB ({parts}), more than "
-            f"--max-memory {limit / 2**30:.1f} GB; use fewer pairs, seeds or a smaller --buffer-size, "
+            f"this run needs about {_size(estimate['total'])} ({parts}), more than "
+            f"--max-memory {_size(limit)}; use fewer pairs, seeds or a smaller --buffer-size, "
             "or raise --max-memory"
         )
