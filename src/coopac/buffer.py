@@ -20,9 +20,14 @@ no kept checkpoint can need.
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import os
+import shutil
 
 import numpy as np
+
+from coopac.errors import StorageError, storage_error
 
 FIELDS = ("obs", "action", "reward", "next_obs", "terminated")
 SCALAR_FIELDS = ("reward", "terminated")  # one column each, unpacked without a trailing axis
@@ -64,9 +69,12 @@ class ReplayBuffer:
             if not os.path.exists(path) and os.path.exists(os.path.join(directory, "obs.npy")):
                 _migrate_field_files(directory, self.layout, full)
             mode = "r+" if os.path.exists(path) else "w+"
+            if mode == "w+":
+                _check_space(directory, path, full)
             self.rows = np.lib.format.open_memmap(path, mode=mode, dtype=np.float32, shape=full)
             if self.rows.shape != full:
                 raise ValueError(f"replay file {path} has shape {self.rows.shape}, expected {full}")
+            _reserve(path, created=mode == "w+")
         self.data: dict[str, np.ndarray] = self.layout.unpack(self.rows)  # writable column views
         # undo record: added (int64), index (int64), the overwritten row (float32)
         self.undo_dtype = np.dtype([("added", "<i8"), ("index", "<i8"), ("row", "<f4", (self.layout.width,))])
@@ -154,6 +162,38 @@ class ReplayBuffer:
     def close(self) -> None:
         if self.undo is not None and not self.undo.closed:
             self.undo.close()
+
+
+def _check_space(directory: str, path: str, full: tuple[int, int]) -> None:
+    """Refuse up front a replay file the disk cannot hold."""
+    from coopac.resources import format_size
+
+    needed = full[0] * full[1] * 4
+    free = shutil.disk_usage(directory).free
+    if free < needed:
+        raise StorageError(
+            errno.ENOSPC,
+            f"the replay buffer needs {format_size(needed)} at {path} and the disk has {format_size(free)} free; "
+            "free space or use a smaller --buffer-size",
+        )
+
+
+def _reserve(path: str, created: bool) -> None:
+    """Allocate the memory-mapped file's blocks now (``posix_fallocate``): a sparse file on a disk that
+    another writer fills would kill the run with SIGBUS on a later write; this way the run either has its
+    space or stops at once with one line."""
+    if not hasattr(os, "posix_fallocate"):
+        return
+    try:
+        with open(path, "r+b") as f:
+            os.posix_fallocate(f.fileno(), 0, os.path.getsize(path))
+    except OSError as exc:
+        if exc.errno in (errno.EOPNOTSUPP, errno.EINVAL):  # a file system without it: sparse, as before
+            return
+        if created:
+            with contextlib.suppress(OSError):
+                os.remove(path)
+        raise storage_error(exc, path, "the replay buffer") from None
 
 
 def _migrate_field_files(directory: str, layout: Layout, full: tuple[int, int]) -> None:

@@ -14,6 +14,7 @@ are kept, so a multi-seed run can always find a step that every seed has.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -25,7 +26,8 @@ import zipfile
 import jax
 import numpy as np
 
-from coopac.errors import UserError
+from coopac import rundir
+from coopac.errors import StorageError, UserError, storage_error
 
 FORMAT = 1
 STEP_DIR = re.compile(r"^step-(\d+)$")
@@ -73,8 +75,28 @@ def _save_npz(path: str, arrays: dict) -> None:
 
 
 def save(root: str, step: int, state: dict, host: dict, meta: dict, keep: int = 2) -> str:
-    os.makedirs(root, exist_ok=True)
-    tmp = tempfile.mkdtemp(dir=root, prefix=".tmp-step-")
+    """Write checkpoint ``step-<step>`` in ``root`` (a temporary directory renamed into place, then
+    ``latest``) and keep the ``keep`` newest. A failed write (full disk) removes the temporary directory,
+    leaves every earlier checkpoint as it was and is a :class:`StorageError` naming the path."""
+    tmp = None
+    try:
+        os.makedirs(root, exist_ok=True)
+        tmp = tempfile.mkdtemp(dir=root, prefix=".tmp-step-")
+        os.chmod(tmp, rundir.file_mode(directory=True))
+        return _save(root, tmp, step, state, host, meta, keep)
+    except OSError as exc:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        for name in (".latest.tmp",):
+            with contextlib.suppress(OSError):
+                os.remove(os.path.join(root, name))
+        kept = steps(root)
+        text = f"; the last intact checkpoint, step-{kept[-1]}, is kept" if kept else "; no earlier checkpoint"
+        err = storage_error(exc, root, f"checkpoint step-{step}")
+        raise StorageError(err.errno, f"{err.strerror}{text}") from None
+
+
+def _save(root: str, tmp: str, step: int, state: dict, host: dict, meta: dict, keep: int) -> str:
     _save_npz(os.path.join(tmp, "state.npz"), state)
     if os.environ.get("COOPAC_FAULT_KILL_IN_CHECKPOINT") == str(step):  # fault injection for the tests
         os.kill(os.getpid(), signal.SIGKILL)

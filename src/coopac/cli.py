@@ -12,7 +12,7 @@ import sys
 
 from coopac import plugins
 from coopac.config import Config
-from coopac.errors import NumericalError, UserError
+from coopac.errors import NumericalError, StorageError, UserError
 from coopac.flags import Parser, add_config_flags, config_from_args, given_fields, strict_int
 
 
@@ -258,7 +258,20 @@ def cmd_train(args) -> int:
             video_every=args.video_every,
             stop_at=args.stop_at,
         )
-    records = trainer.run()
+    try:
+        records = trainer.run()
+    except KeyboardInterrupt:
+        print(
+            f"coopac: interrupted at step {trainer.t}; resume with: coopac train --resume {trainer.dirs[0]}",
+            file=sys.stderr,
+        )
+        return 130
+    except StorageError as exc:
+        print(
+            f"coopac: storage error: {exc.strerror}; free space, then: coopac train --resume {trainer.dirs[0]}",
+            file=sys.stderr,
+        )
+        return 4
     if not records:
         print(f"stopped at step {trainer.t} of {cfg.steps}; continue with: coopac train --resume {trainer.dirs[0]}")
         return 0
@@ -308,6 +321,9 @@ def main(argv: list[str] | None = None) -> int:
     except NumericalError as exc:
         print(f"coopac: numerical error: {exc}", file=sys.stderr)
         return 3
+    except StorageError as exc:
+        print(f"coopac: storage error: {exc.strerror}", file=sys.stderr)
+        return 4
     except KeyboardInterrupt:
         print("coopac: interrupted; resume with coopac train --resume RUN_DIR", file=sys.stderr)
         return 130

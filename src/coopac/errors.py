@@ -1,4 +1,5 @@
-"""User-facing errors: the CLI prints them as one line and exits with status 2, without a traceback."""
+"""User-facing errors: the CLI prints each as one line, without a traceback, and exits with status 2 (bad
+input), 3 (a non-finite number) or 4 (the disk refused a write)."""
 
 
 class UserError(Exception):
@@ -7,3 +8,15 @@ class UserError(Exception):
 
 class NumericalError(RuntimeError):
     """A loss or parameter became non-finite; the message names the step and the quantity."""
+
+
+class StorageError(OSError):
+    """A write failed (full disk, read-only file system): the message names the path and what was being
+    written; temporaries are removed and the last intact checkpoint is kept, so ``--resume`` continues
+    bit-exactly once there is space."""
+
+
+def storage_error(exc: OSError, path: str, what: str) -> StorageError:
+    """The one-line error for ``exc`` raised while writing ``what`` to ``path``."""
+    reason = exc.strerror or type(exc).__name__
+    return StorageError(exc.errno, f"cannot write {what} to {path}: {reason}")

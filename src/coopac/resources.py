@@ -70,7 +70,7 @@ def seed_threads() -> int:
         return os.cpu_count() or 1
 
 
-def _size(nbytes: float) -> str:
+def format_size(nbytes: float) -> str:
     """A byte count in the unit that shows it: 0.6 GB, 12.0 MB, 512 B."""
     for unit, scale in (("GB", 2**30), ("MB", 2**20), ("KB", 2**10)):
         if nbytes >= 0.1 * scale:
@@ -118,9 +118,9 @@ def estimate_memory(learner, cfg, seeds: int, capacity: int) -> dict:
 
 def check_memory(estimate: dict, limit: int | None) -> None:
     if limit is not None and estimate["total"] > limit:
-        parts = ", ".join(f"{k} {_size(v)}" for k, v in estimate.items() if k != "total")
+        parts = ", ".join(f"{k} {format_size(v)}" for k, v in estimate.items() if k != "total")
         raise UserError(
-            f"this run needs about {_size(estimate['total'])} ({parts}), more than "
-            f"--max-memory {_size(limit)}; use fewer pairs, seeds or a smaller --buffer-size, "
+            f"this run needs about {format_size(estimate['total'])} ({parts}), more than "
+            f"--max-memory {format_size(limit)}; use fewer pairs, seeds or a smaller --buffer-size, "
             "or raise --max-memory"
         )

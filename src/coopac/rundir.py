@@ -18,7 +18,7 @@ import os
 import subprocess
 import tempfile
 
-from coopac.errors import UserError
+from coopac.errors import UserError, storage_error
 
 
 def method_label(algo: str, coop: str, pairs: int | None) -> str:
@@ -57,16 +57,33 @@ def git_revision() -> str | None:
     return out.stdout.strip() or None
 
 
+def file_mode(directory: bool = False) -> int:
+    """The mode ``open`` would give a new file (or ``mkdir`` a directory) under this process's umask."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return (0o777 if directory else 0o666) & ~umask
+
+
 def atomic_write_text(path: str, text: str) -> None:
-    """Write to a temp file in the same directory, fsync, rename: readers see the old or the new file."""
+    """Write to a temp file in the same directory, fsync, rename: readers see the old or the new file. The
+    file gets the umask's mode (a temp file would be 0600); a failed write removes the temp file and is a
+    :class:`StorageError` naming the path."""
     directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=os.path.basename(path))
     try:
+        fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=os.path.basename(path))
+    except OSError as exc:
+        raise storage_error(exc, path, "a file") from None
+    try:
+        os.fchmod(fd, file_mode())
         with os.fdopen(fd, "w") as f:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
+    except OSError as exc:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise storage_error(exc, path, "a file") from None
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
@@ -101,9 +118,12 @@ class CsvLog:
     def _write(self, values) -> None:
         buf = io.StringIO()
         csv.writer(buf, lineterminator="\n").writerow(values)
-        self.file.write(buf.getvalue())
-        self.file.flush()
-        os.fsync(self.file.fileno())
+        try:
+            self.file.write(buf.getvalue())
+            self.file.flush()
+            os.fsync(self.file.fileno())
+        except OSError as exc:  # a row cut short is dropped when read (read_csv) and on resume (truncate_csv)
+            raise storage_error(exc, self.path, "a log row") from None
 
     def append(self, row: dict) -> None:
         self._write([_fmt(row.get(c, "")) for c in self.columns])
@@ -190,10 +210,14 @@ class RunLock:
             raise UserError(
                 f"{seed_dir} is in use by another coopac process (pid {holder}); wait for it to finish or stop it first"
             ) from None
-        self.file.seek(0)
-        self.file.truncate()
-        self.file.write(f"{os.getpid()}\n")
-        self.file.flush()
+        try:
+            self.file.seek(0)
+            self.file.truncate()
+            self.file.write(f"{os.getpid()}\n")
+            self.file.flush()
+        except OSError as exc:
+            self.file.close()
+            raise storage_error(exc, self.path, "the run lock") from None
 
     def release(self) -> None:
         if not self.file.closed:
