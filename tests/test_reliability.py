@@ -220,6 +220,8 @@ BAD_TRAIN = [  # (extra train argv, text the one line must contain)
     (["--algo", "darc", "--method-arg", "lambda=abc"], "lambda=abc"),
     (["--algo", "darc", "--method-arg", "foo=1"], "foo"),
     (["--algo", "gd3", "--method-arg", "activation=nope"], "activation"),
+    (["--algo", "darc", "--method-arg", "lambda=5"], "darc's lambda must be in [0.0, 1.0]"),
+    (["--algo", "darc", "--method-arg", "nu=-1"], "darc's nu must be >= 0.0"),
     (["--method-arg", "noequals"], "NAME=VALUE"),
     (["--env", "HalfCheetah-v2"], "HalfCheetah-v5"),
     (["--env", "NoSuchEnv-v0"], "NoSuchEnv-v0"),

@@ -159,7 +159,8 @@ def test_pickle_in_place_of_checkpoint_is_rejected_without_running(finished_run,
             with open(os.path.join(step_dir, name), "wb") as f:
                 pickle.dump(Exploit(), f)
     rc, err = _resume_error(capsys, finished_run)
-    assert rc == 2 and "corrupted or truncated" in err and "no checkpoint that every seed has intact" in err
+    assert rc == 2 and "holds a Python object (a pickle); coopac never loads one" in err
+    assert "no checkpoint that every seed has intact" in err and "allow_pickle" not in err  # no advice to unpickle
     assert err.splitlines()[-1].startswith("coopac: error:")
     assert not marker.exists()
     # an .npz holding an object array (a pickle inside the zip) is refused as well
@@ -169,7 +170,7 @@ def test_pickle_in_place_of_checkpoint_is_rejected_without_running(finished_run,
             evil=np.array([Exploit()], dtype=object),
         )
     rc, err = _resume_error(capsys, finished_run)
-    assert rc == 2 and not marker.exists()
+    assert rc == 2 and not marker.exists() and "a pickle" in err and "allow_pickle" not in err
 
 
 def test_truncated_newest_checkpoint_falls_back_to_the_older_one(finished_run, capsys):

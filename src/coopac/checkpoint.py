@@ -164,6 +164,10 @@ def load(root: str, step: int) -> tuple[dict, dict, dict]:
         state = _load_npz(os.path.join(directory, "state.npz"))
         host = _load_npz(os.path.join(directory, "host.npz"))
     except (OSError, ValueError, zipfile.BadZipFile, EOFError, json.JSONDecodeError) as exc:
+        if "allow_pickle" in str(exc):  # NumPy's own text would advise loading it unsafely
+            raise UserError(
+                f"checkpoint {directory} holds a Python object (a pickle); coopac never loads one"
+            ) from None
         raise UserError(f"checkpoint {directory} is corrupted or truncated ({type(exc).__name__}: {exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("step") != step:
         raise UserError(f"checkpoint {directory} has an unknown format")

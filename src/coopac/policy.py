@@ -204,7 +204,10 @@ def checkpoint_step(directory: str, checkpoint: str = "latest") -> int:
     root = os.path.join(directory, "checkpoint")
     available = ckpt.steps(root)
     if not available:
-        raise UserError(f"{directory!r} has no checkpoint (was it trained with --checkpoint-every 0?)")
+        raise UserError(
+            f"{directory!r} has no checkpoint: a run writes one at each evaluation unless --checkpoint-every 0, "
+            "and collected results keep none"
+        )
     if checkpoint == "latest":
         try:
             with open(os.path.join(root, "latest")) as f:

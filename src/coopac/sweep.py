@@ -101,7 +101,7 @@ def check_constants(cfg: Config) -> None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             method = methods.get(cfg.algo)
-            resolve(cfg.algo, cfg.env, cfg.method_args, method.choices, method.constants)
+            resolve(cfg.algo, cfg.env, cfg.method_args, method.choices, method.constants, method.ranges)
     except ValueError as exc:
         raise UserError(f"{cfg.algo} on {cfg.env}: {exc}") from None
 

@@ -82,8 +82,7 @@ def metrics_row(
     for name in LOSSES:
         if row[name] != "" and not math.isfinite(row[name]):
             raise NumericalError(
-                f"seed {seed}: {name} is {row[name]} in the {int(critic_n)} updates before step "
-                f"{step}; the last good checkpoint is kept"
+                f"seed {seed}: {name} is {row[name]} in the {int(critic_n)} updates before step {step}"
             )
     return row
 

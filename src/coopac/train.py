@@ -69,7 +69,7 @@ class Trainer:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 self.consts = resolve_constants(
-                    cfg.algo, cfg.env, cfg.method_args, self.method.choices, self.method.constants
+                    cfg.algo, cfg.env, cfg.method_args, self.method.choices, self.method.constants, self.method.ranges
                 )
         except ValueError as exc:
             raise UserError(str(exc)) from None
@@ -362,18 +362,24 @@ class Trainer:
         eval_seconds = time.time() - now
         stats = self.learner.stats(self.states)
         for s in range(self.S):
-            row = tracking.metrics_row(
-                self.t,
-                returns[s],
-                lengths[s],
-                self.window_returns[s],
-                self.picks[s],
-                eval_picks[s],
-                {k: v[s] for k, v in stats.items()},
-                self.learner.train_value,
-                self.cfg.seeds[s],
-            )
+            try:
+                row = tracking.metrics_row(
+                    self.t,
+                    returns[s],
+                    lengths[s],
+                    self.window_returns[s],
+                    self.picks[s],
+                    eval_picks[s],
+                    {k: v[s] for k, v in stats.items()},
+                    self.learner.train_value,
+                    self.cfg.seeds[s],
+                )
+            except NumericalError as exc:
+                raise NumericalError(f"{exc}{self._kept()}") from None
             self.log.append(s, row, sps, eval_seconds, time.time() - self.wall0)
+        if bar is None and not self.progress:  # --no-progress: one line per evaluation instead of a bar
+            text = ", ".join(f"{r.mean():.1f}" for r in returns)
+            print(f"step {self.t}/{self.cfg.steps}: return {text}; {sps:.0f} steps/s", flush=True)
         self.window_returns = [[] for _ in self.cfg.seeds]
         self.picks[:] = 0
         self.states = self.learner.reset_stats(self.states)
@@ -386,9 +392,12 @@ class Trainer:
         for name in ("actor", "critic"):
             for leaf in jax.tree.leaves([t[name] for t in trees]):
                 if not np.all(np.isfinite(leaf)):
-                    raise NumericalError(
-                        f"non-finite {name} parameters at step {self.t}; the last good checkpoint is kept"
-                    )
+                    raise NumericalError(f"non-finite {name} parameters at step {self.t}{self._kept()}")
+
+    def _kept(self) -> str:
+        """What a stop leaves to resume from, for the stop's message."""
+        kept = ckpt.steps(os.path.join(self.dirs[0], "checkpoint"))
+        return f"; the last good checkpoint, step-{kept[-1]}, is kept" if kept else "; there is no checkpoint yet"
 
     def save_checkpoint(self) -> None:
         trees = jax.device_get(self.learner.seed_trees(self.states))

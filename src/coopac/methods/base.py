@@ -135,6 +135,7 @@ class Method:
     options: dict = field(default_factory=dict)  # constant name -> one-line help
     choices: dict = field(default_factory=dict)  # constant name -> its allowed values (checked up front)
     constants: dict = field(default_factory=dict)  # a registered method's constants and defaults (--method-arg)
+    ranges: dict = field(default_factory=dict)  # constant name -> (low, high), either None: inclusive bounds
 
     def resolved(self, consts: dict) -> Method:
         return self if self.configure is None else self.configure(self, consts)

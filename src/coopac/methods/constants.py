@@ -90,13 +90,30 @@ def parse_value(text: str, like):
     return text
 
 
+def _check_range(algo: str, name: str, value, bounds) -> None:
+    low, high = bounds
+    if (low is not None and value < low) or (high is not None and value > high):
+        where = (
+            f"in [{low}, {high}]"
+            if low is not None and high is not None
+            else (f">= {low}" if low is not None else f"<= {high}")
+        )
+        raise ValueError(f"--method-arg {name}={value}: {algo}'s {name} must be {where}")
+
+
 def resolve(
-    algo: str, env_id: str, overrides: dict | None = None, choices: dict | None = None, defaults: dict | None = None
+    algo: str,
+    env_id: str,
+    overrides: dict | None = None,
+    choices: dict | None = None,
+    defaults: dict | None = None,
+    ranges: dict | None = None,
 ) -> dict:
     """The constants of ``algo`` on ``env_id``: the defaults, the env's row, then ``overrides`` (strings are
     parsed to the default's type). ``choices`` (constant -> allowed values) rejects a value outside them;
     ``defaults`` are a registered method's own constants (``Method.constants``), for an algo this table
-    lacks. Every error names the constant and the value (``ValueError``; the trainer makes it a user error)."""
+    lacks; ``ranges`` (constant -> inclusive (low, high)) rejects a value outside them. Every error names
+    the constant and the value (``ValueError``; the trainer makes it a user error)."""
     rows = TABLE.get(algo, {"default": dict(defaults or {})})
     consts = dict(rows["default"])
     family = env_family(env_id)
@@ -116,6 +133,9 @@ def resolve(
             ) from None
         if isinstance(consts[name], float) and not math.isfinite(consts[name]):
             raise ValueError(f"--method-arg {name}={value}: must be finite")
+    for name, bounds in (ranges or {}).items():
+        if name in consts:
+            _check_range(algo, name, consts[name], bounds)
     for name, allowed in (choices or {}).items():
         if consts.get(name) not in allowed:
             raise ValueError(

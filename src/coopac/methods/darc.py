@@ -40,4 +40,5 @@ METHOD = Method(
     fresh_batch_per_pair=True,
     source="Lyu et al. 2022, official code dmksjfl/DARC (per-env lambda from its run.sh)",
     options={"lambda": "weight of the min in the lambda-mix (per env)", "nu": "critic regularisation (0.005)"},
+    ranges={"lambda": (0.0, 1.0), "nu": (0.0, None)},  # lambda is a convex weight
 )
