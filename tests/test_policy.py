@@ -9,6 +9,7 @@ import pytest
 
 from coopac import load_policy
 from coopac.cli import main
+from coopac.errors import UserError
 from coopac.rundir import read_csv
 from coopac.train import Trainer
 
@@ -323,3 +324,29 @@ def test_export_on_a_full_disk_is_one_line_and_leaves_nothing(trained, tmp_path,
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "No space left on device" in err[0]
     assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("algo", ["td3", "cal"])
+def test_the_best_evaluation_is_kept_and_eval_reproduces_it(trained, capsys, algo):
+    d = trained[algo]
+    rows = read_csv(os.path.join(d, "metrics.csv"))
+    best = max(rows, key=lambda r: float(r["return_mean"]))  # ties: the first, as the trainer keeps the first
+    meta = json.load(open(os.path.join(d, "checkpoint", "best", "meta.json")))
+    assert meta["step"] == int(best["step"]) and meta["return_mean"] == float(best["return_mean"])
+    assert main(["eval", d, "--checkpoint", "best", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["step"] == int(best["step"]) and result["return_mean"] == float(best["return_mean"])
+
+
+def test_keep_checkpoints(tmp_path, make_config):
+    trainer = Trainer(make_config(steps=800, eval_every=200), progress=False, tensorboard=False, keep_checkpoints=3)
+    trainer.run()
+    assert sorted(os.listdir(os.path.join(trainer.dirs[0], "checkpoint"))) == [
+        "best",
+        "latest",
+        "step-400",
+        "step-600",
+        "step-800",
+    ]
+    with pytest.raises(UserError, match="--keep-checkpoints must be a positive integer"):
+        Trainer(make_config(steps=800, eval_every=200), keep_checkpoints=0)

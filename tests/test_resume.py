@@ -1,6 +1,7 @@
 """Crash safety: SIGKILL at several points (one inside a checkpoint write), resume in a new process, and
 the final metrics and parameters equal an uninterrupted run bit for bit. Safe loading of checkpoints."""
 
+import json
 import os
 import pickle
 import signal
@@ -261,3 +262,27 @@ def test_a_run_in_chunks_with_stop_at_equals_one_run(tmp_path):
         assert np.array_equal(got[name], want[name]), name
     rc, _, err = coopac(ARGS + ["--out", str(tmp_path / "x"), "--stop-at", "500"])
     assert rc == 2 and "must be a multiple of the checkpoint period (200)" in err
+
+
+def test_resume_takes_the_run_root_as_eval_does(finished_run, capsys, tmp_path):
+    metrics = open(os.path.join(finished_run, "metrics.csv")).read()
+    os.remove(os.path.join(finished_run, "done.json"))  # as if stopped after its last checkpoint
+    assert main(["train", "--resume", os.path.dirname(finished_run), "--no-progress", "--no-tensorboard"]) == 0
+    assert open(os.path.join(finished_run, "metrics.csv")).read() == metrics
+    assert os.path.exists(os.path.join(finished_run, "done.json"))
+    # a root holding seeds trained separately (a split-seeds sweep) is ambiguous: the error lists them
+    other = os.path.join(os.path.dirname(finished_run), "seed1")
+    os.makedirs(other)
+    record = json.load(open(os.path.join(finished_run, "config.json")))
+    record["config"]["seeds"], record["seed"] = [1], 1
+    json.dump(record, open(os.path.join(other, "config.json"), "w"))
+    capsys.readouterr()
+    rc, err = _resume_error(capsys, os.path.dirname(finished_run))
+    assert rc == 2 and "holds 2 separately trained runs; resume one of:" in err and finished_run in err
+
+
+def test_video_every_is_checked_before_anything_is_written(tmp_path, capsys):
+    rc = main(ARGS + ["--out", str(tmp_path / "v"), "--video-every", "300"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--video-every 300 must be a multiple of --eval-every (200)" in err
+    assert not (tmp_path / "v").exists()

@@ -62,7 +62,7 @@ def test_a_full_disk_during_a_checkpoint_then_a_bit_exact_resume(tmp_path, capsy
     assert len(err) == 1 and err[0].startswith("coopac: storage error: cannot write checkpoint step-600 to ")
     assert "No space left on device; the last intact checkpoint, step-400, is kept" in err[0]
     assert f"coopac train --resume {seed}" in err[0]
-    assert sorted(os.listdir(seed / "checkpoint")) == ["latest", "step-200", "step-400"]  # no .tmp-step-*
+    assert sorted(os.listdir(seed / "checkpoint")) == ["best", "latest", "step-200", "step-400"]  # no .tmp-step-*
     monkeypatch.setattr(checkpoint, "_save", original)  # space freed
     assert main(["train", "--resume", str(seed), "--no-progress", "--no-tensorboard"]) == 0
     ref = tmp_path / "ref" / "Pendulum-v1" / "td3" / "seed0"

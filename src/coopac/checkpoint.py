@@ -147,6 +147,48 @@ def oldest_buffer_added(root: str) -> int:
     return 0
 
 
+BEST = "best"
+
+
+def save_best(root: str, state: dict, meta: dict) -> None:
+    """The best evaluation's networks as ``<root>/best/`` (``state.npz``, ``meta.json`` with its step and
+    return): written beside the old one under a temporary name, then swapped in, so a reader sees one or
+    the other. Not a resume point (no host state)."""
+    tmp = None
+    final = os.path.join(root, BEST)
+    try:
+        os.makedirs(root, exist_ok=True)
+        tmp = tempfile.mkdtemp(dir=root, prefix=".tmp-best-")
+        os.chmod(tmp, rundir.file_mode(directory=True))
+        _save_npz(os.path.join(tmp, "state.npz"), state)
+        with open(os.path.join(tmp, "meta.json"), "w") as f:
+            json.dump(dict(meta, format=FORMAT), f, sort_keys=True)
+            f.flush()
+            os.fsync(f.fileno())
+        old = final + ".old"
+        if os.path.exists(final):
+            os.rename(final, old)
+        os.rename(tmp, final)
+        tmp = None
+        shutil.rmtree(old, ignore_errors=True)
+        _fsync_dir(root)
+    except OSError as exc:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        raise storage_error(exc, root, "the best checkpoint") from None
+
+
+def load_best(root: str) -> tuple[dict, dict]:
+    """(state arrays, meta) of ``<root>/best``; damage is a one-line :class:`UserError`."""
+    directory = os.path.join(root, BEST)
+    try:
+        with open(os.path.join(directory, "meta.json")) as f:
+            meta = json.load(f)
+        return _load_npz(os.path.join(directory, "state.npz")), meta
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, json.JSONDecodeError) as exc:
+        raise UserError(f"checkpoint {directory} is missing or damaged ({type(exc).__name__}: {exc})") from None
+
+
 def clean_temporaries(root: str) -> None:
     if os.path.isdir(root):
         for name in os.listdir(root):

@@ -35,7 +35,8 @@ def build_parser() -> Parser:
         "--resume",
         metavar="RUN_DIR",
         default=None,
-        help="continue the run in RUN_DIR (a seed directory) from its last checkpoint; its "
+        help="continue the run in RUN_DIR (a seed directory, or the run root <out>/<env>/<method>) from its last "
+        "checkpoint; its "
         "config.json supplies the configuration",
     )
     train.add_argument(
@@ -46,6 +47,14 @@ def build_parser() -> Parser:
     )
     train.add_argument("--overwrite", action="store_true", help="replace existing run directories")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.add_argument(
+        "--keep-checkpoints",
+        type=strict_int,
+        default=2,
+        metavar="N",
+        help="keep the N newest checkpoints (default 2: a torn newest one falls back to the one before); the "
+        "best evaluation's networks are kept apart in checkpoint/best (eval --checkpoint best)",
+    )
     train.add_argument(
         "--stop-at",
         type=strict_int,
@@ -139,7 +148,9 @@ def build_parser() -> Parser:
 
 def _policy_source_flags(p) -> None:
     p.add_argument("--seed", type=int, default=None, help="the seed, when RUN_DIR is a run root")
-    p.add_argument("--checkpoint", default="latest", help="latest (default) or step-N")
+    p.add_argument(
+        "--checkpoint", default="latest", help="latest (default), best (the best evaluation so far) or step-N"
+    )
 
 
 def cmd_eval(args) -> int:
@@ -229,6 +240,7 @@ def cmd_train(args) -> int:
         else ("auto" if args.max_memory == "auto" else parse_size(args.max_memory))
     )
     if args.resume is not None:
+        args.resume = resume_seed_dir(args.resume)
         cfg = resume_config(args.resume)
         if any(getattr(args, f.name, None) is not None for f in dataclasses.fields(Config)):
             raise UserError("--resume takes the configuration from RUN_DIR/config.json; drop the other flags")
@@ -242,6 +254,7 @@ def cmd_train(args) -> int:
             track=args.track,
             video_every=args.video_every,
             stop_at=args.stop_at,
+            keep_checkpoints=args.keep_checkpoints,
         )
     else:
         from coopac import presets
@@ -257,6 +270,7 @@ def cmd_train(args) -> int:
             track=args.track,
             video_every=args.video_every,
             stop_at=args.stop_at,
+            keep_checkpoints=args.keep_checkpoints,
         )
     try:
         records = trainer.run()
@@ -282,6 +296,28 @@ def cmd_train(args) -> int:
         )
     print(f"run directories: {', '.join(trainer.dirs)}")
     return 0
+
+
+def resume_seed_dir(path: str) -> str:
+    """``--resume``'s seed directory: ``path`` itself, or, for a run root ``<out>/<env>/<method>`` as ``eval``
+    takes, the first seed of the one run trained there (a root holding seeds trained separately is
+    ambiguous: the error lists them)."""
+    from coopac import rundir
+
+    if os.path.isfile(os.path.join(path, "config.json")) or not os.path.isdir(path):
+        return path
+    runs: dict = {}
+    for name in sorted(os.listdir(path)):
+        seed_dir = os.path.join(path, name)
+        if name.startswith("seed") and os.path.isfile(os.path.join(seed_dir, "config.json")):
+            seeds = rundir.read_json(os.path.join(seed_dir, "config.json")).get("config", {}).get("seeds")
+            runs.setdefault(repr(seeds), []).append(seed_dir)
+    if len(runs) == 1:
+        return sorted(next(iter(runs.values())), key=lambda d: int(os.path.basename(d)[4:] or 0))[0]
+    if runs:
+        listed = ", ".join(dirs[0] for dirs in runs.values())
+        raise UserError(f"--resume {path!r} holds {len(runs)} separately trained runs; resume one of: {listed}")
+    return path
 
 
 def resume_config(run_dir: str) -> Config:

@@ -219,7 +219,7 @@ def checkpoint_step(directory: str, checkpoint: str = "latest") -> int:
         return step if step in available else available[-1]
     match = ckpt.STEP_DIR.match(checkpoint)
     if not match:
-        raise UserError(f"--checkpoint must be latest or step-N, got {checkpoint!r}")
+        raise UserError(f"--checkpoint must be latest, best or step-N, got {checkpoint!r}")
     step = int(match.group(1))
     if step not in available:
         raise UserError(
@@ -250,8 +250,12 @@ def load_policy(path: str, checkpoint: str = "latest", seed: int | None = None) 
             f"{directory} was trained with method {cfg.algo!r}, which is not registered here; "
             "import the module that registers it (--import MODULE)"
         )
-    step = checkpoint_step(directory, checkpoint)
-    arrays, _, meta = ckpt.load(os.path.join(directory, "checkpoint"), step)
+    if checkpoint == "best":
+        arrays, meta = ckpt.load_best(os.path.join(directory, "checkpoint"))
+        step = int(meta["step"])
+    else:
+        step = checkpoint_step(directory, checkpoint)
+        arrays, _, meta = ckpt.load(os.path.join(directory, "checkpoint"), step)
     trees: dict = {"actor": {}, "critic": {}}
     for name, value in arrays.items():
         match = _LEAF.match(name)

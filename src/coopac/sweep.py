@@ -273,6 +273,7 @@ def add_parser(sub) -> None:
 def add_job_flags(p) -> None:
     """The train flags that are not config but make sense per job; passed on to every job's train."""
     p.add_argument("--no-tensorboard", action="store_true", help="jobs write no TensorBoard events")
+    p.add_argument("--keep-checkpoints", type=strict_int, default=None, metavar="N", help="jobs keep N checkpoints")
     p.add_argument("--track", default=None, help="jobs also log to: none (default) or wandb")
     p.add_argument(
         "--video-every",
@@ -291,7 +292,7 @@ def add_job_flags(p) -> None:
 
 def job_flags(args) -> tuple:
     flags = ["--no-tensorboard"] if args.no_tensorboard else []
-    for name in ("track", "video_every", "max_memory"):
+    for name in ("track", "video_every", "max_memory", "keep_checkpoints"):
         value = getattr(args, name)
         if value is not None:
             flags += ["--" + name.replace("_", "-"), str(value)]

@@ -8,6 +8,7 @@ which seeds share the process.
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import sys
@@ -52,17 +53,33 @@ class Trainer:
         track: str = "none",
         video_every: int = 0,
         stop_at: int | None = None,
+        keep_checkpoints: int = 2,
     ):
         cfg.validate()
         self.cfg, self.progress, self.tensorboard = cfg, progress, tensorboard
         if stop_at is not None and (not isinstance(stop_at, int) or isinstance(stop_at, bool) or stop_at < 1):
             raise UserError(f"--stop-at must be a positive step, got {stop_at!r}")
-        self.stop_at = stop_at  # train up to this step only: the run stays resumable (a chunk of a long run)
+        self.stop_at = stop_at
+        if not isinstance(keep_checkpoints, int) or isinstance(keep_checkpoints, bool) or keep_checkpoints < 1:
+            raise UserError(f"--keep-checkpoints must be a positive integer, got {keep_checkpoints!r}")
+        self.keep_checkpoints = (
+            keep_checkpoints  # train up to this step only: the run stays resumable (a chunk of a long run)
+        )
         if track not in tracking.TRACKERS:
             raise UserError(f"unknown --track {track!r}; choose one of {', '.join(tracking.TRACKERS)}")
         self.track = track
         if not isinstance(video_every, int) or video_every < 0:
             raise UserError(f"--video-every must be an integer >= 0, got {video_every!r}")
+        if video_every and video_every % cfg.eval_every:
+            raise UserError(
+                f"--video-every {video_every} must be a multiple of --eval-every ({cfg.eval_every}): it films an "
+                "evaluation episode"
+            )
+        if video_every:
+            try:
+                import imageio  # noqa: F401  (checked now, before the run writes anything)
+            except ImportError:
+                raise UserError("--video-every needs imageio: pip install 'coopac[video]'") from None
         self.video_every = video_every
         self.method = methods.get(cfg.algo)
         try:
@@ -377,6 +394,8 @@ class Trainer:
             except NumericalError as exc:
                 raise NumericalError(f"{exc}{self._kept()}") from None
             self.log.append(s, row, sps, eval_seconds, time.time() - self.wall0)
+        if self.ckpt_every:
+            self._save_best(returns)
         if bar is None and not self.progress:  # --no-progress: one line per evaluation instead of a bar
             text = ", ".join(f"{r.mean():.1f}" for r in returns)
             print(f"step {self.t}/{self.cfg.steps}: return {text}; {sps:.0f} steps/s", flush=True)
@@ -393,6 +412,25 @@ class Trainer:
             for leaf in jax.tree.leaves([t[name] for t in trees]):
                 if not np.all(np.isfinite(leaf)):
                     raise NumericalError(f"non-finite {name} parameters at step {self.t}{self._kept()}")
+
+    def _save_best(self, returns) -> None:
+        """``checkpoint/best`` of every seed whose evaluation just now beats its best so far (SB3's
+        EvalCallback keeps the same): ``coopac eval --checkpoint best``. It only reads the state."""
+        if not hasattr(self, "best"):
+            self.best = []
+            for d in self.dirs:
+                try:
+                    self.best.append(float(ckpt.load_best(os.path.join(d, "checkpoint"))[1]["return_mean"]))
+                except (UserError, KeyError, TypeError, ValueError):
+                    self.best.append(-math.inf)
+        better = [s for s in range(self.S) if float(returns[s].mean()) > self.best[s]]
+        if not better:
+            return
+        trees = jax.device_get(self.learner.seed_trees(self.states))
+        for s in better:
+            self.best[s] = float(returns[s].mean())
+            meta = {"step": self.t, "eval_index": self.eval_index, "return_mean": self.best[s]}
+            ckpt.save_best(os.path.join(self.dirs[s], "checkpoint"), ckpt.flatten(trees[s]), meta)
 
     def _kept(self) -> str:
         """What a stop leaves to resume from, for the stop's message."""
@@ -426,7 +464,7 @@ class Trainer:
                 "version": coopac.__version__,
             }
             root = os.path.join(d, "checkpoint")
-            ckpt.save(root, self.t, state, host, meta)
+            ckpt.save(root, self.t, state, host, meta, keep=self.keep_checkpoints)
             self.buffers[s].prune_undo(ckpt.oldest_buffer_added(root))
 
     def _restore(self) -> None:
