@@ -239,39 +239,28 @@ def cmd_train(args) -> int:
         if args.max_memory in ("none", "off")
         else ("auto" if args.max_memory == "auto" else parse_size(args.max_memory))
     )
+    run_flags = dict(
+        progress=not args.no_progress,
+        tensorboard=not args.no_tensorboard,
+        max_memory=max_memory,
+        track=args.track,
+        video_every=args.video_every,
+        stop_at=args.stop_at,
+        keep_checkpoints=args.keep_checkpoints,
+    )
     if args.resume is not None:
         args.resume = resume_seed_dir(args.resume)
         cfg = resume_config(args.resume)
         if any(getattr(args, f.name, None) is not None for f in dataclasses.fields(Config)):
             raise UserError("--resume takes the configuration from RUN_DIR/config.json; drop the other flags")
-        trainer = Trainer(
-            cfg,
-            resume=True,
-            progress=not args.no_progress,
-            tensorboard=not args.no_tensorboard,
-            run_root=os.path.dirname(os.path.abspath(args.resume)),
-            max_memory=max_memory,
-            track=args.track,
-            video_every=args.video_every,
-            stop_at=args.stop_at,
-            keep_checkpoints=args.keep_checkpoints,
-        )
+        run_root = os.path.dirname(os.path.abspath(args.resume))
+        trainer = Trainer(cfg, resume=True, run_root=run_root, **run_flags)
     else:
         from coopac import presets
 
         cfg = config_from_args(args, load_config_file(args.config) if args.config else None)
         cfg = presets.apply(cfg, given_fields(args) | (config_file_keys(args.config) if args.config else set()))
-        trainer = Trainer(
-            cfg,
-            overwrite=args.overwrite,
-            progress=not args.no_progress,
-            tensorboard=not args.no_tensorboard,
-            max_memory=max_memory,
-            track=args.track,
-            video_every=args.video_every,
-            stop_at=args.stop_at,
-            keep_checkpoints=args.keep_checkpoints,
-        )
+        trainer = Trainer(cfg, overwrite=args.overwrite, **run_flags)
     try:
         records = trainer.run()
     except KeyboardInterrupt:
