@@ -69,7 +69,7 @@ def test_eval_text_output_and_bad_input(trained, capsys):
     assert "over 2 episodes" in out and "pair 0:" in out and "pair 1:" in out
     for argv, message in (
         (["--checkpoint", "step-3"], "no checkpoint step-3"),
-        (["--checkpoint", "newest"], "latest or step-N"),
+        (["--checkpoint", "newest"], "latest, best or step-N"),
         (["--episodes", "0"], "--episodes must be a positive integer"),
         (["--env-seed", "abc"], "--env-seed must be run or an integer"),
         (["--video", "x.gif"], ".mp4"),
@@ -85,7 +85,7 @@ def test_load_policy_and_export_round_trip(trained, tmp_path, capsys, algo):
     import jax
 
     from coopac import nets
-    from coopac.learner import select_pair
+    from coopac.coop import select_pair
 
     d = trained[algo]
     policy = load_policy(d)

@@ -1,4 +1,5 @@
-"""The collaborative loss of the competitive-cooperative framework (seed Eqs. 7-9, spec section 3).
+"""The paper's contribution: the competition (``select_pair``: which pair acts) and the collaborative loss
+(``coop_loss``, seed Eqs. 7-9, spec section 3).
 
 Everything here is a pure function of one actor's live action and the detached actions and values of all
 pairs, so it can be added to the actor loss of *any* method::
@@ -28,9 +29,25 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from coopac import nets
+
 VARIANTS = ("none", "I", "II", "actor", "critic")
 REDUCTIONS = ("sum", "mean")
 sg = jax.lax.stop_gradient
+
+
+def select_pair(critic, obs: jax.Array, actions: jax.Array, selection: str) -> jax.Array:
+    """The competition (spec 3.5): which of the n pairs acts in each state, ``pick [N]``, for the actors'
+    ``actions [n, N, m]``. ``"own"``: argmax_i Q_i(s, a_i), ties to the lowest index; ``"critic_sum"`` (CAL):
+    argmax_i sum_j Q_j(s, a_i), ties to the last actor. One actor always acts."""
+    n = actions.shape[0]
+    if n == 1:
+        return jnp.zeros(obs.shape[0], jnp.int32)
+    if selection == "critic_sum":
+        score = jax.vmap(lambda ai: nets.critics_apply(critic, obs, ai).sum(axis=0))(actions)
+        return (n - 1 - jnp.argmax(score[::-1], axis=0)).astype(jnp.int32)
+    score = nets.critics_apply_paired(nets.index(critic, jnp.arange(n)), obs, actions)
+    return jnp.argmax(score, axis=0).astype(jnp.int32)
 
 
 def heaviside_half(x: jax.Array) -> jax.Array:

@@ -40,26 +40,12 @@ import optax
 
 from coopac import nets
 from coopac.buffer import Layout
-from coopac.coop import coop_loss
+from coopac.coop import coop_loss, select_pair
 from coopac.methods.base import Ctx, Method
 from coopac.resources import seed_threads
 
 sg = jax.lax.stop_gradient
 STAT_KEYS = ("critic_loss", "actor_loss", "coop_loss", "value_loss", "q", "critic_updates", "actor_updates")
-
-
-def select_pair(critic, obs: jax.Array, actions: jax.Array, selection: str) -> jax.Array:
-    """The competition (spec 3.5): which of the n pairs acts in each state, ``pick [N]``, for the actors'
-    ``actions [n, N, m]``. ``"own"``: argmax_i Q_i(s, a_i), ties to the lowest index; ``"critic_sum"`` (CAL):
-    argmax_i sum_j Q_j(s, a_i), ties to the last actor. One actor always acts."""
-    n = actions.shape[0]
-    if n == 1:
-        return jnp.zeros(obs.shape[0], jnp.int32)
-    if selection == "critic_sum":
-        score = jax.vmap(lambda ai: nets.critics_apply(critic, obs, ai).sum(axis=0))(actions)
-        return (n - 1 - jnp.argmax(score[::-1], axis=0)).astype(jnp.int32)
-    score = nets.critics_apply_paired(nets.index(critic, jnp.arange(n)), obs, actions)
-    return jnp.argmax(score, axis=0).astype(jnp.int32)
 
 
 @contextlib.contextmanager

@@ -7,7 +7,7 @@
     obs, reward, terminated, truncated, _ = env.step(policy(obs))   # NumPy in, NumPy out (env units)
 
 The policy acts as training evaluates: every actor proposes an action, the competition picks the pair
-(``coopac.learner.select_pair``: highest own-critic Q, or CAL's sum of critics), no noise. Only the actors
+(``coopac.coop.select_pair``: highest own-critic Q, or CAL's sum of critics), no noise. Only the actors
 and the critics that selection reads are kept (none for a one-actor method). Loading reads ``.npz`` files
 with ``allow_pickle=False`` and JSON; nothing is unpickled.
 """
@@ -167,7 +167,7 @@ class Policy:
 
 
 def _greedy(actor, critic, obs, selection):
-    from coopac.learner import select_pair
+    from coopac.coop import select_pair
 
     a = nets.actors_apply(actor, obs)  # [n, N, m]
     pick = select_pair(critic, obs, a, selection)
