@@ -48,18 +48,16 @@ VARIANT_NAMES = {
     "actor": "Our Actor ({X})",
     "critic": "Our Critic ({X})",
 }
-TITLES = {
-    "td3": "TD3",
-    "cal": "CAL",
-    "darc": "DARC",
-    "sd3": "SD3",
-    "gd3": "GD3",
-    "sw": "SW",
-    "mc": "MC",
-    "nstep": "N-Step",
-    "osq": "OSQ",
-    "pc": "PC",
-}
+
+
+def title(algo: str) -> str:
+    """A method's display name, from its registration (``Method.title``); the algo itself if unknown here."""
+    from coopac import methods
+
+    try:
+        return methods.get(algo).title
+    except KeyError:
+        return algo
 
 
 @dataclass
@@ -291,7 +289,7 @@ def group(runs: list[Run]) -> dict:
 
 def variant_name(algo: str, coop: str, pairs: int | None = None, tag: str = "", coop_tag: str = "") -> str:
     """ "Our DARC (II)", with the pair count and the settings that set the run apart, e.g. "TD3 [batch 100]"."""
-    name = VARIANT_NAMES.get(coop, "{X} " + coop).format(X=TITLES.get(algo, algo))
+    name = VARIANT_NAMES.get(coop, "{X} " + coop).format(X=title(algo))
     name += "" if pairs is None else f" n={pairs}"
     extra = ", ".join(t for t in (tag, coop_tag) if t)
     return name + (f" [{extra}]" if extra else "")
@@ -385,7 +383,9 @@ def _table(
     envs = sorted(
         {r.env for r in runs}, key=lambda e: (paper.ENVS.index(env_family(e)) if env_family(e) in paper.ENVS else 99, e)
     )
-    algos = [a for a in TITLES if any(r.algo == a for r in runs)] + sorted({r.algo for r in runs} - set(TITLES))
+    from coopac.methods import ALGOS  # the paper's order, then any registered method
+
+    algos = [a for a in ALGOS if any(r.algo == a for r in runs)] + sorted({r.algo for r in runs} - set(ALGOS))
     rows = []
     for algo in algos:
         for tag in sorted({k[4] for k in groups if k[1] == algo}):
@@ -780,9 +780,7 @@ def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)
     squares = "\nsquares: published mean ± std" if published else ""
-    fig.suptitle(
-        f"{TITLES.get(algo, algo)}: mean over seeds; band: 95% bootstrap interval of the mean{squares}", fontsize=8
-    )
+    fig.suptitle(f"{title(algo)}: mean over seeds; band: 95% bootstrap interval of the mean{squares}", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
