@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run the test suite. Creates .venv (if missing) and installs coopac with its test extras first.
-#   ./scripts/test.sh          the full suite (what CI runs)
+#   ./scripts/test.sh          the full suite (what CI runs), on one pytest-xdist worker per core
 #   ./scripts/test.sh --fast   everything but the tests marked slow (learning to thresholds, crash/resume in
 #                              subprocesses, sweeps), on one pytest-xdist worker per core
 #                              (COOPAC_TEST_WORKERS=N to choose): the edit-test loop; other arguments go to pytest
@@ -10,4 +10,4 @@ if [ "${1:-}" = "--fast" ]; then
   shift
   exec "$VENV/bin/python" -m pytest -q -m "not slow" -n "${COOPAC_TEST_WORKERS:-auto}" "$@"
 fi
-exec "$VENV/bin/python" -m pytest -q "$@"
+exec "$VENV/bin/python" -m pytest -q -n "${COOPAC_TEST_WORKERS:-auto}" "$@"
