@@ -61,7 +61,7 @@ class Variant:
         self.learner.layout.unpack(self.rows)["terminated"][:] = 0.0
         self.obs = rng.normal(size=(1, obs_dim)).astype(np.float32)
         self.it = 0
-        schedule = [self.learner.flags(i) for i in range(1, 13)]
+        schedule = [self.learner.schedule(i) for i in range(1, 13)]
         flops = {}
         for flags in set(schedule):
             fn = self.learner.jitted_step(flags)

@@ -45,7 +45,7 @@ def measure(algo: str, coop: str, obs_dim: int, act_dim: int, calls: int, skip: 
     obs = rng.normal(size=obs_dim).astype(np.float32)
 
     flops = {}
-    for actor, target in {learner.flags(i) for i in range(1, 7)}:
+    for actor, target in {learner.schedule(i) for i in range(1, 7)}:
         fn = jax.jit(lambda st, r, o, a=actor, t=target: learner.train_step(st, learner.layout.unpack(r), o, a, t))
         cost = fn.lower(state, rows, obs).compile().cost_analysis()
         cost = cost[0] if isinstance(cost, list) else cost
@@ -53,7 +53,7 @@ def measure(algo: str, coop: str, obs_dim: int, act_dim: int, calls: int, skip: 
 
     dispatch, wait, total, gflop = [], [], [], []
     for i in range(1, skip + calls + 1):
-        flags = learner.flags(i)
+        flags = learner.schedule(i)
         fn = learner._step_fn(flags)
         t0 = time.perf_counter()
         state, action, _ = fn(state, rows, obs)

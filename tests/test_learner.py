@@ -76,9 +76,9 @@ def test_td3_update_matches_a_literal_td3_step():
 
 def test_actor_delay_and_target_period_flags():
     lrn = make()
-    assert [lrn.flags(i) for i in (1, 2, 3, 4)] == [(False, False), (True, True), (False, False), (True, True)]
+    assert [lrn.schedule(i) for i in (1, 2, 3, 4)] == [(False, False), (True, True), (False, False), (True, True)]
     darc = make("darc")
-    assert [darc.flags(i) for i in (1, 2)] == [(True, False), (True, True)]
+    assert [darc.schedule(i) for i in (1, 2)] == [(True, False), (True, True)]
 
 
 def test_actor_step_leaves_critics_alone():
@@ -195,7 +195,7 @@ def test_value_net_train_and_skip_give_bit_identical_pairs(algo):
         state = lrn.init(jax.random.PRNGKey(7))
         steps = {}
         for it in range(1, 201):
-            flags = lrn.flags(it)
+            flags = lrn.schedule(it)
             if flags not in steps:
                 steps[flags] = jax.jit(lambda st, b, f=flags: lrn.update(st, b, *f))
             state, metrics = steps[flags](state, batch_for(lrn, seed=it))

@@ -49,7 +49,7 @@ def main():
     fields = {k: np.ascontiguousarray(v) for k, v in buf.data.items()}
     nb, b = learner.n_batches, learner.cfg.batch_size
     obs = rng.normal(size=obs_dim).astype(np.float32)
-    flag_sets = sorted({learner.flags(i) for i in range(1, 7)})
+    flag_sets = sorted({learner.schedule(i) for i in range(1, 7)})
     field_steps = {
         f: jax.jit(lambda st, bt, o, f=f: learner.train_step(st, bt, o, f[0], f[1]), donate_argnums=0)
         for f in flag_sets
@@ -62,7 +62,7 @@ def main():
     def run(variant, state, calls, start):
         t0 = time.perf_counter()
         for i in range(start, start + calls):
-            flags = learner.flags(i)
+            flags = learner.schedule(i)
             if variant == "rows":
                 state, action, _ = learner._step_fn(flags)(state, buf.sample(rng, nb, b), obs)
             else:

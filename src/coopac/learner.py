@@ -48,6 +48,16 @@ sg = jax.lax.stop_gradient
 STAT_KEYS = ("critic_loss", "actor_loss", "coop_loss", "value_loss", "q", "critic_updates", "actor_updates")
 
 
+def optimiser_step(optimiser, loss_fn, params, opt_state, has_aux: bool = False, stacked: bool = False):
+    """One gradient step of a network: loss -> grads -> updates -> params, written once for every network the
+    update trains. ``stacked``: ``params`` hold several networks on axis 0, each with its own optimiser state
+    (the update is vmapped over them). Returns (``loss_fn``'s output, new params, new optimiser state)."""
+    out, grads = jax.value_and_grad(loss_fn, has_aux=has_aux)(params)
+    update = jax.vmap(optimiser.update) if stacked else optimiser.update
+    updates, opt_state = update(grads, opt_state, params)
+    return out, optax.apply_updates(params, updates), opt_state
+
+
 @contextlib.contextmanager
 def _interruptible():
     """XLA compiles without returning to Python, so a KeyboardInterrupt would wait for the compilation (minutes
@@ -202,9 +212,7 @@ class Learner:
         def loss_fn(vp):
             return jnp.mean((nets.value_apply(vp, obs) - v_hat) ** 2)
 
-        loss, grads = jax.value_and_grad(loss_fn)(st["value"])
-        updates, st["value_opt"] = self.value_opt.update(grads, st["value_opt"], st["value"])
-        st["value"] = optax.apply_updates(st["value"], updates)
+        loss, st["value"], st["value_opt"] = optimiser_step(self.value_opt, loss_fn, st["value"], st["value_opt"])
         return st, loss
 
     def _partners(self, p):
@@ -242,9 +250,9 @@ class Learner:
                 return m.critic_loss(ctx, 0, pred, ys[0])
             return jax.vmap(lambda p, pr, y: m.critic_loss(ctx, p, pr[None], y))(pairs, pred, ys).sum()
 
-        c_loss, grads = jax.value_and_grad(critic_loss_fn)(st["critic"])
-        updates, st["critic_opt"] = jax.vmap(self.critic_opt.update)(grads, st["critic_opt"], st["critic"])
-        st["critic"] = optax.apply_updates(st["critic"], updates)
+        c_loss, st["critic"], st["critic_opt"] = optimiser_step(
+            self.critic_opt, critic_loss_fn, st["critic"], st["critic_opt"], stacked=True
+        )
         metrics = {"critic_loss": c_loss / self.n_critics, "q": ys.mean()}
         if do_actor:
             ctx_now = ctx.replace(critic=st["critic"])
@@ -271,9 +279,9 @@ class Learner:
                 coop = jax.vmap(loss_i)(pairs).sum()
                 return base + coop, (base, coop)
 
-            (_, (a_loss, co_loss)), grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(st["actor"])
-            updates, st["actor_opt"] = jax.vmap(self.actor_opt.update)(grads, st["actor_opt"], st["actor"])
-            st["actor"] = optax.apply_updates(st["actor"], updates)
+            (_, (a_loss, co_loss)), st["actor"], st["actor_opt"] = optimiser_step(
+                self.actor_opt, actor_loss_fn, st["actor"], st["actor_opt"], has_aux=True, stacked=True
+            )
             metrics.update(actor_loss=a_loss / n, coop_loss=co_loss / n)
         if do_target:
             st["critic_target"] = nets.soft_update(st["critic_target"], st["critic"], self.cfg.tau)
@@ -294,9 +302,7 @@ class Learner:
             def critic_loss_fn(cparams):
                 return m.critic_loss(ctx, p, nets.critic_apply(cparams, b["obs"], b["action"])[None], y)
 
-            c_loss, grads = jax.value_and_grad(critic_loss_fn)(cp)
-            updates, copt = self.critic_opt.update(grads, copt, cp)
-            cp = optax.apply_updates(cp, updates)
+            c_loss, cp, copt = optimiser_step(self.critic_opt, critic_loss_fn, cp, copt)
             st = dict(
                 st, critic=nets.set_index(st["critic"], p, cp), critic_opt=nets.set_index(st["critic_opt"], p, copt)
             )
@@ -327,9 +333,7 @@ class Learner:
                     coop = coop_loss(self.coop, 0, a, actions, self_q, cross, q_live=q, reduction=self.coop_reduction)
                     return base + coop, (base, coop)
 
-                (_, (a_loss, co_loss)), grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(ap)
-                updates, aopt = self.actor_opt.update(grads, aopt, ap)
-                ap = optax.apply_updates(ap, updates)
+                (_, (a_loss, co_loss)), ap, aopt = optimiser_step(self.actor_opt, actor_loss_fn, ap, aopt, has_aux=True)
                 st["actor"] = nets.set_index(st["actor"], p, ap)
                 st["actor_opt"] = nets.set_index(st["actor_opt"], p, aopt)
                 out.update(actor_loss=a_loss, coop_loss=co_loss)
@@ -399,7 +403,7 @@ class Learner:
     # trees, each stepped by the same single-seed executable (S dispatches per env step). On the CPU a
     # batched matmul or reduction rounds differently from an unbatched one, so only ``loop`` keeps a seed's
     # numbers bit-identical whatever other seeds share the process; it is the CPU default.
-    def flags(self, iteration: int) -> tuple[bool, bool]:
+    def schedule(self, iteration: int) -> tuple[bool, bool]:
         """(actor update?, target update?) of 1-based training iteration ``iteration``."""
         return iteration % self.actor_delay == 0, iteration % self.cfg.target_period == 0
 
@@ -429,7 +433,7 @@ class Learner:
     def step_seeds(self, states, rows, obs, iteration: int):
         """Update every seed on its minibatches, replay rows ``[S, n_batches, B, layout.width]``, then act
         on ``obs [S, o]``. Returns (states, action [S, m], pick [S]) with NumPy outputs."""
-        fn = self._step_fn(self.flags(iteration))
+        fn = self._step_fn(self.schedule(iteration))
         if self.seed_batching == "vmap":
             states, action, pick = fn(states, rows, obs)
             return states, np.asarray(action), np.asarray(pick)
