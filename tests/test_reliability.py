@@ -378,3 +378,17 @@ def test_memory_estimate_grows_with_pairs_seeds_and_replay():
     assert est(2, capacity=10**6)["replay"] == 10**6 * 42 * 4  # HalfCheetah rows: 17 + 6 + 1 + 17 + 1 floats
     assert est(2, seeds=5)["parameters"] == 5 * small["parameters"]
     assert est(2, coop="I")["temporaries"] < small["temporaries"]
+
+
+def test_a_refused_train_leaves_the_lock_files_as_they_were(tmp_path, capsys):
+    from coopac.rundir import lock_path
+
+    out = tmp_path / "out"
+    assert main(["train", "--env", "Pendulum-v1", *SMALL, "--out", str(out)]) == 0
+    seed0 = out / "Pendulum-v1" / "td3" / "seed0"
+    before = open(lock_path(str(seed0))).read()
+    # refused (the run exists, no --resume): seed 0's lock keeps its PID, seed 1 gets no lock file
+    assert main(["train", "--env", "Pendulum-v1", *SMALL, "--seeds", "0,1", "--out", str(out)]) == 2
+    assert "already holds a run" in capsys.readouterr().err
+    assert open(lock_path(str(seed0))).read() == before
+    assert not os.path.exists(lock_path(str(out / "Pendulum-v1" / "td3" / "seed1")))

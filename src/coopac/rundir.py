@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -196,6 +197,7 @@ class RunLock:
         import fcntl
 
         self.path = lock_path(seed_dir)
+        self.created = not os.path.exists(self.path)
         try:
             os.makedirs(os.path.dirname(self.path), exist_ok=True)
             self.file = open(self.path, "a+")
@@ -210,6 +212,8 @@ class RunLock:
             raise UserError(
                 f"{seed_dir} is in use by another coopac process (pid {holder}); wait for it to finish or stop it first"
             ) from None
+        self.file.seek(0)
+        self.previous = self.file.read()
         try:
             self.file.seek(0)
             self.file.truncate()
@@ -222,6 +226,20 @@ class RunLock:
     def release(self) -> None:
         if not self.file.closed:
             self.file.close()  # closing the descriptor drops the flock
+
+    def abandon(self) -> None:
+        """Release a lock whose run was refused: the lock file as it was (removed if this process made it)."""
+        if self.file.closed:
+            return
+        with contextlib.suppress(OSError):
+            if self.created:
+                os.remove(self.path)
+            else:
+                self.file.seek(0)
+                self.file.truncate()
+                self.file.write(self.previous)
+                self.file.flush()
+        self.file.close()
 
 
 def lock_holder(seed_dir: str) -> str | None:

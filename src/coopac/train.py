@@ -153,13 +153,14 @@ class Trainer:
     def _prepare_dirs(self, resume: bool, overwrite: bool) -> None:
         if not self.moved:
             rundir.check_out_dir(self.cfg.out)
-        for d in self.dirs:  # before anything in them is read or changed
-            self.locks.append(rundir.RunLock(d))
         try:
+            for d in self.dirs:  # before anything in them is read or changed
+                self.locks.append(rundir.RunLock(d))
             self._check_and_make_dirs(resume, overwrite)
-        except BaseException:
+        except BaseException:  # refused: every lock file as it was, none left for seeds never trained
             for lock in self.locks:
-                lock.release()
+                lock.abandon()
+            self.locks = []
             raise
 
     def _check_and_make_dirs(self, resume: bool, overwrite: bool) -> None:
