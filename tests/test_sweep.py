@@ -143,3 +143,20 @@ def test_one_thread_job_environment_is_accepted_by_xla():
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "4.0"
     assert thread_env(2).get("XLA_FLAGS") == os.environ.get("XLA_FLAGS")
+
+
+def test_a_local_ray_instance_gets_the_cpus_of_workers_times_threads(monkeypatch):
+    """--backend ray without an address starts Ray with --workers x --threads CPUs, so at most --workers jobs
+    run at once (every CPU when --workers is not given)."""
+    ray = pytest.importorskip("ray")
+    from coopac import sweep
+
+    seen = {}
+    monkeypatch.setattr(ray, "init", lambda **kw: seen.update(kw))
+    monkeypatch.setattr(ray, "shutdown", lambda: None)
+    monkeypatch.setattr(sweep, "_todo", lambda jobs, backend: [])
+    assert sweep.run_ray([], None, threads=1, retries=0, workers=1) == [] and seen["num_cpus"] == 1
+    sweep.run_ray([], None, threads=2, retries=0, workers=3)
+    assert seen["num_cpus"] == 6
+    sweep.run_ray([], None, threads=1, retries=0)
+    assert seen["num_cpus"] == os.cpu_count()

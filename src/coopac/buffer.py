@@ -2,11 +2,8 @@
 ``done``).
 
 A row is ``obs | action | reward | next_obs | terminated`` (see ``Layout``). Keeping a transition in one row
-makes sampling one gather instead of five (a TD3 HalfCheetah-v5 minibatch of 256 from 200k rows: 40 µs
-instead of 107 µs on the 2-core CPU machine, ``benchmarks/archive/replay_layout.py``) and hands the fused
-update-and-act call one array, which it unpacks inside the compiled function. A whole learning step
-(sample and call) was not measurably faster for it: median ratio 0.99 over 10 alternating rounds, inside
-this machine's noise.
+makes sampling one gather instead of five and hands the fused update-and-act call one array, which it
+unpacks inside the compiled function (measured in docs/performance.md).
 
 With ``directory`` the array is the memory-mapped file ``transitions.npy``, so a checkpoint only has to
 record ``size``, ``pos`` and ``added`` (plus a flush): the transitions are already on disk.

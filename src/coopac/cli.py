@@ -27,8 +27,8 @@ def build_parser() -> Parser:
     train = sub.add_parser(
         "train",
         help="train one configuration (all its seeds in one process)",
-        description="Train one configuration; every seed of --seeds runs in this process, "
-        "vmapped. Defaults are the paper's protocol (spec section 1.3).",
+        description="Train one configuration; every seed of --seeds runs in this process (--seed-batching "
+        "says how). Defaults are the paper's protocol (spec section 1.3); --preset chooses others.",
     )
     add_config_flags(train)
     train.add_argument(

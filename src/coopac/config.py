@@ -48,7 +48,7 @@ class Config:
         "number of actor-critic pairs n; default: the method's own layout with "
         "--coop none, the framework's n (spec 4.1) otherwise",
     )
-    seeds: list = _f([0], "seeds trained together in one process (vmapped), e.g. 0,1,2 or 0-4")
+    seeds: list = _f([0], "seeds trained together in one process (--seed-batching says how), e.g. 0,1,2 or 0-4")
     steps: int = _f(1_000_000, "environment steps per seed, warm-up included")
     warmup: int = _f(10_000, "uniform-random steps before learning starts (no updates)")
     batch_size: int = _f(256, "minibatch size")

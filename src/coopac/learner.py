@@ -173,8 +173,8 @@ class Learner:
     # ------------------------------------------------------------------------------------------------
     def update(self, state: dict, batch: dict, do_actor: bool, do_target: bool):
         """One training iteration of one seed. ``batch`` arrays are [n_batches, B, ...]."""
-        # The third key was V's target noise; V now reuses the pairs' targets, but the split stays 4-way so
-        # the other streams are those of every run recorded before.
+        # A 4-way split whose third key is unused (V reuses the pairs' targets): the other streams are those
+        # every recorded run drew.
         key, k_extra, _, k_pairs = jax.random.split(state["key"], 4)
         st = dict(state, key=key)
         first = nets.index(batch, 0)

@@ -29,7 +29,7 @@ import numpy as np
 
 from coopac import checkpoint as ckpt
 from coopac import nets
-from coopac.errors import UserError
+from coopac.errors import UserError, storage_error
 
 EXPORT_FORMAT = 1
 _LEAF = re.compile(r"^\['(actor|critic)'\]\['(\w+)'\]$")
@@ -414,10 +414,14 @@ def write_video(path: str, frames: list, fps: int) -> None:
     except ImportError:
         raise UserError("--video needs imageio and imageio-ffmpeg: pip install 'coopac[video]'") from None
     directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
     try:
+        os.makedirs(directory, exist_ok=True)
         with imageio.get_writer(path, fps=fps, codec="libx264", macro_block_size=1) as writer:
             for frame in frames:
                 writer.append_data(frame)
+    except OSError as exc:  # a full disk: a partial file is removed, and the run's own files are untouched
+        with contextlib.suppress(OSError):
+            os.remove(path)
+        raise storage_error(exc, path, "a video") from None
     except Exception as exc:
         raise UserError(f"cannot write video {path!r}: {type(exc).__name__}: {exc}") from None

@@ -12,13 +12,9 @@ The estimate (``estimate_memory``) adds, in bytes:
   evaluates every actor and critic per pair step (II: critic i on every action as well); a joint update
   (CAL, one-actor methods) holds all pairs at once, II then every critic on every action (n^2).
 
-Measured against it (peak RSS of ``coopac train --algo td3 --coop II --pairs n --env HalfCheetah-v5 --steps
-1030 --warmup 1000``, 2-core CPU, 2026-12-15): n = 4: 0.67 GiB (estimate 0.61), 8: 0.68 (0.64), 16: 0.76
-(0.69), 32: 0.91 (0.80), 64: 1.24 (1.20; 6 min 20 s for the 30 updates and one evaluation, beside two
-campaign jobs). The estimate leaves out XLA's compiler, so it is a floor. So ``--pairs 64 --coop II`` fits this
-24 GB machine and is not refused by default (``--max-memory 1G`` refuses it); what it costs is time: every
-update evaluates every critic on every other actor's action (n(n - 1) = 4032 passes), and ``Trainer`` says so before it
-compiles.
+The estimate leaves out XLA's compiler, so it is a floor; docs/performance.md has it beside measured peak
+memory. A layout that fits can still cost a lot of time (``--pairs 64 --coop II`` evaluates every critic on
+every other actor's action, n(n - 1) passes), and ``Trainer`` says so before it compiles.
 """
 
 from __future__ import annotations

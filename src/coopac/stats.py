@@ -91,8 +91,8 @@ def normalise(finals: dict, mode: str, random_of=random_return) -> tuple[dict, d
     * ``base``: zero = the env's random-policy return, one = the mean final return of the *base* method
       (``coop == "none"``) of the same (env, algo) task; the base method scores 1 on average. A task without
       base runs is left out. Scores of one task depend on that task's runs only.
-    * ``minmax``: zero, one = the worst and best final return of any run of that env in ``finals`` (the
-      old default: every score moves when a run is added);
+    * ``minmax``: zero, one = the worst and best final return of any run of that env in ``finals``
+      (every score moves when a run is added);
     * ``none``: the raw returns (zero 0, one 1).
     """
     if mode not in NORMALISATIONS:

@@ -322,6 +322,8 @@ class Trainer:
             nb = self.learner.n_batches
             rows = np.stack([b.sample(rng, nb, cfg.batch_size) for b, rng in zip(self.buffers, self.rngs)])
             self.states, action, pick = self.learner.step_seeds(self.states, rows, obs, self.iteration)
+            if not np.all(np.isfinite(action)):  # stop before a NaN action reaches the environment
+                raise NumericalError(f"non-finite action at step {t} (iteration {self.iteration}){self._kept()}")
         else:
             self.states, action, pick = self.learner.act_seeds(self.states, obs)
         self.pending, self.pending_pick = action, pick

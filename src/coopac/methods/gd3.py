@@ -9,7 +9,7 @@ Weights g(Delta_k) of Delta_k = q_k - max_l q_l <= 0, y = r + gamma (1-d) sum_k 
                                                   so with bias 0 the weights are <= 0 and their ratios favour
                                                   the *lower* samples, in proportion to their gap to the max)
 All weights equal to 0 (poly or relu with bias 0 on equal samples) falls back to the plain mean instead of
-0/0. (coopac clamped relu's g at 0 before; with bias 0 that made every weight 0, the plain mean, and beta
+0/0. (relu's g is not clamped at 0: with bias 0 a clamp would make every weight 0, the plain mean, and beta
 inert.) The per-task activations of the paper could not be read (spec Q3): poly/2 is the default for all."""
 
 import jax.numpy as jnp
