@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import platform
@@ -19,6 +20,14 @@ def save(name: str, data: dict) -> str:
     with open(path, "w") as f:
         json.dump(dict(data, machine=machine(), date=time.strftime("%Y-%m-%d %H:%M")), f, indent=2)
     return path
+
+
+def learning_sps(seed_dir: str, warmup: int, window: int) -> list[float]:
+    """The learning phase's steps/s windows of a run, from its ``timing.csv`` (each window's steps/s excludes
+    evaluation time), without the first learning window (compilation, first updates)."""
+    with open(os.path.join(seed_dir, "timing.csv"), newline="") as f:
+        rows = list(csv.DictReader(f))
+    return [float(r["sps"]) for r in rows if int(r["step"]) > warmup + window]
 
 
 def matmul_gflops(reps: int = 20) -> dict:

@@ -21,7 +21,6 @@ of the CPU one seed already uses, so how much any way of batching seeds could ad
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import statistics
 import subprocess
@@ -29,7 +28,7 @@ import sys
 import tempfile
 
 from common import learner as make_learner
-from common import matmul_gflops, save
+from common import learning_sps, matmul_gflops, save
 
 ENV = "HalfCheetah-v5"
 WARMUP = 1000
@@ -55,8 +54,7 @@ def one_process(algo: str, coop: str, seeds: list[int], learn: int, window: int,
         )
         trainer = Trainer(cfg, progress=False, tensorboard=False)
         trainer.run()
-        rows = list(csv.DictReader(open(os.path.join(trainer.dirs[0], "timing.csv"))))
-    per_seed = statistics.median(float(r["sps"]) for r in rows if int(r["step"]) > WARMUP + window)
+        per_seed = statistics.median(learning_sps(trainer.dirs[0], WARMUP, window))
     return per_seed * len(seeds)
 
 
@@ -100,8 +98,7 @@ def two_processes(algo: str, coop: str, learn: int, window: int) -> float:
         # each job's learning-phase rate, summed over the two that run at a time: 2 x the median job rate
         rates = []
         for seed in range(5):
-            rows = list(csv.DictReader(open(os.path.join(out, ENV, label, f"seed{seed}", "timing.csv"))))
-            rates.append(statistics.median(float(r["sps"]) for r in rows if int(r["step"]) > WARMUP + window))
+            rates.append(statistics.median(learning_sps(os.path.join(out, ENV, label, f"seed{seed}"), WARMUP, window)))
     return 2 * statistics.median(rates)
 
 

@@ -18,14 +18,12 @@ one driver (same arguments, same callback clock); SBX's TD3 takes the same const
 from __future__ import annotations
 
 import argparse
-import csv
-import os
 import statistics
 import tempfile
 import time
 from functools import partial
 
-from common import save
+from common import learning_sps, save
 
 ENV = "HalfCheetah-v5"
 WARMUP = 1000
@@ -50,8 +48,7 @@ def coopac_sps(seeds: list[int], learn: int, window: int, seed_batching: str = "
         )
         trainer = Trainer(cfg, progress=False, tensorboard=False)
         trainer.run()
-        rows = list(csv.DictReader(open(os.path.join(trainer.dirs[0], "timing.csv"))))
-    return statistics.median(float(r["sps"]) for r in rows if int(r["step"]) > WARMUP + window)
+        return statistics.median(learning_sps(trainer.dirs[0], WARMUP, window))
 
 
 def sb3_sps(learn: int, window: int, library: str = "sb3") -> float:

@@ -10,19 +10,17 @@ first learning window (which holds the compilation).
 from __future__ import annotations
 
 import argparse
-import csv
-import os
 import statistics
 import tempfile
 
-from common import save
+from common import learning_sps, save
 
 from coopac import methods
 from coopac.config import Config
 from coopac.train import Trainer
 
 
-def learning_sps(algo: str, coop: str, pairs: int | None, learn: int, window: int, env: str = "HalfCheetah-v5") -> dict:
+def run_sps(algo: str, coop: str, pairs: int | None, learn: int, window: int, env: str = "HalfCheetah-v5") -> dict:
     with tempfile.TemporaryDirectory() as out:
         cfg = Config(
             algo=algo,
@@ -38,8 +36,7 @@ def learning_sps(algo: str, coop: str, pairs: int | None, learn: int, window: in
         )
         trainer = Trainer(cfg, progress=False, tensorboard=False)
         trainer.run()
-        rows = list(csv.DictReader(open(os.path.join(trainer.dirs[0], "timing.csv"))))
-    learning = [float(r["sps"]) for r in rows if int(r["step"]) > 1000 + window]
+        learning = learning_sps(trainer.dirs[0], 1000, window)
     return {"median": statistics.median(learning), "windows": learning}
 
 
@@ -54,12 +51,12 @@ def main():
     if args.which == "pairs":
         for n in (2, 3, 4):
             for coop in ("none", "I", "II"):
-                results[f"td3 n={n} coop={coop}"] = r = learning_sps("td3", coop, n, args.learn, args.window)
+                results[f"td3 n={n} coop={coop}"] = r = run_sps("td3", coop, n, args.learn, args.window)
                 print(f"td3 n={n} coop={coop}: {r['median']:.1f} steps/s", flush=True)
     else:
         for algo in args.algos.split(","):
             for coop in ("none", "II"):
-                results[f"{algo} coop={coop}"] = r = learning_sps(algo, coop, None, args.learn, args.window)
+                results[f"{algo} coop={coop}"] = r = run_sps(algo, coop, None, args.learn, args.window)
                 print(f"{algo} coop={coop}: {r['median']:.1f} steps/s", flush=True)
     name = f"throughput_{args.which}" + (
         "" if args.which == "pairs" or args.algos == ",".join(methods.ALGOS) else f"_{args.algos.replace(',', '_')}"
