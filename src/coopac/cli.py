@@ -204,8 +204,8 @@ def cmd_export(args) -> int:
     return 0
 
 
-def load_config_file(path: str) -> Config:
-    """A JSON object of Config fields (parsed with json: no code runs)."""
+def load_config_file(path: str) -> tuple[Config, set]:
+    """A JSON object of Config fields (parsed with json: no code runs), and the keys it gives."""
     from coopac import rundir
 
     if not os.path.isfile(path):
@@ -221,13 +221,7 @@ def load_config_file(path: str) -> Config:
         cfg._check_types()  # the file's own values, even those a flag will override
     except (TypeError, UserError) as exc:
         raise UserError(f"--config {path!r}: {exc}") from None
-    return cfg
-
-
-def config_file_keys(path: str) -> set:
-    from coopac import rundir
-
-    return set(rundir.read_json(path))
+    return cfg, set(data)
 
 
 def cmd_train(args) -> int:
@@ -258,8 +252,8 @@ def cmd_train(args) -> int:
     else:
         from coopac import presets
 
-        cfg = config_from_args(args, load_config_file(args.config) if args.config else None)
-        cfg = presets.apply(cfg, given_fields(args) | (config_file_keys(args.config) if args.config else set()))
+        base, file_keys = load_config_file(args.config) if args.config else (None, set())
+        cfg = presets.apply(config_from_args(args, base), given_fields(args) | file_keys)
         trainer = Trainer(cfg, overwrite=args.overwrite, **run_flags)
     try:
         records = trainer.run()

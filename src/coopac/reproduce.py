@@ -285,10 +285,9 @@ def compare_rows(collected_path: str, run_path: str) -> tuple[bool, str]:
     """(the run root is behind the evidence?, a note). Behind: the evidence has evaluations the run has not
     reached, so it is kept; the note says whether the rows both hold are equal."""
     old, new = rundir.read_csv(collected_path), rundir.read_csv(run_path)
-    if len(new) >= len(old):
-        mismatch = next((r["step"] for r, o in zip(new, old) if r != o), None)
-        return False, "" if mismatch is None else f"rows differ from the collected ones at step {mismatch}; replaced"
     mismatch = next((r["step"] for r, o in zip(new, old) if r != o), None)
+    if len(new) >= len(old):
+        return False, "" if mismatch is None else f"rows differ from the collected ones at step {mismatch}; replaced"
     if mismatch is not None:
         return True, (
             f"rerun DIFFERS from the collected rows at step {mismatch}; the collected {len(old)} evaluation(s) kept"
