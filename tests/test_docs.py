@@ -92,3 +92,20 @@ def test_examples_run_as_written(tmp_path, example):
         assert "Our DDPG (II) on coopac-examples/PendulumShort-v0, seed 0: final return" in proc.stdout
     else:
         assert proc.stdout.count("|grad|") == 6
+
+
+def test_no_source_file_is_ignored_by_git():
+    """A module that .gitignore matches exists only in the checkout that wrote it (an unanchored ``report/``
+    once hid the report package from every commit)."""
+    try:
+        out = subprocess.run(
+            ["git", "ls-files", "--others", "--ignored", "--exclude-standard", "src", "tests", "docs", "examples"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip("not a git checkout")
+    ignored = [p for p in out.splitlines() if p.endswith((".py", ".md", ".yml")) and "egg-info" not in p]
+    assert ignored == []

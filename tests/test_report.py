@@ -55,7 +55,7 @@ def runs(tmp_path):
 
 
 def test_table_cells_by_hand(runs):
-    rows, envs = report._table(report.scan(runs), ("none", "I", "II"), "none", bold="mean")
+    rows, envs = report.table(report.scan(runs), ("none", "I", "II"), "none", bold="mean")
     assert envs == ["HalfCheetah-v5", "Hopper-v5"]
     cells = {(row.name, env): c for row in rows for env, c in row.cells.items()}
     base = cells[("DARC", "HalfCheetah-v5")]
@@ -66,7 +66,7 @@ def test_table_cells_by_hand(runs):
     better = {row.name: row.better for row in rows}
     assert better["Our DARC (I)"] == {"HalfCheetah-v5": True, "Hopper-v5": False}  # 3 < 4 on Hopper
     # two seeds per cell: a difference, but no interval below --min-seeds 3, so no bold by interval
-    rows, _ = report._table(report.scan(runs), ("none", "I", "II"), "none")
+    rows, _ = report.table(report.scan(runs), ("none", "I", "II"), "none")
     name, better, diffs = rows[1].name, rows[1].better, rows[1].diffs
     assert name == "Our DARC (I)" and better == {"HalfCheetah-v5": False, "Hopper-v5": False}
     assert diffs["HalfCheetah-v5"].diff == pytest.approx(32.5) and diffs["HalfCheetah-v5"].lo is None
@@ -259,11 +259,11 @@ def test_bold_follows_the_interval(tmp_path):
     root = str(tmp_path / "runs")
     three_seed_runs(root, env="Hopper-v5", base=(10.0, 20.0, 30.0), coop=(40.0, 50.0, 60.0))  # clearly above
     three_seed_runs(root, env="Walker2d-v5", base=(10.0, 20.0, 30.0), coop=(0.0, 25.0, 50.0))  # above, not clearly
-    rows, envs = report._table(report.scan(root), ("none", "I", "II"), "none", reps=2000)
+    rows, envs = report.table(report.scan(root), ("none", "I", "II"), "none", reps=2000)
     better, diffs = rows[1].better, rows[1].diffs
     assert better == {"Hopper-v5": True, "Walker2d-v5": False}
     assert diffs["Hopper-v5"].lo > 0 and diffs["Walker2d-v5"].lo < 0 < diffs["Walker2d-v5"].diff
-    rows, _ = report._table(report.scan(root), ("none", "I", "II"), "none", bold="mean")
+    rows, _ = report.table(report.scan(root), ("none", "I", "II"), "none", bold="mean")
     assert rows[1].better == {"Hopper-v5": True, "Walker2d-v5": True}
     written = report.make_report(root, str(tmp_path / "rep"), reps=500)
     md = open(written["table1.md"]).read()
@@ -345,7 +345,7 @@ def test_runs_of_different_configurations_are_never_pooled(tmp_path):
         write_run(root, "HalfCheetah-v5", "a/td3", "td3", "none", seed, 1000, 50, pre + [10.0, 10.0 + seed], **paper)
         write_run(root, "HalfCheetah-v5", "b/td3", "td3", "none", seed, 1000, 50, pre + [100.0, 100.0 + seed], **ours)
         write_run(root, "HalfCheetah-v5", "b/td3-I", "td3", "I", seed, 1000, 50, pre + [130.0, 130.0 + seed], **ours)
-    rows, _ = report._table(report.scan(root), ("none", "I", "II"), "none", min_seeds=3, reps=200)
+    rows, _ = report.table(report.scan(root), ("none", "I", "II"), "none", min_seeds=3, reps=200)
     by_name = {r.name: r for r in rows}
     assert sorted(by_name) == [
         "Our TD3 (I) [batch 256, hidden 256-256]",
@@ -362,14 +362,14 @@ def test_runs_of_different_configurations_are_never_pooled(tmp_path):
     root2 = str(tmp_path / "runs2")
     write_run(root2, "Hopper-v5", "short", "td3", "none", 0, 300, 50, [1.0] * 6)
     write_run(root2, "Hopper-v5", "long", "td3", "none", 0, 1000, 50, [2.0] * 20)
-    names = [r.name for r in report._table(report.scan(root2), ("none", "I", "II"), "none")[0]]
+    names = [r.name for r in report.table(report.scan(root2), ("none", "I", "II"), "none")[0]]
     assert names == ["TD3 [steps 1000]", "TD3 [steps 300]"]
     # a variant without a base run the same way gets no difference
     root3 = str(tmp_path / "runs3")
     for seed in range(3):
         write_run(root3, "Hopper-v5", "td3", "td3", "none", seed, 1000, 50, pre + [1.0, 1.0], batch_size=100)
         write_run(root3, "Hopper-v5", "td3-I", "td3", "I", seed, 1000, 50, pre + [5.0, 5.0], batch_size=256)
-    rows, _ = report._table(report.scan(root3), ("none", "I", "II"), "none", min_seeds=3, reps=200)
+    rows, _ = report.table(report.scan(root3), ("none", "I", "II"), "none", min_seeds=3, reps=200)
     assert [(r.name, r.diffs) for r in rows] == [("TD3 [batch 100]", {}), ("Our TD3 (I) [batch 256]", {})]
 
 
@@ -389,7 +389,7 @@ def test_output_paths_seeds_and_batching_do_not_split_a_cell(tmp_path):
             seed_batching=batching,
             checkpoint_every=seed * 100,
         )
-    rows, _ = report._table(report.scan(root), ("none", "I", "II"), "none")
+    rows, _ = report.table(report.scan(root), ("none", "I", "II"), "none")
     assert [(r.name, r.cells["Hopper-v5"].seeds) for r in rows] == [("TD3", 2)]
 
 

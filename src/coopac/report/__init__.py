@@ -1,0 +1,185 @@
+"""``coopac report RUNS_DIR``: the paper's tables, rliable aggregates and learning curves from run directories.
+
+Definitions (written into every report):
+  * final return of a seed: the mean of its evaluations in the last 10% of its training budget (the last
+    100k of 1M steps, spec A23), i.e. ``step > steps - window``;
+  * table cell: mean +- std of the *pooled* evaluations in that window over all seeds (population std, as
+    spec A23 reads the paper's "standard deviation of these rewards"); the CSV also has the std over seeds of
+    the per-seed final returns;
+  * a run still going is reported on the evaluations it has, marked with ``*`` (its window is the last 10%
+    of the steps it has reached);
+  * difference of a coop cell to its base: mean over seeds of the final returns minus the base's, with a 95%
+    percentile-bootstrap interval (the seeds of each cell resampled independently, 2000 times, fixed seed),
+    and the probability of improvement P(X > Y) per env (rliable); only where both cells have at least
+    ``--min-seeds`` seeds. **Bold** marks a coop cell whose interval lies above 0 (``--bold mean``: whose
+    mean is above the base's, the paper's convention);
+  * normalised score (for the aggregates), ``--normalise``: ``base`` (default) (x - random) / (base -
+    random) per (env, method) task, random = the env's uniform-random-policy return (``coopac.stats``), base
+    = the mean final return of that task's base method, so the base scores 1 and a score depends on its
+    own task's runs only; ``minmax`` (x - min) / (max - min) over the env's runs in the report; ``none``;
+  * aggregates (IQM with 95% stratified-bootstrap intervals, probability of improvement of each coop
+    variant over its base, performance profiles; rliable) use only cells with at least ``--min-seeds``
+    seeds (default 3: the bootstrap resamples seeds), and are left out, saying why, where none has.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import warnings
+
+from coopac import rundir, stats
+from coopac.errors import UserError
+from coopac.report.aggregates import (
+    aggregates,
+    aggregates_markdown,
+    no_aggregates_reason,
+    normalised_finals,
+    profile_taus,
+    rliable_seeded,
+    score_matrix,
+)
+from coopac.report.figures import learning_curves, profile_plot
+from coopac.report.render import BOLD_CAPTIONS, latex, markdown, table_csv
+from coopac.report.runs import Run, group, scan, settings_of
+from coopac.report.tables import Cell, Difference, Row, table, title, variant_name
+
+__all__ = [
+    "Cell",
+    "Difference",
+    "Row",
+    "Run",
+    "aggregates",
+    "aggregates_markdown",
+    "add_parser",
+    "cmd_report",
+    "group",
+    "latex",
+    "learning_curves",
+    "make_report",
+    "markdown",
+    "no_aggregates_reason",
+    "normalised_finals",
+    "profile_plot",
+    "profile_taus",
+    "rliable_seeded",
+    "scan",
+    "score_matrix",
+    "settings_of",
+    "table",
+    "table_csv",
+    "title",
+    "variant_name",
+]
+
+
+def make_report(
+    root: str, out: str, reps: int = 2000, min_seeds: int = 3, normalise: str = "base", bold: str = "interval"
+) -> dict:
+    """Write report.md, the tables (md, tex, csv), aggregates and figures for the runs below ``root``."""
+    if not isinstance(reps, int) or reps < 1:
+        raise UserError(f"--reps must be a positive integer, got {reps}")
+    if not isinstance(min_seeds, int) or min_seeds < 1:
+        raise UserError(f"--min-seeds must be a positive integer, got {min_seeds}")
+    if normalise not in stats.NORMALISATIONS:
+        raise UserError(f"unknown --normalise {normalise!r}; choose one of {', '.join(stats.NORMALISATIONS)}")
+    if bold not in BOLD_CAPTIONS:
+        raise UserError(f"unknown --bold {bold!r}; choose one of {', '.join(BOLD_CAPTIONS)}")
+    skipped: list = []
+    runs = scan(root, skipped)
+    if not runs:
+        raise UserError(f"no run directories (with config.json) below {root!r}")
+    rundir.check_out_dir(out)
+    os.makedirs(out, exist_ok=True)
+    written = {}
+    parts = [f"# coopac report: {root}\n", __doc__.split("\n\n", 1)[1], ""]
+    most_seeds = max(len(v) for v in group(runs).values())
+    if most_seeds == 1:
+        parts += [
+            "**Single runs.** Every cell of this report holds one seed: the tables and curves show single "
+            "runs and support no claim that one method is better than another (differences carry no "
+            "interval, nothing is bold, and no aggregates are computed from one seed).\n",
+            "",
+        ]
+    for name, variants, heading in (
+        ("table1", ("none", "I", "II"), "Table 1 (final return)"),
+        ("table2", ("I", "actor", "critic"), "Table 2 (ablations, Implementation I)"),
+    ):
+        rows, envs = table(runs, variants, variants[0], min_seeds=min_seeds, bold=bold, reps=reps)
+        if not rows:
+            continue
+        md = markdown(rows, envs, heading, runs, with_paper=True, bold=bold, min_seeds=min_seeds)
+        tex = latex(rows, envs, heading, runs, bold=bold)
+        for ext, text in (("md", md), ("tex", tex), ("csv", table_csv(rows))):
+            path = os.path.join(out, f"{name}.{ext}")
+            rundir.atomic_write_text(path, text)
+            written[f"{name}.{ext}"] = path
+        parts += [md, ""]
+    agg = None
+    try:
+        with warnings.catch_warnings():  # rliable hands arch a RandomState, which arch now deprecates
+            warnings.simplefilter("ignore", FutureWarning)
+            agg = aggregates(runs, reps=reps, min_seeds=min_seeds, normalise=normalise)
+    except ImportError:
+        parts.append("(aggregates need rliable: pip install 'coopac[report]')\n")
+    if agg is not None and agg["iqm"]:
+        md = aggregates_markdown(agg)
+        parts += [md, ""]
+        rundir.atomic_write_text(os.path.join(out, "aggregates.md"), md)
+        rows = [["kind", "name", "point", "ci_low", "ci_high"]]
+        rows += [["iqm", k, *v] for k, v in agg["iqm"].items()] + [["poi", k, *v] for k, v in agg["poi"].items()]
+        rundir.atomic_write_text(
+            os.path.join(out, "aggregates.csv"), "\n".join(",".join(map(str, r)) for r in rows) + "\n"
+        )
+        if profile_plot(agg, os.path.join(out, "profiles.png")):
+            parts.append("![performance profiles](profiles.png)\n")
+            written["profiles.png"] = os.path.join(out, "profiles.png")
+    elif agg is not None:
+        parts += [no_aggregates_reason(runs, min_seeds), ""]
+    for algo in sorted({r.algo for r in runs}):
+        path = os.path.join(out, f"curves_{algo}.png")
+        if learning_curves(runs, path, algo):
+            parts.append(f"![{algo} learning curves](curves_{algo}.png)\n")
+            written[os.path.basename(path)] = path
+    if skipped:
+        parts += ["**Skipped**:", ""] + [f"- `{path}`: {reason}" for path, reason in skipped] + [""]
+    rundir.atomic_write_text(os.path.join(out, "report.md"), "\n".join(parts))
+    written["report.md"] = os.path.join(out, "report.md")
+    return written
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "report",
+        help="tables (paper's Table 1/2 shape), rliable aggregates and curves",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("runs", help="root of the run directories (e.g. runs/)")
+    p.add_argument("--out", default="report", help="output directory (default: report/)")
+    p.add_argument("--reps", type=int, default=2000, help="bootstrap repetitions (default 2000)")
+    p.add_argument(
+        "--min-seeds", type=int, default=3, help="seeds a cell needs for intervals, P(X>Y) and aggregates (default 3)"
+    )
+    p.add_argument(
+        "--normalise",
+        default="base",
+        help="aggregates' normalisation: base (default; random "
+        "policy -> 0, the task's base method -> 1), minmax (over the report's runs) or none",
+    )
+    p.add_argument(
+        "--bold",
+        default="interval",
+        help="bold marks a cell whose difference interval lies above "
+        "0 (interval, default) or whose mean is above the base's (mean, the paper's convention)",
+    )
+    p.set_defaults(handler=cmd_report)
+
+
+def cmd_report(args) -> int:
+    written = make_report(args.runs, args.out, args.reps, args.min_seeds, args.normalise, args.bold)
+    table1 = written.get("table1.md")
+    if table1:
+        print(open(table1).read())
+    print("written: " + ", ".join(sorted(written.values())))
+    return 0

@@ -1,0 +1,168 @@
+"""rliable's aggregates over a report's cells: normalised scores, IQM, probability of improvement, profiles."""
+
+from __future__ import annotations
+
+import contextlib
+import warnings
+from collections import defaultdict
+
+import numpy as np
+
+from coopac import stats
+from coopac.report.runs import VARIANT_NAMES, Run, group
+
+
+@contextlib.contextmanager
+def rliable_seeded(seed: int = 0):
+    """rliable's StratifiedBootstrap draws its resampling indices from NumPy's *global* generator (its
+    ``random_state`` argument only reaches arch), so its intervals change from call to call unless that is
+    seeded. Seed it for the call, then put the caller's global state back, and silence arch's deprecation of
+    the RandomState rliable hands it."""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            yield np.random.RandomState(seed)
+    finally:
+        np.random.set_state(state)
+
+
+def normalised_finals(runs: list[Run], mode: str = "base", min_seeds: int = 1) -> tuple[dict, dict, list]:
+    """({(env, algo, coop): per-seed normalised final returns (sorted by seed)}, references, cells left out
+    for having fewer than ``min_seeds`` seeds). See ``coopac.stats.normalise`` for ``mode``."""
+    finals = defaultdict(list)
+    for r in runs:  # a task is a method in one configuration: the tag joins the algo, the coop tag the variant
+        if r.window_values() and r.pairs is None:
+            algo = r.algo + (f" [{r.tag}]" if r.tag else "")
+            coop = r.coop + (f" [{r.coop_tag}]" if r.coop_tag else "")
+            finals[(r.env, algo, coop)].append((r.seed, r.final))
+    raw = {k: [v for _, v in sorted(vs)] for k, vs in finals.items()}
+    norm, refs = stats.normalise(raw, mode)
+    few = sorted(k for k, v in norm.items() if len(v) < min_seeds)
+    return {k: v for k, v in norm.items() if k not in few}, refs, few
+
+
+def score_matrix(norm: dict, coop: str, tasks: list[tuple[str, str]]) -> np.ndarray | None:
+    """[runs, tasks] for one coop variant over the (env, algo) tasks; runs truncated to the common count."""
+    cols = [norm.get((env, algo, coop)) for env, algo in tasks]
+    if not cols or any(c is None for c in cols):  # no task, or a task this variant lacks
+        return None
+    n = min(len(c) for c in cols)
+    return np.stack([c[:n] for c in cols], axis=1)
+
+
+def aggregates(runs: list[Run], reps: int = 2000, seed: int = 0, min_seeds: int = 3, normalise: str = "base") -> dict:
+    """IQM per coop variant, probability of improvement over the base, performance profiles (rliable), on the
+    normalised final returns of the cells with at least ``min_seeds`` seeds; ``left_out`` lists the others."""
+    norm, refs, few = normalised_finals(runs, normalise, min_seeds)
+    coops = sorted({k[2] for k in norm}, key=lambda c: list(VARIANT_NAMES).index(c) if c in VARIANT_NAMES else 9)
+    base_tasks = sorted({(k[0], k[1]) for k in norm if k[2] == "none"})
+    result = {
+        "iqm": {},
+        "poi": {},
+        "tasks": base_tasks,
+        "profiles": {},
+        "references": refs,
+        "left_out": few,
+        "normalise": normalise,
+        "min_seeds": min_seeds,
+    }
+    matrices = {}
+    for coop in coops:
+        tasks = base_tasks if coop == "none" else sorted({(k[0], k[1]) for k in norm if k[2] == coop})
+        m = score_matrix(norm, coop, tasks)
+        if m is not None and m.size:
+            matrices[coop] = m
+    if not matrices:
+        return result
+    with rliable_seeded(seed) as rng:
+        return _aggregate(result, norm, matrices, rng, reps)
+
+
+def _aggregate(result: dict, norm: dict, matrices: dict, rng, reps: int) -> dict:
+    from rliable import library as rly
+    from rliable import metrics
+
+    point, interval = rly.get_interval_estimates(
+        matrices, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps, random_state=rng
+    )
+    for coop in matrices:
+        result["iqm"][coop] = (float(point[coop][0]), float(interval[coop][0][0]), float(interval[coop][1][0]))
+    pairs = {}
+    for coop in matrices:
+        if coop == "none":
+            continue
+        tasks = [t for t in sorted({(k[0], k[1]) for k in norm if k[2] == coop}) if (t[0], t[1], "none") in norm]
+        x, y = score_matrix(norm, coop, tasks), score_matrix(norm, "none", tasks)
+        if x is None or y is None:
+            continue
+        n = min(len(x), len(y))
+        pairs[f"{coop} > none"] = [x[:n], y[:n]]
+    if pairs:
+        point, interval = rly.get_interval_estimates(
+            pairs, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]), reps=reps, random_state=rng
+        )
+        for name in pairs:
+            result["poi"][name] = (float(point[name][0]), float(interval[name][0][0]), float(interval[name][1][0]))
+    taus = profile_taus(matrices)
+    profiles, bands = rly.create_performance_profile(matrices, taus, reps=min(reps, 500))
+    result["profiles"] = {"taus": taus, "curves": profiles, "bands": bands}
+    return result
+
+
+def profile_taus(matrices: dict, points: int = 101) -> np.ndarray:
+    """The thresholds of a performance profile: from below the lowest score to above the highest (and at least
+    [0, 1]), so that a variant scoring above its base (1 with ``--normalise base``) is in the picture."""
+    scores = np.concatenate([np.ravel(m) for m in matrices.values()])
+    lo, hi = min(0.0, float(scores.min())), max(1.0, float(scores.max()))
+    margin = 0.05 * (hi - lo)
+    return np.linspace(lo - margin, hi + margin, points)
+
+
+NORMALISE_TEXT = {
+    "base": "normalised per (env, method) task as (x - random) / (base - random): random = the env's "
+    "uniform-random-policy return, base = the task's base-method mean final return (so the base "
+    "method scores 1)",
+    "minmax": "normalised per env as (x - min) / (max - min) over the env's runs in this report (0 = worst, "
+    "1 = best run; every score moves when a run is added)",
+    "none": "raw final returns (not normalised)",
+}
+
+
+def aggregates_markdown(agg: dict) -> str:
+    lines = [
+        f"**Aggregates** over (env, base method) tasks; final returns {NORMALISE_TEXT[agg['normalise']]}; "
+        "95% stratified-bootstrap intervals (rliable).",
+        "",
+    ]
+    if agg["references"] and agg["normalise"] != "none":
+        refs = "; ".join(
+            f"{k if isinstance(k, str) else ' '.join(k)}: {z:.2f} -> {o:.2f}"
+            for k, (z, o) in sorted(agg["references"].items())
+        )
+        lines += [f"References (0 -> 1): {refs}.", ""]
+    if agg["left_out"]:
+        lines += [
+            f"Left out for fewer than {agg['min_seeds']} seeds: "
+            + ", ".join(" ".join(k) for k in agg["left_out"])
+            + ".",
+            "",
+        ]
+    lines += ["| variant | IQM | 95% CI |", "|---|---|---|"]
+    for coop, (p, lo, hi) in agg["iqm"].items():
+        lines.append(f"| {coop} | {p:.3f} | [{lo:.3f}, {hi:.3f}] |")
+    if agg["poi"]:
+        lines += ["", "| probability of improvement | P(X > Y) | 95% CI |", "|---|---|---|"]
+        for name, (p, lo, hi) in agg["poi"].items():
+            lines.append(f"| {name} | {p:.3f} | [{lo:.3f}, {hi:.3f}] |")
+    return "\n".join(lines) + "\n"
+
+
+def no_aggregates_reason(runs: list[Run], min_seeds: int) -> str:
+    most = max((len(v) for v in group([r for r in runs if r.window_values() and r.pairs is None]).values()), default=0)
+    return (
+        f"Aggregates (IQM, probability of improvement, performance profiles) are left out: they need at least "
+        f"{min_seeds} seeds in a cell (the bootstrap resamples seeds), and the most this report has is "
+        f"{most} (`--min-seeds` sets the minimum).\n"
+    )

@@ -1,0 +1,216 @@
+"""The runs below a report's root: their settings, their validated evaluations, what is left out and why."""
+
+from __future__ import annotations
+
+import os
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from coopac import rundir
+from coopac.config import RECORDED_BEFORE_FIELD, Config
+from coopac.errors import UserError
+from coopac.train import final_window
+
+VARIANT_NAMES = {
+    "none": "{X}",
+    "I": "Our {X} (I)",
+    "II": "Our {X} (II)",
+    "actor": "Our Actor ({X})",
+    "critic": "Our Critic ({X})",
+}
+
+
+@dataclass
+class Run:
+    path: str
+    env: str
+    algo: str
+    coop: str
+    pairs: int | None
+    seed: int
+    steps: int
+    eval_every: int
+    evals: list[tuple[int, float]] = field(default_factory=list)
+    done: bool = False
+    error: str = ""  # why the run is left out of every table, figure and aggregate
+    settings: dict = field(default_factory=dict)  # the config keys that define the experiment (SETTING_KEYS)
+    tag: str = ""  # what sets this run's experiment apart from the others of its method (label_settings)
+    coop_tag: str = ""  # likewise among the collaborative-loss settings of its variant
+
+    @property
+    def reached(self) -> int:
+        return self.evals[-1][0] if self.evals else 0
+
+    @property
+    def partial(self) -> bool:
+        return not self.done or self.reached < self.steps
+
+    def window_values(self) -> list[float]:
+        horizon = self.steps if not self.partial else self.reached
+        window = final_window(horizon, self.eval_every)
+        return [r for s, r in self.evals if s > horizon - window]
+
+    @property
+    def final(self) -> float:
+        values = self.window_values()
+        return float(np.mean(values)) if values else float("nan")
+
+    @property
+    def label(self) -> str:
+        return rundir.method_label(self.algo, self.coop, self.pairs)
+
+    @property
+    def key(self) -> tuple:
+        """The cell this run belongs to: one configuration, differing from its cell-mates only in the seed."""
+        return (self.env, self.algo, self.coop, self.pairs, self.tag, self.coop_tag)
+
+    @property
+    def base_key(self) -> tuple:
+        """The cell of the base method run with the same non-coop settings."""
+        return (self.env, self.algo, "none", None, self.tag, "")
+
+
+# Config keys that do not change what is measured: where a run is written, how its seeds are batched (the
+# same numbers, tested) and how often it checkpoints. Every other key defines the experiment.
+NOT_SETTINGS = ("env", "algo", "seeds", "out", "seed_batching", "checkpoint_every", "imports", "preset")
+# The collaborative-loss keys: they tell variants of one base method apart and mean nothing for coop none.
+COOP_SETTINGS = ("coop", "pairs", "coop_reduction", "value_net", "value_hidden")
+SETTING_NAMES = {
+    "batch_size": "batch",
+    "lr_actor": "lr actor",
+    "lr_critic": "lr critic",
+    "method_args": "args",
+    "actor_delay": "actor delay",
+    "target_period": "target period",
+    "eval_every": "eval every",
+}
+
+
+def settings_of(cfg: dict) -> dict:
+    """A recorded config's experiment-defining keys, a key it lacks (added to coopac since) at the value that
+    run computed, so that old and new records of one experiment compare equal."""
+    full = {**Config().to_dict(), **RECORDED_BEFORE_FIELD, **cfg}
+    return {k: v for k, v in full.items() if k not in NOT_SETTINGS}
+
+
+def _setting_text(key: str, value) -> str:
+    if value is None:
+        value = "default"
+    elif isinstance(value, list):
+        value = "-".join(map(str, value))
+    elif isinstance(value, dict):
+        value = ",".join(f"{k}={v}" for k, v in sorted(value.items())) or "default"
+    return f"{SETTING_NAMES.get(key, key)} {value}"
+
+
+def _differing(runs: list[Run], keys) -> list[str]:
+    values = defaultdict(set)
+    for r in runs:
+        for k in keys:
+            values[k].add(repr(r.settings.get(k)))
+    return sorted(k for k, v in values.items() if len(v) > 1)
+
+
+def label_settings(runs: list[Run]) -> None:
+    """Set each run's ``tag`` (and ``coop_tag``) from the settings in which the runs of its method differ, so
+    that runs of different configurations land in different cells ("TD3 [hidden 400-300, batch 100]") and a
+    variant is compared only with the base method run the same way. Seeds and output paths never differ."""
+    by_algo = defaultdict(list)
+    for r in runs:
+        by_algo[r.algo].append(r)
+    for members in by_algo.values():
+        plain = sorted({k for r in members for k in r.settings} - set(COOP_SETTINGS))
+        differing = _differing(members, plain)
+        for r in members:
+            r.tag = ", ".join(_setting_text(k, r.settings.get(k)) for k in differing)
+        variants = defaultdict(list)
+        for r in members:
+            if r.coop != "none":
+                variants[(r.coop, r.pairs, r.tag)].append(r)
+        for same in variants.values():
+            extra = [k for k in _differing(same, COOP_SETTINGS) if k not in ("coop", "pairs")]
+            for r in same:
+                r.coop_tag = ", ".join(_setting_text(k, r.settings.get(k)) for k in extra)
+
+
+def scan(root: str, skipped: list | None = None) -> list[Run]:
+    """Every usable seed directory below ``root`` that has a config.json (metrics may be partial). What is
+    left out is appended to ``skipped`` as (path, reason): unreadable configs, finished runs without metrics
+    (damaged), rows that are not evaluations of the run (unreadable, off the run's evaluation grid, out of
+    order), runs with a non-finite evaluation return, and a second copy of a (configuration, seed)."""
+    if not os.path.isdir(root):
+        raise UserError(f"{root!r} is not a directory")
+    skipped = [] if skipped is None else skipped
+    runs = []
+    for dirpath, dirnames, filenames in os.walk(root):
+        dirnames[:] = sorted(d for d in dirnames if not d.startswith(".") and d not in ("checkpoint", "tb", "replay"))
+        if "config.json" not in filenames:
+            continue
+        try:
+            record = rundir.read_json(os.path.join(dirpath, "config.json"))
+            cfg = record["config"]
+            run = Run(
+                dirpath,
+                cfg["env"],
+                cfg["algo"],
+                cfg["coop"],
+                cfg.get("pairs"),
+                int(record["seed"]),
+                int(cfg["steps"]),
+                int(cfg["eval_every"]),
+                settings=settings_of(cfg),
+            )
+            if run.eval_every < 1 or run.steps < 1:
+                raise ValueError
+        except (UserError, KeyError, TypeError, ValueError):
+            skipped.append((os.path.join(dirpath, "config.json"), "unreadable config.json; run left out"))
+            continue
+        run.done = os.path.exists(os.path.join(dirpath, "done.json"))
+        metrics_path = os.path.join(dirpath, "metrics.csv")
+        if not os.path.exists(metrics_path):
+            if run.done:
+                skipped.append((metrics_path, "missing although the run finished (done.json): damaged; run left out"))
+                continue
+            skipped.append((metrics_path, "missing: the run has no evaluations yet"))
+        bad, non_finite = [], []
+        for line, row in enumerate(rundir.read_csv(metrics_path), start=2):
+            try:
+                step, ret = int(row["step"]), float(row["return_mean"])
+            except (KeyError, TypeError, ValueError):
+                bad.append(f"line {line}: unreadable")  # a torn last line is already dropped by read_csv
+                continue
+            if None in row or not (0 < step <= run.steps) or (step % run.eval_every and step != run.steps):
+                bad.append(f"line {line}: step {step} is not on the run's evaluation grid")
+                continue
+            if run.evals and step <= run.evals[-1][0]:
+                bad.append(f"line {line}: step {step} does not follow step {run.evals[-1][0]}")
+                continue
+            if not np.isfinite(ret):
+                non_finite.append(step)
+            run.evals.append((step, ret))
+        if bad:
+            skipped.append((metrics_path, f"{len(bad)} row(s) ignored ({'; '.join(bad[:3])})"))
+        if non_finite:
+            run.error = f"non-finite return_mean at step {', '.join(map(str, non_finite[:3]))}; run left out"
+            skipped.append((metrics_path, run.error))
+            continue
+        runs.append(run)
+    label_settings(runs)
+    unique, seen = [], {}
+    for r in runs:  # os.walk order is sorted, so the first copy kept is the same every time
+        first = seen.setdefault(r.key + (r.seed,), r)
+        if first is not r:
+            skipped.append((r.path, f"duplicate of {first.path} (same configuration and seed {r.seed}); counted once"))
+            continue
+        unique.append(r)
+    return unique
+
+
+def group(runs: list[Run]) -> dict:
+    """{cell key (Run.key): runs}: one configuration per cell."""
+    out = defaultdict(list)
+    for r in runs:
+        out[r.key].append(r)
+    return out

@@ -1,0 +1,190 @@
+"""A report's tables: one cell per configuration and env, one row per method variant, differences to the
+base method run the same way."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from coopac import paper, stats
+from coopac.methods.constants import env_family
+from coopac.report.aggregates import rliable_seeded
+from coopac.report.runs import VARIANT_NAMES, Run, group
+
+
+def title(algo: str) -> str:
+    """A method's display name, from its registration (``Method.title``); the algo itself if unknown here."""
+    from coopac import methods
+
+    try:
+        return methods.get(algo).title
+    except KeyError:
+        return algo
+
+
+@dataclass
+class Cell:
+    mean: float
+    std: float
+    seed_std: float
+    seeds: int
+    partial: bool
+    evals: int = 0  # evaluations pooled
+
+    def text(self) -> str:
+        if not np.isfinite(self.mean):
+            return "—"
+        spread = " (1 evaluation)" if self.evals == 1 else f" ± {self.std:.2f}"
+        return f"{self.mean:.2f}{spread}" + ("*" if self.partial else "")
+
+
+def cell(runs: list[Run]) -> Cell | None:
+    runs = [r for r in runs if r.window_values()]
+    if not runs:
+        return None
+    pooled = np.concatenate([r.window_values() for r in runs])
+    finals = np.array([r.final for r in runs])
+    return Cell(
+        float(pooled.mean()),
+        float(pooled.std()),
+        float(finals.std()),
+        len(runs),
+        any(r.partial for r in runs),
+        len(pooled),
+    )
+
+
+def variant_name(algo: str, coop: str, pairs: int | None = None, tag: str = "", coop_tag: str = "") -> str:
+    """ "Our DARC (II)", with the pair count and the settings that set the run apart, e.g. "TD3 [batch 100]"."""
+    name = VARIANT_NAMES.get(coop, "{X} " + coop).format(X=title(algo))
+    name += "" if pairs is None else f" n={pairs}"
+    extra = ", ".join(t for t in (tag, coop_tag) if t)
+    return name + (f" [{extra}]" if extra else "")
+
+
+@dataclass
+class Row:
+    """One row of a table: a method variant in one configuration, with its cells per env."""
+
+    name: str
+    algo: str
+    coop: str
+    cells: dict  # env -> Cell
+    better: dict  # env -> bold?
+    diffs: dict  # env -> Difference to the base method run the same way
+
+
+@dataclass
+class Difference:
+    """A coop cell against its base: mean over seeds of the final returns minus the base's."""
+
+    diff: float
+    lo: float | None  # 95% bootstrap interval; None below --min-seeds
+    hi: float | None
+    seeds: int
+    base_seeds: int
+    poi: tuple[float, float, float] | None = None  # P(X > Y) and its interval, per env
+
+    def text(self) -> str:
+        n = f"n = {self.seeds} vs {self.base_seeds}"
+        if self.lo is None:
+            return f"{self.diff:+.2f} ({n}; no interval below --min-seeds)"
+        poi = "" if self.poi is None else f"; P(X>Y) {self.poi[0]:.2f} [{self.poi[1]:.2f}, {self.poi[2]:.2f}]"
+        return f"{self.diff:+.2f} [{self.lo:+.2f}, {self.hi:+.2f}] ({n}{poi})"
+
+
+def seed_finals(runs: list[Run]) -> list[float]:
+    return [r.final for r in sorted(runs, key=lambda r: r.seed) if r.window_values()]
+
+
+def difference(runs: list[Run], base_runs: list[Run], min_seeds: int, reps: int) -> Difference | None:
+    x, y = seed_finals(runs), seed_finals(base_runs)
+    if not x or not y:
+        return None
+    if min(len(x), len(y)) < min_seeds:
+        return Difference(float(np.mean(x) - np.mean(y)), None, None, len(x), len(y))
+    d = Difference(*stats.bootstrap_difference(x, y, reps=reps), len(x), len(y))
+    try:
+        from rliable import library as rly
+        from rliable import metrics
+
+        with rliable_seeded(0) as rng:
+            pair = {"p": [np.array(x)[:, None], np.array(y)[:, None]]}
+            point, ci = rly.get_interval_estimates(
+                pair, lambda a, b: np.array([metrics.probability_of_improvement(a, b)]), reps=reps, random_state=rng
+            )
+        d.poi = (float(point["p"][0]), float(ci["p"][0][0]), float(ci["p"][1][0]))
+    except ImportError:
+        pass
+    return d
+
+
+def table(
+    runs: list[Run],
+    variants: tuple[str, ...],
+    base_variant: str,
+    min_seeds: int = 3,
+    bold: str = "interval",
+    reps: int = 2000,
+) -> tuple[list[Row], list[str]]:
+    """The rows, and the envs in the paper's order. A row is one configuration (``Run.key`` less the env);
+    its differences are to the base method with the same non-coop settings. Bold: the difference's interval
+    lies above 0 (``bold="interval"``) or the mean is above the base's (``"mean"``)."""
+    groups = group(runs)
+    envs = sorted(
+        {r.env for r in runs}, key=lambda e: (paper.ENVS.index(env_family(e)) if env_family(e) in paper.ENVS else 99, e)
+    )
+    from coopac.methods import ALGOS  # the paper's order, then any registered method
+
+    algos = [a for a in ALGOS if any(r.algo == a for r in runs)] + sorted({r.algo for r in runs} - set(ALGOS))
+    rows = []
+    for algo in algos:
+        for tag in sorted({k[4] for k in groups if k[1] == algo}):
+            mine = {k: v for k, v in groups.items() if k[1] == algo and k[4] == tag}
+            present = [v for v in variants if any(k[2] == v for k in mine)]
+            if not present or (variants[0] != "none" and len(present) < 2):
+                continue
+            for v in variants:
+                labels = sorted({(k[3], k[5]) for k in mine if k[2] == v}, key=lambda x: (x[0] or -1, x[1]))
+                for pairs, coop_tag in labels:
+                    row = _row(groups, envs, algo, v, pairs, tag, coop_tag, base_variant, min_seeds, bold, reps)
+                    if row is not None:
+                        rows.append(row)
+    return rows, envs
+
+
+def _row(groups, envs, algo, v, pairs, tag, coop_tag, base_variant, min_seeds, bold, reps) -> Row | None:
+    cells = {}
+    for env in envs:
+        c = cell(groups.get((env, algo, v, pairs, tag, coop_tag), []))
+        if c is not None:
+            cells[env] = c
+    if not cells:
+        return None
+    is_base = (v, pairs, coop_tag) == (base_variant, None, "")
+    diffs, better = {}, {}
+    for env, c in cells.items():
+        base_runs = groups.get((env, algo, base_variant, None, tag, ""), [])
+        mine = groups[(env, algo, v, pairs, tag, coop_tag)]
+        d = None if is_base else difference(mine, base_runs, min_seeds, reps)
+        if d is not None:
+            diffs[env] = d
+        if bold == "mean":
+            base = cell(base_runs)
+            better[env] = not is_base and base is not None and c.mean > base.mean
+        else:
+            better[env] = d is not None and d.lo is not None and d.lo > 0
+    return Row(variant_name(algo, v, pairs, tag, coop_tag), algo, v, cells, better, diffs)
+
+
+def budget_note(runs: list[Run]) -> str:
+    budgets = sorted({r.steps for r in runs})
+    text = ", ".join(f"{b:,}" for b in budgets)
+    note = f"budget {text} env steps per run"
+    if any(b < 1_000_000 for b in budgets):
+        note += " (shorter than the paper's 1M: final-return window = last 10% of the budget)"
+    partial = sum(r.partial for r in runs)
+    if partial:
+        note += f"; * = {partial} run(s) still going, reported on what they have"
+    return note
