@@ -1,4 +1,6 @@
-"""Shared helpers of the benchmark scripts: where results go and which machine made them."""
+"""Shared helpers of the benchmark scripts: where results go and which machine made them, the machine's matmul
+rate, a Learner or seed runner without an environment, the one compiled-step timer (``time_steps``) and the
+one learning-phase steps/s reader (``learning_sps``)."""
 
 from __future__ import annotations
 
@@ -28,6 +30,27 @@ def learning_sps(seed_dir: str, warmup: int, window: int) -> list[float]:
     with open(os.path.join(seed_dir, "timing.csv"), newline="") as f:
         rows = list(csv.DictReader(f))
     return [float(r["sps"]) for r in rows if int(r["step"]) > warmup + window]
+
+
+def time_steps(runner, state, rows, obs, first: int, calls: int, skip: int = 0):
+    """The compiled-step timer every benchmark of the fused update-and-act call uses: one seed's state stepped
+    by ``runner.step_fn`` on the learner's schedule for 1-based iterations ``first, first + 1, ...``, each call
+    waited for until its action is on the host (the trainer waits so every env step). Returns (state, dispatch
+    seconds, total seconds) of the ``calls`` calls after ``skip`` untimed ones; ``rows [n_batches, B, width]``
+    and ``obs [o]`` are the same every call (a step's cost does not depend on their values)."""
+    import numpy as np
+
+    dispatch, total = [], []
+    for i in range(first, first + skip + calls):
+        fn = runner.step_fn(runner.learner.schedule(i))
+        t0 = time.perf_counter()
+        state, action, _ = fn(state, rows, obs)
+        t1 = time.perf_counter()
+        np.asarray(action)
+        if i >= first + skip:
+            dispatch.append(t1 - t0)
+            total.append(time.perf_counter() - t0)
+    return state, dispatch, total
 
 
 def matmul_gflops(reps: int = 20) -> dict:
@@ -68,4 +91,13 @@ def learner(algo: str, coop: str = "none", env: str = "HalfCheetah-v5", obs_dim:
 
     method = methods.get(algo)
     cfg = Config(algo=algo, coop=coop, env=env, **config)
-    return Learner(method, coop, cfg, obs_dim, act_dim, resolve(algo, env, {}, method.choices))
+    return Learner(method, coop, cfg, obs_dim, act_dim, resolve(method, env))
+
+
+def runner(algo: str, coop: str = "none", **config):
+    """The seed runner (``coopac.seeds``) of ``learner(algo, coop, **config)``, for its ``seed_batching``
+    (``auto`` unless given): ``.step``, ``.jitted_step``, ``.init`` and the Learner as ``.learner``."""
+    from coopac import seeds
+
+    lrn = learner(algo, coop, **config)
+    return seeds.runner(lrn, lrn.cfg.seed_batching)

@@ -24,11 +24,10 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
 
 import jax
 import numpy as np
-from common import learner, save
+from common import runner, save, time_steps
 
 from coopac import methods
 from coopac.methods.constants import resolve
@@ -50,9 +49,10 @@ class Variant:
     def __init__(self, algo: str, variant: str, obs_dim: int = 17, act_dim: int = 6):
         coop, wrapped, value_net = VARIANTS[variant]
         pairs = methods.get(algo).resolved(resolve(algo, "HalfCheetah-v5", {})).wrapped_pairs if wrapped else None
-        self.learner = learner(
+        self.runner = runner(
             algo, coop, obs_dim=obs_dim, act_dim=act_dim, pairs=pairs, value_net=value_net, seed_batching="loop"
         )
+        self.learner = self.runner.learner
         cfg = self.learner.cfg
         self.state = self.learner.init(jax.random.PRNGKey(0))
         rng = np.random.default_rng(0)
@@ -64,7 +64,7 @@ class Variant:
         schedule = [self.learner.schedule(i) for i in range(1, 13)]
         flops = {}
         for flags in set(schedule):
-            fn = self.learner.jitted_step(flags)
+            fn = self.runner.jitted_step(flags)
             cost = fn.lower(self.state, self.rows[0], self.obs[0]).compile().cost_analysis()
             cost = cost[0] if isinstance(cost, list) else cost
             flops[flags] = float(cost.get("flops", 0.0))
@@ -72,16 +72,9 @@ class Variant:
 
     def time_calls(self, calls: int, skip: int) -> float:
         """Mean seconds per fused call over ``calls`` calls after ``skip`` warm-up calls."""
-        states = [self.state]
-        for i in range(skip + calls):
-            if i == skip:
-                jax.block_until_ready(states)
-                start = time.perf_counter()
-            self.it += 1
-            states, action, _ = self.learner.step_seeds(states, self.rows, self.obs, self.it)
-        jax.block_until_ready(states)
-        self.state = states[0]
-        return (time.perf_counter() - start) / calls
+        self.state, _, total = time_steps(self.runner, self.state, self.rows[0], self.obs[0], self.it + 1, calls, skip)
+        self.it += skip + calls
+        return statistics.fmean(total)
 
 
 def main():

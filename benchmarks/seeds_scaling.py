@@ -27,8 +27,8 @@ import subprocess
 import sys
 import tempfile
 
-from common import learner as make_learner
 from common import learning_sps, matmul_gflops, save
+from common import runner as make_runner
 
 ENV = "HalfCheetah-v5"
 WARMUP = 1000
@@ -108,13 +108,13 @@ def compute_only(algo: str, coop: str, rounds: int, calls: int = 30, seeds: int 
 
     import numpy as np
 
-    learners = {batching: make_learner(algo, coop, env=ENV, seed_batching=batching) for batching in ("loop", "vmap")}
+    learners = {batching: make_runner(algo, coop, env=ENV, seed_batching=batching) for batching in ("loop", "vmap")}
     loop, vmap = learners["loop"], learners["vmap"]
     rng = np.random.default_rng(0)
-    rows = rng.normal(size=(seeds, loop.n_batches, 256, loop.layout.width)).astype(np.float32)
+    rows = rng.normal(size=(seeds, loop.learner.n_batches, 256, loop.learner.layout.width)).astype(np.float32)
     obs = rng.normal(size=(seeds, 17)).astype(np.float32)
     step_l, step_v = loop.jitted_step((True, True)), vmap.jitted_step((True, True))
-    state = {"loop": loop.init_seeds(range(seeds)), "vmap": vmap.init_seeds(range(seeds))}
+    state = {"loop": loop.init(range(seeds)), "vmap": vmap.init(range(seeds))}
     pool = ThreadPoolExecutor(2)
 
     def one(s, st):

@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 
 import jax
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import learner  # noqa: E402
+from common import runner  # noqa: E402
 
 CONFIGS = {  # name -> (algo, coop, Config fields)
     "td3-I": ("td3", "I", {}),
@@ -42,10 +43,19 @@ CONFIGS = {  # name -> (algo, coop, Config fields)
 ITERATIONS = 40
 
 
+def leaf_name(keystr: str) -> str:
+    """A state leaf's name whatever holds the state: ``[0]['actor']['w0']`` (a dict) and ``[0].actor['w0']``
+    (a NamedTuple) are both ``[0]actor['w0']``."""
+    return re.sub(
+        r"^(\[\d+\])?(?:\['(\w+)'\]|\.(\w+))", lambda m: (m.group(1) or "") + (m.group(2) or m.group(3)), keystr
+    )
+
+
 def snapshot(name: str) -> dict[str, np.ndarray]:
     algo, coop, fields = CONFIGS[name]
-    lrn = learner(algo, coop, **fields)
-    states = lrn.init_seeds([0])
+    seeds = runner(algo, coop, seed_batching="loop", **fields)
+    lrn = seeds.learner
+    states = seeds.init([0])
     rng = np.random.default_rng(0)
     from coopac.buffer import Layout
 
@@ -54,11 +64,20 @@ def snapshot(name: str) -> dict[str, np.ndarray]:
     for it in range(1, ITERATIONS + 1):
         rows = rng.normal(size=(1, lrn.n_batches, 256, width)).astype(np.float32)
         obs = rng.normal(size=(1, 17)).astype(np.float32)
-        states, action, pick = lrn.step_seeds(states, rows, obs, it)
+        states, action, pick = seeds.step(states, rows, obs, it)
         out[f"{name}/action/{it}"] = np.asarray(action)
         out[f"{name}/pick/{it}"] = np.asarray(pick)
-    for path, leaf in jax.tree_util.tree_flatten_with_path(jax.device_get(lrn.seed_trees(states)))[0]:
-        out[f"{name}/state/{jax.tree_util.keystr(path)}"] = np.asarray(leaf)
+    for path, leaf in jax.tree_util.tree_flatten_with_path(jax.device_get(seeds.trees(states)))[0]:
+        out[f"{name}/state/{leaf_name(jax.tree_util.keystr(path))}"] = np.asarray(leaf)
+    return out
+
+
+def named(arrays) -> dict[str, np.ndarray]:
+    """A saved snapshot with its state leaves under ``leaf_name`` (files saved before it used raw key paths)."""
+    out = {}
+    for key in arrays.files:
+        name, kind, rest = key.split("/", 2) if key.count("/") >= 2 else (key, "", "")
+        out[f"{name}/{kind}/{leaf_name(rest)}" if kind == "state" else key] = arrays[key]
     return out
 
 
@@ -79,12 +98,12 @@ def main() -> int:
             print(f"{name}: {sum(k.startswith(name + '/') for k in arrays)} arrays", flush=True)
         np.savez(args.path, **arrays)
         return 0
-    a, b = np.load(args.a), np.load(args.b)
-    names = sorted({k.split("/")[0] for k in a.files})
+    a, b = named(np.load(args.a)), named(np.load(args.b))
+    names = sorted({k.split("/")[0] for k in a})
     bad = 0
     for name in names:
-        keys = [k for k in a.files if k.startswith(name + "/")]
-        differ = [k for k in keys if k not in b.files or not np.array_equal(a[k], b[k], equal_nan=True)]
+        keys = [k for k in a if k.startswith(name + "/")]
+        differ = [k for k in keys if k not in b or not np.array_equal(a[k], b[k], equal_nan=True)]
         bad += bool(differ)
         print(
             f"{name}: {len(keys)} arrays, " + ("bit-identical" if not differ else f"{len(differ)} DIFFER: {differ[:3]}")

@@ -26,17 +26,17 @@ import os
 import statistics
 import subprocess
 import sys
-import time
 
-from common import learner as make_learner
-from common import matmul_gflops, save
+from common import matmul_gflops, save, time_steps
+from common import runner as make_runner
 
 
 def measure(algo: str, coop: str, obs_dim: int, act_dim: int, calls: int, skip: int) -> dict:
     import jax
     import numpy as np
 
-    learner = make_learner(algo, coop, obs_dim=obs_dim, act_dim=act_dim, seeds=[0], seed_batching="loop")
+    seeds = make_runner(algo, coop, obs_dim=obs_dim, act_dim=act_dim, seeds=[0], seed_batching="loop")
+    learner = seeds.learner
     state = learner.init(jax.random.PRNGKey(0))
     rng = np.random.default_rng(0)
     nb, b = learner.n_batches, learner.cfg.batch_size
@@ -51,20 +51,9 @@ def measure(algo: str, coop: str, obs_dim: int, act_dim: int, calls: int, skip: 
         cost = cost[0] if isinstance(cost, list) else cost
         flops[f"actor={actor},target={target}"] = float(cost.get("flops", 0.0))
 
-    dispatch, wait, total, gflop = [], [], [], []
-    for i in range(1, skip + calls + 1):
-        flags = learner.schedule(i)
-        fn = learner._step_fn(flags)
-        t0 = time.perf_counter()
-        state, action, _ = fn(state, rows, obs)
-        t1 = time.perf_counter()
-        np.asarray(action)
-        t2 = time.perf_counter()
-        if i > skip:
-            dispatch.append(t1 - t0)
-            wait.append(t2 - t1)
-            total.append(t2 - t0)
-            gflop.append(flops[f"actor={flags[0]},target={flags[1]}"] / 1e9)
+    state, dispatch, total = time_steps(seeds, state, rows, obs, 1, calls, skip)
+    wait = [t - d for d, t in zip(dispatch, total)]
+    gflop = [flops["actor={},target={}".format(*learner.schedule(i))] / 1e9 for i in range(skip + 1, skip + calls + 1)]
 
     ceiling = matmul_gflops()["chained_256"]
     mean_total = statistics.fmean(total)

@@ -4,7 +4,7 @@ same compiled call back to back in the same process.
     python benchmarks/trainer_overhead.py [--learn 3000]
 
 Timed inside the run (learning phase only, medians per environment step): the env step (Gymnasium's wrappers
-included), ``ReplayBuffer.add``, ``ReplayBuffer.sample``, ``Learner.step_seeds`` (the fused update-and-act
+included), ``ReplayBuffer.add``, ``ReplayBuffer.sample``, the seed runner's ``step`` (the fused update-and-act
 call until the action is on the host) and the trainer's whole ``_learn_and_act``. The run's own steps/s
 (``timing.csv``) gives the time per environment step; what it spends beyond the call is the trainer's
 overhead. Right after the run, ``--calls`` back-to-back calls of the same executable on the run's final state
@@ -21,7 +21,7 @@ import statistics
 import tempfile
 import time
 
-from common import save
+from common import save, time_steps
 
 ENV = "HalfCheetah-v5"
 WARMUP = 1000
@@ -67,7 +67,7 @@ def main():
         )
         trainer = Trainer(cfg, progress=False, tensorboard=False)
         learner = trainer.learner
-        learner.step_seeds = timed(learner.step_seeds, "step_seeds")
+        trainer.seeds.step = timed(trainer.seeds.step, "step_seeds")
         for name in ("add", "sample"):
             setattr(ReplayBuffer, name, timed(getattr(ReplayBuffer, name), name))
         learn_and_act = timed(trainer._learn_and_act, "learn_and_act")
@@ -90,13 +90,11 @@ def main():
         rows = list(csv.DictReader(open(os.path.join(trainer.dirs[0], "timing.csv"))))
         sps = statistics.median(float(r["sps"]) for r in rows if int(r["step"]) > WARMUP + args.window)
 
-        states, obs = trainer.states, trainer.obs.copy()
-        batch = np.stack([trainer.buffers[0].sample(np.random.default_rng(1), learner.n_batches, cfg.batch_size)])
-        back_to_back = []
-        for i in range(trainer.iteration + 1, trainer.iteration + 1 + args.calls):
-            t0 = time.perf_counter()
-            states, _, _ = learner.step_seeds(states, batch, obs, i)
-            back_to_back.append(time.perf_counter() - t0)
+        batch = trainer.buffers[0].sample(np.random.default_rng(1), learner.n_batches, cfg.batch_size)
+        state = trainer.seeds.trees(trainer.states)[0]
+        _, _, back_to_back = time_steps(
+            trainer.seeds, state, batch, trainer.obs[0].copy(), trainer.iteration + 1, args.calls
+        )
 
     res = {"learn": args.learn, "window": args.window, "steps_per_s": sps, "ms_per_env_step": 1e3 / sps}
     for key, xs in times.items():

@@ -8,7 +8,7 @@ import pytest
 
 from coopac import coop as coop_mod
 from coopac import learner as learner_mod
-from coopac import methods, nets, resources
+from coopac import methods, nets, resources, seeds, value_net
 from coopac.config import Config
 from coopac.learner import Learner
 from coopac.methods.constants import resolve
@@ -46,32 +46,32 @@ def test_td3_update_matches_a_literal_td3_step():
     new, _ = jax.jit(lambda s, b: lrn.update(s, b, True, True))(state, batch)
 
     b = {k: v[0] for k, v in batch.items()}
-    _, _, _, k_pairs = jax.random.split(state["key"], 4)
-    a_next = nets.actor_apply(nets.index(state["actor_target"], 0), b["next_obs"])
+    _, _, _, k_pairs = jax.random.split(state.key, 4)
+    a_next = nets.actor_apply(nets.index(state.actor_target, 0), b["next_obs"])
     noise = jnp.clip(0.2 * jax.random.normal(k_pairs, a_next.shape), -0.5, 0.5)
     a_next = jnp.clip(a_next + noise, -1, 1)
-    q1t = nets.critic_apply(nets.index(state["critic_target"], 0), b["next_obs"], a_next)
-    q2t = nets.critic_apply(nets.index(state["critic_target"], 1), b["next_obs"], a_next)
+    q1t = nets.critic_apply(nets.index(state.critic_target, 0), b["next_obs"], a_next)
+    q2t = nets.critic_apply(nets.index(state.critic_target, 1), b["next_obs"], a_next)
     y = b["reward"] + 0.99 * (1 - b["terminated"]) * jnp.minimum(q1t, q2t)
     adam = optax.adam(1e-3)
     critics = []
     for j in range(2):
-        params = nets.index(state["critic"], j)
+        params = nets.index(state.critic, j)
         g = jax.grad(lambda cp: jnp.mean((nets.critic_apply(cp, b["obs"], b["action"]) - y) ** 2))(params)
         upd, _ = adam.update(g, adam.init(params), params)
         critics.append(optax.apply_updates(params, upd))
-    actor = nets.index(state["actor"], 0)
+    actor = nets.index(state.actor, 0)
     g = jax.grad(lambda ap: -jnp.mean(nets.critic_apply(critics[0], b["obs"], nets.actor_apply(ap, b["obs"]))))(actor)
     upd, _ = adam.update(g, adam.init(actor), actor)
     actor = optax.apply_updates(actor, upd)
     for j in range(2):
         for k in critics[j]:
-            np.testing.assert_allclose(new["critic"][k][j], critics[j][k], rtol=1e-5, atol=1e-6)
-            expected_target = 0.005 * critics[j][k] + 0.995 * state["critic_target"][k][j]
-            np.testing.assert_allclose(new["critic_target"][k][j], expected_target, rtol=1e-5, atol=1e-6)
+            np.testing.assert_allclose(new.critic[k][j], critics[j][k], rtol=1e-5, atol=1e-6)
+            expected_target = 0.005 * critics[j][k] + 0.995 * state.critic_target[k][j]
+            np.testing.assert_allclose(new.critic_target[k][j], expected_target, rtol=1e-5, atol=1e-6)
     for k in actor:
-        np.testing.assert_allclose(new["actor"][k][0], actor[k], rtol=1e-5, atol=1e-6)
-    assert int(new["it"]) == 1
+        np.testing.assert_allclose(new.actor[k][0], actor[k], rtol=1e-5, atol=1e-6)
+    assert int(new.it) == 1
 
 
 def test_actor_delay_and_target_period_flags():
@@ -87,9 +87,9 @@ def test_actor_step_leaves_critics_alone():
     batch = batch_for(lrn)
     with_actor, _ = lrn.update(state, batch, True, False)
     without, _ = lrn.update(state, batch, False, False)
-    assert tree_equal(with_actor["critic"], without["critic"])
-    assert not tree_equal(with_actor["actor"], without["actor"])
-    assert tree_equal(without["actor"], state["actor"])
+    assert tree_equal(with_actor.critic, without.critic)
+    assert not tree_equal(with_actor.actor, without.actor)
+    assert tree_equal(without.actor, state.actor)
 
 
 def test_sequential_pairs_each_advance_their_own_optimiser():
@@ -97,8 +97,8 @@ def test_sequential_pairs_each_advance_their_own_optimiser():
     assert not lrn.joint and lrn.n_batches == 2
     state = lrn.init(jax.random.PRNGKey(0))
     new, _ = lrn.update(state, batch_for(lrn), True, True)
-    np.testing.assert_array_equal(new["critic_opt"][0].count, [1, 1])
-    np.testing.assert_array_equal(new["actor_opt"][0].count, [1, 1])
+    np.testing.assert_array_equal(new.critic_opt[0].count, [1, 1])
+    np.testing.assert_array_equal(new.actor_opt[0].count, [1, 1])
 
 
 @pytest.mark.parametrize("algo", ["darc", "cal", "td3"])
@@ -116,7 +116,7 @@ def test_coop_none_is_the_base_method_bit_for_bit(algo, monkeypatch):
     assert tree_equal(expected, got)
     monkeypatch.setattr(learner_mod, "coop_loss", real)
     differs, _ = make(algo, "I", pairs=pairs).update(state, batch, True, True)
-    assert not tree_equal(expected["actor"], differs["actor"])
+    assert not tree_equal(expected.actor, differs.actor)
 
 
 def test_value_step_fits_its_target():
@@ -124,18 +124,18 @@ def test_value_step_fits_its_target():
     state = lrn.init(jax.random.PRNGKey(0))
     obs = batch_for(lrn)["obs"]
     v_hat = jnp.asarray(np.random.default_rng(3).normal(size=obs.shape[:2]), jnp.float32)
-    step = jax.jit(lambda st: lrn._value_step(dict(st), obs, v_hat))
-    losses = []
+    step = jax.jit(lambda vp, vo: value_net.step(lrn.value_opt, vp, vo, obs, v_hat))
+    params, opt_state, losses = state.value, state.value_opt, []
     for _ in range(300):
-        state, loss = step(state)
+        loss, params, opt_state = step(params, opt_state)
         losses.append(float(loss))
     assert losses[-1] < 0.5 * losses[0]
 
 
 def test_value_net_skip_builds_no_value_network():
-    assert "value" not in make("td3", "II", pairs=2).init(jax.random.PRNGKey(0))
-    assert "value" in make("td3", "II", pairs=2, value_net="train").init(jax.random.PRNGKey(0))
-    assert "value" not in make("td3", "I", pairs=2, value_net="train").init(jax.random.PRNGKey(0))
+    assert make("td3", "II", pairs=2).init(jax.random.PRNGKey(0)).value is None
+    assert make("td3", "II", pairs=2, value_net="train").init(jax.random.PRNGKey(0)).value is not None
+    assert make("td3", "I", pairs=2, value_net="train").init(jax.random.PRNGKey(0)).value is None
 
 
 def test_value_target_reuses_the_critic_targets():
@@ -146,21 +146,21 @@ def test_value_target_reuses_the_critic_targets():
     state = lrn.init(jax.random.PRNGKey(4))
     batch = batch_for(lrn)
     new, metrics = lrn.update(state, batch, False, False)
-    k_pairs = jax.random.split(state["key"], 4)[3]
+    k_pairs = jax.random.split(state.key, 4)[3]
     keys = jax.random.split(k_pairs, 2)
     b = {k: v[0] for k, v in batch.items()}
     ctx = lrn.ctx(state, b)
-    seen = [state["critic"], nets.set_index(state["critic"], 0, nets.index(new["critic"], 0))]
+    seen = [state.critic, nets.set_index(state.critic, 0, nets.index(new.critic, 0))]
     per_pair = []
     for p in range(2):
         a = ctx.smoothed_next_action(p, keys[p])
-        q_hat = nets.critics_apply(state["critic_target"], b["next_obs"], a).min(axis=0)
+        q_hat = nets.critics_apply(state.critic_target, b["next_obs"], a).min(axis=0)
         q_tilde = nets.critics_apply(seen[p], b["next_obs"], a).min(axis=0)
         per_pair.append(ctx.bootstrap(jnp.minimum(q_hat, q_tilde)))
     v_hat = jnp.minimum(*per_pair)
-    expected = jnp.mean((nets.value_apply(state["value"], b["obs"]) - v_hat) ** 2)
+    expected = jnp.mean((nets.value_apply(state.value, b["obs"]) - v_hat) ** 2)
     np.testing.assert_allclose(float(metrics["value_loss"]), float(expected), rtol=1e-5)
-    assert not tree_equal(new["value"], state["value"])
+    assert not tree_equal(new.value, state.value)
 
 
 def test_value_net_fits_the_first_pairs_minibatch_where_each_pair_draws_its_own():
@@ -172,11 +172,11 @@ def test_value_net_fits_the_first_pairs_minibatch_where_each_pair_draws_its_own(
     state = lrn.init(jax.random.PRNGKey(4))
     batch = batch_for(lrn)
     _, metrics = lrn.update(state, batch, False, False)
-    keys = jax.random.split(jax.random.split(state["key"], 4)[3], 2)
+    keys = jax.random.split(jax.random.split(state.key, 4)[3], 2)
     ctx = lrn.ctx(state, {k: v[0] for k, v in batch.items()})
     q_hat = lrn.method.target(ctx, 0, keys[0])
     q_tilde = lrn.method.target(ctx.replace(critic_target=ctx.critic), 0, keys[0])
-    expected = jnp.mean((nets.value_apply(state["value"], batch["obs"][0]) - jnp.minimum(q_hat, q_tilde)) ** 2)
+    expected = jnp.mean((nets.value_apply(state.value, batch["obs"][0]) - jnp.minimum(q_hat, q_tilde)) ** 2)
     np.testing.assert_allclose(float(metrics["value_loss"]), float(expected), rtol=1e-5)
     other = dict(batch, obs=batch["obs"].copy(), next_obs=batch["next_obs"].copy())
     other["obs"][1] += 1.0
@@ -203,10 +203,10 @@ def test_value_net_train_and_skip_give_bit_identical_pairs(algo):
         if mode == "train":
             assert np.isfinite(float(metrics["value_loss"]))
     skip, train = runs["skip"], runs["train"]
-    assert set(train) - set(skip) == {"value", "value_opt"}
-    for name in skip:
-        if name != "stats":
-            assert tree_equal(skip[name], train[name]), name
+    assert skip.value is None and train.value is not None and train.value_opt is not None
+    for name in skip._fields:
+        if name not in ("stats", "value", "value_opt"):
+            assert tree_equal(getattr(skip, name), getattr(train, name)), name
 
 
 def test_coop_two_ignores_the_value_network():
@@ -214,10 +214,10 @@ def test_coop_two_ignores_the_value_network():
     lrn = make("cal", "II", value_net="train")
     state = lrn.init(jax.random.PRNGKey(0))
     batch = batch_for(lrn)
-    zero = dict(state, value=jax.tree.map(jnp.zeros_like, state["value"]))
+    zero = state._replace(value=jax.tree.map(jnp.zeros_like, state.value))
     a, _ = lrn.update(state, batch, True, True)
     z, _ = lrn.update(zero, batch, True, True)
-    assert tree_equal(a["actor"], z["actor"]) and tree_equal(a["critic"], z["critic"])
+    assert tree_equal(a.actor, z.actor) and tree_equal(a.critic, z.critic)
 
 
 def _fixed_actor(value, act_dim):
@@ -246,8 +246,9 @@ def test_selection_rules(algo, expected):
     state = lrn.init(jax.random.PRNGKey(0))
     actors = [_fixed_actor(0.5, ACT), _fixed_actor(-0.5, ACT)]
     critics = [_linear_critic(1.0), _linear_critic(-3.0)]
-    state["actor"] = jax.tree.map(lambda *x: jnp.stack(x), *actors)
-    state["critic"] = jax.tree.map(lambda *x: jnp.stack(x), *critics)
+    state = state._replace(
+        actor=jax.tree.map(lambda *x: jnp.stack(x), *actors), critic=jax.tree.map(lambda *x: jnp.stack(x), *critics)
+    )
     _, action, pick = lrn.act(state, jnp.zeros((4, OBS)), explore=False)
     np.testing.assert_array_equal(pick, [expected] * 4)
     np.testing.assert_allclose(action[:, 0], [0.5 if expected == 0 else -0.5] * 4, rtol=1e-6)
@@ -258,7 +259,7 @@ def test_selection_ties(algo, expected):
     """Equal critics everywhere: DARC-style ties go to the lowest index, CAL's strict '>' to the last."""
     lrn = make(algo)
     state = lrn.init(jax.random.PRNGKey(0))
-    state["critic"] = jax.tree.map(jnp.zeros_like, state["critic"])
+    state = state._replace(critic=jax.tree.map(jnp.zeros_like, state.critic))
     _, _, pick = lrn.act(state, jnp.zeros((3, OBS)), explore=False)
     np.testing.assert_array_equal(pick, [expected] * 3)
 
@@ -307,20 +308,22 @@ def test_collaborative_inputs_are_every_critic_on_every_action(pairs):
     lrn = make("td3", "II", pairs=pairs)
     state = lrn.init(jax.random.PRNGKey(5))
     obs = batch_for(lrn)["obs"][0]
-    actions = [nets.actor_apply(nets.index(state["actor"], k), obs) for k in range(pairs)]
+    actions = [nets.actor_apply(nets.index(state.actor, k), obs) for k in range(pairs)]
     literal = np.array(
-        [[np.asarray(nets.critic_apply(nets.index(state["critic"], i), obs, a)) for a in actions] for i in range(pairs)]
+        [[np.asarray(nets.critic_apply(nets.index(state.critic, i), obs, a)) for a in actions] for i in range(pairs)]
     )  # [i, k, B]
     self_q = np.array([literal[k, k] for k in range(pairs)])
     for p in range(pairs):
         partners = [(p + j) % pairs for j in range(1, pairs)]
-        got_a, got_q, got_cross = jax.jit(lambda st, p: lrn._partner_inputs(st, obs, p))(state, jnp.int32(p))
+        got_a, got_q, got_cross = jax.jit(
+            lambda st, p: learner_mod.partner_inputs(st.actor, st.critic, obs, p, pairs, "II")
+        )(state, jnp.int32(p))
         np.testing.assert_allclose(got_a, np.array(actions)[partners], rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(got_q, self_q[partners], rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(got_cross, literal[p, partners], rtol=1e-5, atol=1e-6)
-        row = jax.jit(lambda st, i: lrn._cross_values(st["critic"], obs, jnp.array(actions), jnp.asarray(self_q), i))(
-            state, jnp.int32(p)
-        )
+        row = jax.jit(
+            lambda st, i: learner_mod.cross_values(st.critic, obs, jnp.array(actions), jnp.asarray(self_q), i)
+        )(state, jnp.int32(p))
         np.testing.assert_allclose(row, literal[p], rtol=1e-5, atol=1e-6)
 
 
@@ -345,8 +348,8 @@ def test_pair_step_collaborative_loss_is_coop_loss_on_every_pairs_values():
     # Critic 0 after its step: an update without actor steps makes the same critic steps.
     after, _ = jax.jit(lambda s, b: lrn.update(s, b, False, False))(state, batch)
     obs = batch["obs"][0]
-    critics = [nets.index(after["critic"], 0)] + [nets.index(state["critic"], k) for k in (1, 2)]
-    actions = jnp.stack([nets.actor_apply(nets.index(state["actor"], k), obs) for k in range(3)])
+    critics = [nets.index(after.critic, 0)] + [nets.index(state.critic, k) for k in (1, 2)]
+    actions = jnp.stack([nets.actor_apply(nets.index(state.actor, k), obs) for k in range(3)])
     self_q = jnp.stack([nets.critic_apply(critics[k], obs, actions[k]) for k in range(3)])
     cross = jnp.stack([nets.critic_apply(critics[0], obs, actions[k]) for k in range(3)])
     expected = float(real("II", 0, actions[0], actions, self_q, cross))
@@ -361,7 +364,8 @@ def test_auto_seed_batching_follows_the_threads_a_process_may_use(monkeypatch):
 
     assert thread_env(1)["COOPAC_SEED_THREADS"] == "1"
     monkeypatch.setenv("COOPAC_SEED_THREADS", "1")
-    assert resources.seed_threads() == 1 and make().seed_batching == "loop"
+    assert resources.seed_threads() == 1 and seeds.choose("auto") == "loop"
     monkeypatch.setenv("COOPAC_SEED_THREADS", "2")
-    assert resources.seed_threads() == 2 and make().seed_batching == "threads"
-    assert make(seed_batching="loop").seed_batching == "loop"
+    assert resources.seed_threads() == 2 and seeds.choose("auto") == "threads"
+    assert seeds.choose("loop") == "loop"
+    assert isinstance(seeds.runner(make(), "auto"), seeds.Threads)

@@ -67,9 +67,9 @@ def test_a_registered_method_declares_its_constants(tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(tmp_path))
     plugins.load(["const_plugin"])
     m = methods.get("mine")
-    assert resolve("mine", "Hopper-v5", {"scale": "2.5"}, m.choices, m.constants) == {"scale": 2.5}
+    assert resolve(m, "Hopper-v5", {"scale": "2.5"}) == {"scale": 2.5}
     with pytest.raises(ValueError, match="has no constant 'lambda'"):
-        resolve("mine", "Hopper-v5", {"lambda": "1"}, m.choices, m.constants)
+        resolve("mine", "Hopper-v5", {"lambda": "1"})
 
 
 @pytest.mark.slow

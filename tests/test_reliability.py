@@ -220,6 +220,7 @@ BAD_TRAIN = [  # (extra train argv, text the one line must contain)
     (["--algo", "darc", "--method-arg", "lambda=abc"], "lambda=abc"),
     (["--algo", "darc", "--method-arg", "foo=1"], "foo"),
     (["--algo", "gd3", "--method-arg", "activation=nope"], "activation"),
+    (["--algo", "mc", "--method-arg", "combiner=nope"], "mc's combiner must be one of min, mean, redq, triplet"),
     (["--algo", "darc", "--method-arg", "lambda=5"], "darc's lambda must be in [0.0, 1.0]"),
     (["--algo", "darc", "--method-arg", "nu=-1"], "darc's nu must be >= 0.0"),
     (["--method-arg", "noequals"], "NAME=VALUE"),
@@ -338,8 +339,8 @@ def test_run_subdirectory_that_cannot_be_created(tmp_path, capsys):
 def test_method_arg_on_an_env_without_constants_warns_with_the_values_used(tmp_path, capsys):
     from coopac.methods.constants import resolve
 
-    with pytest.warns(UserWarning, match=r"--method-arg sets lambda.*'lambda': 5\.0"):
-        assert resolve("darc", "Pendulum-v1", {"lambda": "5"})["lambda"] == 5.0
+    with pytest.warns(UserWarning, match=r"--method-arg sets lambda.*'lambda': 0\.3"):
+        assert resolve("darc", "Pendulum-v1", {"lambda": "0.3"})["lambda"] == 0.3
 
 
 def test_at_least_forty_bad_inputs():
@@ -362,7 +363,7 @@ def test_memory_estimate_refuses_a_layout_past_the_limit(tmp_path, capsys):
 
 
 def test_memory_estimate_grows_with_pairs_seeds_and_replay():
-    from coopac import methods
+    from coopac import methods, seeds
     from coopac.config import Config
     from coopac.learner import Learner
     from coopac.methods.constants import resolve
@@ -378,6 +379,12 @@ def test_memory_estimate_grows_with_pairs_seeds_and_replay():
     assert est(2, capacity=10**6)["replay"] == 10**6 * 42 * 4  # HalfCheetah rows: 17 + 6 + 1 + 17 + 1 floats
     assert est(2, seeds=5)["parameters"] == 5 * small["parameters"]
     assert est(2, coop="I")["temporaries"] < small["temporaries"]
+    # the seed runner says how many seeds' temporaries exist at once: vmap all, loop one
+    cfg = Config(algo="td3", coop="II", env="HalfCheetah-v5")
+    lrn = Learner(methods.get("td3"), "II", cfg, 17, 6, resolve("td3", "HalfCheetah-v5"))
+    vmap, loop = seeds.runner(lrn, "vmap"), seeds.runner(lrn, "loop")
+    wide = estimate_memory(lrn, cfg, 5, 1000, vmap.concurrent(5))["temporaries"]
+    assert wide == 5 * estimate_memory(lrn, cfg, 5, 1000, loop.concurrent(5))["temporaries"]
 
 
 def test_a_refused_train_leaves_the_lock_files_as_they_were(tmp_path, capsys):

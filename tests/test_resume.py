@@ -286,3 +286,57 @@ def test_video_every_is_checked_before_anything_is_written(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and "--video-every 300 must be a multiple of --eval-every (200)" in err
     assert not (tmp_path / "v").exists()
+
+
+FORMAT_1_RUN = os.path.join(os.path.dirname(__file__), "data", "checkpoint-format-1", "Pendulum-v1", "td3-II", "seed0")
+
+
+def test_a_format_1_checkpoint_loads_and_resumes_to_the_end_with_every_array_in_place(tmp_path, monkeypatch):
+    """A run written when the learner state was a dict (checkpoint format 1, names like ``['actor']['w0']``;
+    Our TD3 (II) with a trained V on Pendulum, tiny networks, stopped at step 300 of 600 by the code of
+    that day): ``load_policy`` reads its checkpoints, ``--resume`` restores every array unchanged into the
+    ``TrainState`` and trains to the end, and what it writes from then on is format 2."""
+    import jax
+
+    from coopac import nets
+    from coopac.policy import load_policy
+    from coopac.train import Trainer
+
+    run = tmp_path / "Pendulum-v1" / "td3-II" / "seed0"
+    import shutil
+
+    shutil.copytree(FORMAT_1_RUN, run)
+    with np.load(run / "checkpoint" / "step-300" / "state.npz") as f:
+        old = {k: f[k] for k in f.files}
+    assert old and all(k.startswith("['") for k in old)  # format 1's names
+    migrated = ckpt.migrate_state(old, 1)
+    obs = np.array([[0.3, -0.9, 0.5], [-1.0, 0.0, 2.0]], np.float32)
+    for which in ("latest", "best"):
+        policy = load_policy(str(run), checkpoint=which)
+        actor = {k[len(".actor['") : -2]: v for k, v in migrated.items() if k.startswith(".actor[")}
+        own = [np.asarray(nets.actor_apply(nets.index(actor, i), obs)) for i in range(2)]
+        action, pick = policy.act(obs)
+        assert policy.info["step"] == 300
+        for j in range(len(obs)):  # the acting pair's own action, in [-1, 1]
+            np.testing.assert_allclose(action[j], own[pick[j]][j], rtol=1e-6)
+
+    restored = {}
+    real = Trainer._restore
+
+    def spy(self):
+        real(self)
+        restored.update(ckpt.flatten(jax.device_get(self.seeds.trees(self.states)[0])))
+
+    monkeypatch.setattr(Trainer, "_restore", spy)
+    before = (run / "metrics.csv").read_text().splitlines()
+    assert main(["train", "--resume", str(run), "--no-progress", "--no-tensorboard"]) == 0
+    assert sorted(restored) == sorted(migrated)
+    for name, value in migrated.items():
+        np.testing.assert_array_equal(restored[name], value, err_msg=name)
+    after = (run / "metrics.csv").read_text().splitlines()
+    assert after[: len(before)] == before and [r.split(",")[0] for r in after[1:]] == ["300", "600"]
+    assert json.loads((run / "done.json").read_text())["steps"] == 600
+    meta = json.loads((run / "checkpoint" / "step-600" / "meta.json").read_text())
+    assert meta["format"] == ckpt.FORMAT == 2
+    with np.load(run / "checkpoint" / "step-600" / "state.npz") as f:
+        assert sorted(f.files) == sorted(migrated)

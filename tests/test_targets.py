@@ -16,7 +16,7 @@ import pytest
 from coopac import methods
 from coopac.methods import cal, darc, gd3, mc, nstep, osq, pc, sd3, sw
 from coopac.methods.base import Ctx, min_over_critics_target, softmax_operator
-from coopac.methods.constants import TABLE, env_family, resolve
+from coopac.methods.constants import env_family, resolve
 
 POLICY = jnp.array([[0.2], [-0.4]])  # pair 0, pair 1 (one action dimension)
 BIAS, SLOPE = jnp.array([1.0, 0.5]), jnp.array([1.0, 2.0])
@@ -255,7 +255,8 @@ def test_every_method_resolves_for_the_paper_envs(algo, env_id):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         consts = resolve(algo, env_id)
-    assert consts == {**TABLE[algo]["default"], **TABLE[algo].get(env_family(env_id), {})}
+    method = methods.get(algo)
+    assert consts == {**method.constants, **method.per_env.get(env_family(env_id), {})}
     methods.get(algo).resolved(consts)
 
 
@@ -265,7 +266,7 @@ def test_per_env_values_and_fallback():
     assert resolve("nstep", "HalfCheetah-v5") == {"n": 300, "alpha": 0.01, "lambda": 0.9}
     assert resolve("pc", "Hopper-v5")["beta"] == 0.05
     with pytest.warns(UserWarning, match="no per-environment constants"):
-        assert resolve("darc", "Pendulum-v1") == TABLE["darc"]["default"]
+        assert resolve("darc", "Pendulum-v1") == {"lambda": 0.1, "nu": 0.005}
     assert resolve("darc", "Hopper-v5", {"lambda": "0.3"})["lambda"] == 0.3
     with pytest.raises(ValueError, match="no constant"):
         resolve("darc", "Hopper-v5", {"lamda": "0.3"})

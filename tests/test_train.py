@@ -46,9 +46,7 @@ def test_same_seed_same_metrics(make_config, tmp_path):
 def assert_same_seed(a, k, b, j):
     """Seed k of trainer a and seed j of trainer b: byte-identical metrics.csv, bit-identical state."""
     assert filecmp.cmp(os.path.join(a.dirs[k], "metrics.csv"), os.path.join(b.dirs[j], "metrics.csv"), shallow=False)
-    for x, y in zip(
-        jax.tree.leaves(a.learner.seed_trees(a.states)[k]), jax.tree.leaves(b.learner.seed_trees(b.states)[j])
-    ):
+    for x, y in zip(jax.tree.leaves(a.seeds.trees(a.states)[k]), jax.tree.leaves(b.seeds.trees(b.states)[j])):
         assert np.array_equal(np.asarray(x), np.asarray(y))
 
 
@@ -67,16 +65,16 @@ def test_threaded_seeds_equal_the_loop_bit_for_bit(make_config, tmp_path, algo, 
     threads, _ = run(
         make_config(algo=algo, coop=coop, seeds=[0, 1, 2], out=str(tmp_path / "threads"), seed_batching="threads")
     )
-    assert loop.learner._pool is None and threads.learner._pool is not None  # the pool did the stepping
+    assert not hasattr(loop.seeds, "_pool") and threads.seeds._pool is not None  # the pool did the stepping
     for k in range(3):
         assert_same_seed(loop, k, threads, k)
 
 
 def _start_q(trainer):
     obs = jnp.array([[0.5, -0.5]])
-    st = trainer.learner.seed_trees(trainer.states)[0]
-    a = nets.actor_apply(nets.index(st["actor"], 0), obs)
-    return float(nets.critic_apply(nets.index(st["critic"], 0), obs, a)[0])
+    st = trainer.seeds.trees(trainer.states)[0]
+    a = nets.actor_apply(nets.index(st.actor, 0), obs)
+    return float(nets.critic_apply(nets.index(st.critic, 0), obs, a)[0])
 
 
 def test_truncation_bootstraps_termination_does_not(make_config):

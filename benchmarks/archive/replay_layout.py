@@ -35,12 +35,13 @@ def main():
 
     import jax
     import numpy as np
-    from common import learner as make_learner
+    from common import runner as make_runner
 
     from coopac.buffer import ReplayBuffer
 
     obs_dim, act_dim = 17, 6
-    learner = make_learner("td3", seeds=[0], seed_batching="loop")
+    seeds = make_runner("td3", seeds=[0], seed_batching="loop")
+    learner = seeds.learner
     rng = np.random.default_rng(0)
     buf = ReplayBuffer(args.size, obs_dim, act_dim)
     buf.rows[:] = rng.normal(size=buf.rows.shape).astype(np.float32)
@@ -64,7 +65,7 @@ def main():
         for i in range(start, start + calls):
             flags = learner.schedule(i)
             if variant == "rows":
-                state, action, _ = learner._step_fn(flags)(state, buf.sample(rng, nb, b), obs)
+                state, action, _ = seeds.step_fn(flags)(state, buf.sample(rng, nb, b), obs)
             else:
                 state, action, _ = field_steps[flags](state, sample_fields(rng), obs)
             np.asarray(action)

@@ -29,7 +29,10 @@ import numpy as np
 from coopac import rundir
 from coopac.errors import StorageError, UserError, storage_error
 
-FORMAT = 1
+# 2: the learner state is a ``TrainState`` (names like ``.actor['w0']``); 1: it was a dict (``['actor']['w0']``),
+# renamed on load (``migrate_state``), so checkpoints written before still resume and load.
+FORMAT = 2
+READABLE_FORMATS = (1, 2)
 STEP_DIR = re.compile(r"^step-(\d+)$")
 
 
@@ -57,6 +60,14 @@ def unflatten_like(template, arrays: dict[str, np.ndarray], what: str):
     if extra:
         raise UserError(f"{what}: checkpoint has unexpected arrays {sorted(extra)[:3]}; different config")
     return jax.tree_util.tree_unflatten(treedef, out)
+
+
+def migrate_state(arrays: dict[str, np.ndarray], fmt) -> dict[str, np.ndarray]:
+    """A learner state written in checkpoint format ``fmt`` under format 2's names (top-level dict keys
+    ``['actor']`` become the ``TrainState`` field ``.actor``)."""
+    if fmt == 1:
+        return {re.sub(r"^\['(\w+)'\]", r".\1", name): value for name, value in arrays.items()}
+    return arrays
 
 
 def _fsync_dir(path: str) -> None:
@@ -184,9 +195,12 @@ def load_best(root: str) -> tuple[dict, dict]:
     try:
         with open(os.path.join(directory, "meta.json")) as f:
             meta = json.load(f)
-        return _load_npz(os.path.join(directory, "state.npz")), meta
+        state = _load_npz(os.path.join(directory, "state.npz"))
     except (OSError, ValueError, zipfile.BadZipFile, EOFError, json.JSONDecodeError) as exc:
         raise UserError(f"checkpoint {directory} is missing or damaged ({type(exc).__name__}: {exc})") from None
+    if not isinstance(meta, dict) or meta.get("format") not in READABLE_FORMATS:
+        raise UserError(f"checkpoint {directory} has an unknown format")
+    return migrate_state(state, meta["format"]), meta
 
 
 def clean_temporaries(root: str) -> None:
@@ -211,9 +225,9 @@ def load(root: str, step: int) -> tuple[dict, dict, dict]:
                 f"checkpoint {directory} holds a Python object (a pickle); coopac never loads one"
             ) from None
         raise UserError(f"checkpoint {directory} is corrupted or truncated ({type(exc).__name__}: {exc})") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("step") != step:
+    if not isinstance(meta, dict) or meta.get("format") not in READABLE_FORMATS or meta.get("step") != step:
         raise UserError(f"checkpoint {directory} has an unknown format")
-    return state, host, meta
+    return migrate_state(state, meta["format"]), host, meta
 
 
 def _load_npz(path: str) -> dict[str, np.ndarray]:

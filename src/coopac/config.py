@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass, field
 
 from coopac.errors import UserError
+from coopac.methods import ALGOS
 
 VALUE_NETS = ("skip", "train")
 # What a field added after a run was recorded had computed then, where that is not the field's default now:
@@ -25,7 +26,7 @@ def _f(default, help: str, **kw):
 
 @dataclass
 class Config:
-    algo: str = _f("td3", "base method: td3, cal, darc, sd3, gd3, sw, mc, nstep, osq or pc")
+    algo: str = _f("td3", f"base method: {', '.join(ALGOS)}, or one a plugin registers (--import)")
     preset: str = _f(
         "paper",
         "values for the flags not given: paper (the seed's protocol), native (each "

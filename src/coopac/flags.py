@@ -21,6 +21,11 @@ class Parser(argparse.ArgumentParser):
         raise UserError(message)
 
 
+def add_command(sub, name: str, help: str, doc: str) -> argparse.ArgumentParser:
+    """A subcommand whose ``--help`` shows ``doc`` (its module's docstring) as written."""
+    return sub.add_parser(name, help=help, description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
 def int_list(text: str) -> list[int]:
     try:
         return [int(x) for x in text.split(",") if x.strip()]

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
+import optax
 
 Params = dict
 
@@ -103,3 +104,13 @@ def set_index(tree, i, value):
 def soft_update(target, online, tau: float):
     """Polyak averaging psi' <- tau psi + (1 - tau) psi'."""
     return jax.tree.map(lambda t, o: tau * o + (1.0 - tau) * t, target, online)
+
+
+def optimiser_step(optimiser, loss_fn, params, opt_state, has_aux: bool = False, stacked: bool = False):
+    """One gradient step of a network: loss -> grads -> updates -> params, written once for every network the
+    update trains. ``stacked``: ``params`` hold several networks on axis 0, each with its own optimiser state
+    (the update is vmapped over them). Returns (``loss_fn``'s output, new params, new optimiser state)."""
+    out, grads = jax.value_and_grad(loss_fn, has_aux=has_aux)(params)
+    update = jax.vmap(optimiser.update) if stacked else optimiser.update
+    updates, opt_state = update(grads, opt_state, params)
+    return out, optax.apply_updates(params, updates), opt_state

@@ -32,7 +32,7 @@ from coopac import nets
 from coopac.errors import UserError, storage_error
 
 EXPORT_FORMAT = 1
-_LEAF = re.compile(r"^\['(actor|critic)'\]\['(\w+)'\]$")
+_LEAF = re.compile(r"^\.(actor|critic)\['(\w+)'\]$")  # TrainState.actor / .critic leaves
 
 
 @dataclass

@@ -29,7 +29,7 @@ import shutil
 from coopac import paper, rundir
 from coopac.config import Config, parse_seeds
 from coopac.errors import UserError
-from coopac.flags import Parser, add_config_flags, config_from_args
+from coopac.flags import Parser, add_command, add_config_flags, config_from_args
 
 KEPT_FILES = ("config.json", "metrics.csv", "timing.csv", "done.json")
 ENV_IDS = {"HalfCheetah": "HalfCheetah-v5", "Hopper": "Hopper-v5", "Walker2d": "Walker2d-v5", "Ant": "Ant-v5"}
@@ -406,12 +406,7 @@ def status_text(rows: list[SeedStatus], total: float | None, workers: int) -> st
 
 # -- command ------------------------------------------------------------------------------------------------
 def add_parser(sub) -> None:
-    p = sub.add_parser(
-        "reproduce",
-        help="the seed paper's experiment: campaigns as data, run, status, collect",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = add_command(sub, "reproduce", "the seed paper's experiment: campaigns as data, run, status, collect", __doc__)
     cmds = p.add_subparsers(dest="reproduce_command", required=True, parser_class=Parser)
     cmds.add_parser("list", help="the campaigns and the paper's cells with their published numbers")
     for name, text in (

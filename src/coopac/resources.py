@@ -84,7 +84,9 @@ def _mlp_weights(sizes) -> int:
     return sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:]))
 
 
-def estimate_memory(learner, cfg, seeds: int, capacity: int) -> dict:
+def estimate_memory(learner, cfg, seeds: int, capacity: int, concurrent: int = 1) -> dict:
+    """Bytes a run of ``seeds`` seeds needs; ``concurrent``: how many seeds' update temporaries exist at once
+    (the seed runner's ``concurrent(seeds)``)."""
     from coopac import nets
 
     o, m, hid = learner.obs_dim, learner.act_dim, list(cfg.hidden)
@@ -101,12 +103,11 @@ def estimate_memory(learner, cfg, seeds: int, capacity: int) -> dict:
     else:
         evaluated = 2 * n + (n if learner.coop == "II" else 0)
     temporaries = 3 * 4 * cfg.batch_size * learner.n_batches * width * evaluated
-    batched = {"vmap": seeds, "threads": min(seeds, seed_threads())}.get(learner.seed_batching, 1)
     out = {
         "runtime": RUNTIME_BYTES,
         "parameters": seeds * params,
         "replay": seeds * capacity * learner.layout.width * 4,
-        "temporaries": batched * temporaries,
+        "temporaries": concurrent * temporaries,
     }
     out["total"] = sum(out.values())
     return out

@@ -1,4 +1,5 @@
-"""Resuming a trainer: which checkpoint step every seed continues from, and the host-side pieces of a seed's
+"""Preparing a run's directories and resuming a trainer: what ``--resume`` and ``--overwrite`` mean for the
+directories (``prepare``), which checkpoint step every seed continues from, and the host-side pieces of a seed's
 checkpoint that are not the learner's parameter tree (N-Step's staged episode, the env's state as JSON).
 
 A seed keeps its two newest checkpoints (``checkpoint.save``). A resume loads every intact one, says which
@@ -9,14 +10,86 @@ exist but no step is common to every seed, nothing is changed and the resume ref
 
 from __future__ import annotations
 
+import os
+import shutil
 import sys
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
 import coopac
 from coopac import checkpoint as ckpt
+from coopac import rundir
 from coopac.config import Config
 from coopac.errors import UserError
+
+
+@dataclass
+class RunDirs:
+    """A run's seed directories, prepared: each locked, holding its config.json; ``resuming``: every seed
+    continues from its checkpoints (else the run starts at step 0)."""
+
+    dirs: list[str]
+    locks: list
+    resuming: bool
+
+
+def prepare(cfg: Config, resume: bool, overwrite: bool, run_root: str | None, record: Callable[[int], dict]) -> RunDirs:
+    """Lock and check ``cfg``'s seed directories (under ``cfg.out``, or ``run_root/seed<k>`` for a run resumed
+    where it now is), then create them with ``record(seed)`` as their config.json. A directory holding a run
+    is refused without ``resume`` or ``overwrite``; ``resume`` needs every seed's directory (or none) and the
+    same configuration; ``overwrite`` removes what is there. A refusal leaves every lock file as it was."""
+    if run_root is None:
+        rundir.check_out_dir(cfg.out)
+        dirs = [rundir.run_path(cfg.out, cfg.env, cfg.algo, cfg.coop, cfg.pairs, s) for s in cfg.seeds]
+    else:
+        dirs = [os.path.join(run_root, f"seed{s}") for s in cfg.seeds]
+    locks: list = []
+    try:
+        for d in dirs:  # before anything in them is read or changed
+            locks.append(rundir.RunLock(d))
+        resuming = _check_and_make(cfg, dirs, resume, overwrite, record)
+    except BaseException:  # refused: every lock file as it was, none left for seeds never trained
+        for lock in locks:
+            lock.abandon()
+        raise
+    return RunDirs(dirs, locks, resuming)
+
+
+def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool, record) -> bool:
+    key = cfg.run_key()
+    existing = [d for d in dirs if os.path.exists(os.path.join(d, "config.json"))]
+    if existing and not (resume or overwrite):
+        raise UserError(f"{existing[0]} already holds a run; pass --resume to continue it or --overwrite to replace it")
+    if resume and existing and len(existing) < len(dirs):
+        missing = [f"seed {s} ({d})" for s, d in zip(cfg.seeds, dirs) if d not in existing]
+        raise UserError(
+            f"cannot resume: {', '.join(missing)} is missing, and --resume continues every seed "
+            "of the run together; the other seeds' files are untouched. Put the directory back, "
+            "or train the missing seed on its own"
+        )
+    if resume:
+        for d in existing:
+            old = rundir.read_json(os.path.join(d, "config.json")).get("config", {})
+            old.pop("out", None)
+            old = Config.stored_run_key(old) or old  # fields added since the run: their defaults
+            if old != key:
+                diff = sorted(k for k in set(old) | set(key) if old.get(k) != key.get(k))
+                raise UserError(
+                    f"{d} holds a different run (differs in {', '.join(diff)}); use --overwrite to replace it"
+                )
+    if overwrite:
+        for d in existing:
+            shutil.rmtree(d)
+    for d, seed in zip(dirs, cfg.seeds):
+        try:
+            os.makedirs(d, exist_ok=True)
+        except OSError as exc:
+            raise UserError(f"cannot create the run directory {d!r}: {exc.strerror}") from None
+        if not os.path.exists(os.path.join(d, "config.json")):
+            rundir.write_json(os.path.join(d, "config.json"), record(seed))
+    return resume and len(existing) == len(dirs)
 
 
 def intact_checkpoints(seeds: list[int], roots: list[str]) -> list[dict]:

@@ -9,7 +9,6 @@ ordinary run directories whatever the backend.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import itertools
 import json
@@ -22,7 +21,7 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from coopac import rundir
 from coopac.config import Config
 from coopac.errors import UserError
-from coopac.flags import add_config_flags, config_from_args, given_fields, strict_int
+from coopac.flags import add_command, add_config_flags, config_from_args, given_fields, strict_int
 
 SWEEP_DIR = ".sweep"
 
@@ -101,7 +100,7 @@ def check_constants(cfg: Config) -> None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             method = methods.get(cfg.algo)
-            resolve(cfg.algo, cfg.env, cfg.method_args, method.choices, method.constants, method.ranges)
+            resolve(method, cfg.env, cfg.method_args)
     except ValueError as exc:
         raise UserError(f"{cfg.algo} on {cfg.env}: {exc}") from None
 
@@ -240,12 +239,7 @@ def parse_list(text: str) -> list[str]:
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser(
-        "sweep",
-        help="run a grid of envs x algos x coop variants x seeds",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = add_command(sub, "sweep", "run a grid of envs x algos x coop variants x seeds", __doc__)
     p.add_argument("--envs", required=True, type=parse_list, help="comma-separated Gymnasium ids")
     p.add_argument("--algos", required=True, type=parse_list, help="comma-separated base methods")
     p.add_argument(

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
 import sys
 import time
 import warnings
@@ -23,6 +22,7 @@ from coopac import checkpoint as ckpt
 from coopac import envs as envs_mod
 from coopac import methods, resources, rundir, tracking
 from coopac import resume as resume_mod
+from coopac import seeds as seeds_mod
 from coopac.buffer import ReplayBuffer
 from coopac.config import Config
 from coopac.errors import NumericalError, UserError
@@ -57,37 +57,14 @@ class Trainer:
     ):
         cfg.validate()
         self.cfg, self.progress, self.tensorboard = cfg, progress, tensorboard
-        if stop_at is not None and (not isinstance(stop_at, int) or isinstance(stop_at, bool) or stop_at < 1):
-            raise UserError(f"--stop-at must be a positive step, got {stop_at!r}")
-        self.stop_at = stop_at
-        if not isinstance(keep_checkpoints, int) or isinstance(keep_checkpoints, bool) or keep_checkpoints < 1:
-            raise UserError(f"--keep-checkpoints must be a positive integer, got {keep_checkpoints!r}")
-        self.keep_checkpoints = (
-            keep_checkpoints  # train up to this step only: the run stays resumable (a chunk of a long run)
-        )
-        if track not in tracking.TRACKERS:
-            raise UserError(f"unknown --track {track!r}; choose one of {', '.join(tracking.TRACKERS)}")
-        self.track = track
-        if not isinstance(video_every, int) or video_every < 0:
-            raise UserError(f"--video-every must be an integer >= 0, got {video_every!r}")
-        if video_every and video_every % cfg.eval_every:
-            raise UserError(
-                f"--video-every {video_every} must be a multiple of --eval-every ({cfg.eval_every}): it films an "
-                "evaluation episode"
-            )
-        if video_every:
-            try:
-                import imageio  # noqa: F401  (checked now, before the run writes anything)
-            except ImportError:
-                raise UserError("--video-every needs imageio: pip install 'coopac[video]'") from None
-        self.video_every = video_every
+        check_run_options(cfg, stop_at, keep_checkpoints, track, video_every)
+        self.stop_at = stop_at  # train up to this step only: the run stays resumable (a chunk of a long run)
+        self.keep_checkpoints, self.track, self.video_every = keep_checkpoints, track, video_every
         self.method = methods.get(cfg.algo)
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
-                self.consts = resolve_constants(
-                    cfg.algo, cfg.env, cfg.method_args, self.method.choices, self.method.constants, self.method.ranges
-                )
+                self.consts = resolve_constants(self.method, cfg.env, cfg.method_args)
         except ValueError as exc:
             raise UserError(str(exc)) from None
         for w in caught:
@@ -108,7 +85,10 @@ class Trainer:
         probe.close()
         self.learner = Learner(self.method, cfg.coop, cfg, self.obs_dim, self.act_dim, self.consts)
         self.S = len(cfg.seeds)
-        self.memory = resources.estimate_memory(self.learner, cfg, self.S, min(cfg.buffer_size, cfg.steps))
+        self.seeds = seeds_mod.runner(self.learner, cfg.seed_batching)
+        self.memory = resources.estimate_memory(
+            self.learner, cfg, self.S, min(cfg.buffer_size, cfg.steps), self.seeds.concurrent(self.S)
+        )
         limit = resources.default_limit() if max_memory == "auto" else max_memory
         resources.check_memory(self.memory, resources.parse_size(limit) if isinstance(limit, str) else limit)
         if self.learner.n_actors > 8 and cfg.coop != "none":  # the cost grows with n^2: say so before compiling
@@ -119,19 +99,14 @@ class Trainer:
                 "compilation before the first learning step",
                 file=sys.stderr,
             )
-        self.moved = run_root is not None
-        if run_root is None:
-            self.dirs = [rundir.run_path(cfg.out, cfg.env, cfg.algo, cfg.coop, cfg.pairs, s) for s in cfg.seeds]
-        else:
-            self.dirs = [os.path.join(run_root, f"seed{s}") for s in cfg.seeds]
-        self.locks: list = []
         self.ckpt_every = cfg.eval_every if cfg.checkpoint_every is None else cfg.checkpoint_every
         if stop_at is not None and stop_at < cfg.steps and self.ckpt_every and stop_at % self.ckpt_every:
             raise UserError(
                 f"--stop-at {stop_at} must be a multiple of the checkpoint period ({self.ckpt_every}), "
                 "so that the run can be resumed from there"
             )
-        self._prepare_dirs(resume, overwrite)
+        run = resume_mod.prepare(cfg, resume, overwrite, run_root, self._config_record)
+        self.dirs, self.locks, self.resuming = run.dirs, run.locks, run.resuming
 
     # -- run directories ----------------------------------------------------------------------------
     def _config_record(self, seed: int) -> dict:
@@ -150,55 +125,6 @@ class Trainer:
             },
         }
 
-    def _prepare_dirs(self, resume: bool, overwrite: bool) -> None:
-        if not self.moved:
-            rundir.check_out_dir(self.cfg.out)
-        try:
-            for d in self.dirs:  # before anything in them is read or changed
-                self.locks.append(rundir.RunLock(d))
-            self._check_and_make_dirs(resume, overwrite)
-        except BaseException:  # refused: every lock file as it was, none left for seeds never trained
-            for lock in self.locks:
-                lock.abandon()
-            self.locks = []
-            raise
-
-    def _check_and_make_dirs(self, resume: bool, overwrite: bool) -> None:
-        key = self.cfg.run_key()
-        existing = [d for d in self.dirs if os.path.exists(os.path.join(d, "config.json"))]
-        if existing and not (resume or overwrite):
-            raise UserError(
-                f"{existing[0]} already holds a run; pass --resume to continue it or --overwrite to replace it"
-            )
-        if resume and existing and len(existing) < len(self.dirs):
-            missing = [f"seed {s} ({d})" for s, d in zip(self.cfg.seeds, self.dirs) if d not in existing]
-            raise UserError(
-                f"cannot resume: {', '.join(missing)} is missing, and --resume continues every seed "
-                "of the run together; the other seeds' files are untouched. Put the directory back, "
-                "or train the missing seed on its own"
-            )
-        if resume:
-            for d in existing:
-                old = rundir.read_json(os.path.join(d, "config.json")).get("config", {})
-                old.pop("out", None)
-                old = Config.stored_run_key(old) or old  # fields added since the run: their defaults
-                if old != key:
-                    diff = sorted(k for k in set(old) | set(key) if old.get(k) != key.get(k))
-                    raise UserError(
-                        f"{d} holds a different run (differs in {', '.join(diff)}); use --overwrite to replace it"
-                    )
-        self.resuming = resume and len(existing) == len(self.dirs)
-        if overwrite:
-            for d in existing:
-                shutil.rmtree(d)
-        for d, seed in zip(self.dirs, self.cfg.seeds):
-            try:
-                os.makedirs(d, exist_ok=True)
-            except OSError as exc:
-                raise UserError(f"cannot create the run directory {d!r}: {exc.strerror}") from None
-            if not os.path.exists(os.path.join(d, "config.json")):
-                rundir.write_json(os.path.join(d, "config.json"), self._config_record(seed))
-
     # -- setup --------------------------------------------------------------------------------------
     def _setup(self) -> None:
         cfg = self.cfg
@@ -211,7 +137,7 @@ class Trainer:
             for d in self.dirs
         ]
         self.rngs = [np.random.default_rng(s) for s in cfg.seeds]
-        self.states = self.learner.init_seeds(cfg.seeds)
+        self.states = self.seeds.init(cfg.seeds)
         self.obs = np.stack([env.reset(seed=s)[0] for env, s in zip(self.envs, cfg.seeds)]).astype(np.float32)
         for env, s in zip(self.envs, cfg.seeds):
             env.action_space.seed(s)
@@ -229,6 +155,7 @@ class Trainer:
             self._restore()
         else:
             tracking.RunLog.remove(self.dirs)
+        self.best = [_best_return(d) for d in self.dirs]  # what checkpoint/best holds (-inf: nothing yet)
         records = (
             [rundir.read_json(os.path.join(d, "config.json")) for d in self.dirs] if self.track != "none" else None
         )
@@ -321,11 +248,11 @@ class Trainer:
             self.iteration += 1
             nb = self.learner.n_batches
             rows = np.stack([b.sample(rng, nb, cfg.batch_size) for b, rng in zip(self.buffers, self.rngs)])
-            self.states, action, pick = self.learner.step_seeds(self.states, rows, obs, self.iteration)
+            self.states, action, pick = self.seeds.step(self.states, rows, obs, self.iteration)
             if not np.all(np.isfinite(action)):  # stop before a NaN action reaches the environment
                 raise NumericalError(f"non-finite action at step {t} (iteration {self.iteration}){self._kept()}")
         else:
-            self.states, action, pick = self.learner.act_seeds(self.states, obs)
+            self.states, action, pick = self.seeds.act(self.states, obs)
         self.pending, self.pending_pick = action, pick
 
     # -- evaluation and logging -------------------------------------------------------------------------
@@ -337,7 +264,7 @@ class Trainer:
             for seed in self.cfg.seeds
         ]
         returns, lengths, picks, _ = envs_mod.run_episodes(
-            lambda obs: self.learner.act_eval_seeds(self.states, obs),
+            lambda obs: self.seeds.act_eval(self.states, obs),
             self.eval_envs,
             seeds,
             self.scaler.to_env,
@@ -356,7 +283,7 @@ class Trainer:
         try:
             seeds = [[envs_mod.eval_reset_seed(seed, self.eval_index - 1, 0)] for seed in self.cfg.seeds]
             *_, frames = envs_mod.run_episodes(
-                lambda obs: self.learner.act_eval_seeds(self.states, obs),
+                lambda obs: self.seeds.act_eval(self.states, obs),
                 envs,
                 seeds,
                 self.scaler.to_env,
@@ -380,7 +307,7 @@ class Trainer:
         if self.video_every and self.t % self.video_every == 0:
             self.film()
         eval_seconds = time.time() - now
-        stats = self.learner.stats(self.states)
+        stats = self.seeds.stats(self.states)
         for s in range(self.S):
             try:
                 row = tracking.metrics_row(
@@ -404,7 +331,7 @@ class Trainer:
             print(f"step {self.t}/{self.cfg.steps}: return {text}; {sps:.0f} steps/s", flush=True)
         self.window_returns = [[] for _ in self.cfg.seeds]
         self.picks[:] = 0
-        self.states = self.learner.reset_stats(self.states)
+        self.states = self.seeds.reset_stats(self.states)
         if bar is not None:
             bar.set_postfix(eval=f"{returns.mean():.1f}", sps=f"{sps:.0f}")
         self.mark = (self.t, time.time())
@@ -412,24 +339,17 @@ class Trainer:
     # -- checkpoints ----------------------------------------------------------------------------------
     def _check_finite_params(self, trees) -> None:
         for name in ("actor", "critic"):
-            for leaf in jax.tree.leaves([t[name] for t in trees]):
+            for leaf in jax.tree.leaves([getattr(t, name) for t in trees]):
                 if not np.all(np.isfinite(leaf)):
                     raise NumericalError(f"non-finite {name} parameters at step {self.t}{self._kept()}")
 
     def _save_best(self, returns) -> None:
         """``checkpoint/best`` of every seed whose evaluation just now beats its best so far (SB3's
         EvalCallback keeps the same): ``coopac eval --checkpoint best``. It only reads the state."""
-        if not hasattr(self, "best"):
-            self.best = []
-            for d in self.dirs:
-                try:
-                    self.best.append(float(ckpt.load_best(os.path.join(d, "checkpoint"))[1]["return_mean"]))
-                except (UserError, KeyError, TypeError, ValueError):
-                    self.best.append(-math.inf)
         better = [s for s in range(self.S) if float(returns[s].mean()) > self.best[s]]
         if not better:
             return
-        trees = jax.device_get(self.learner.seed_trees(self.states))
+        trees = jax.device_get(self.seeds.trees(self.states))
         for s in better:
             self.best[s] = float(returns[s].mean())
             meta = {"step": self.t, "eval_index": self.eval_index, "return_mean": self.best[s]}
@@ -441,7 +361,7 @@ class Trainer:
         return f"; the last good checkpoint, step-{kept[-1]}, is kept" if kept else "; there is no checkpoint yet"
 
     def save_checkpoint(self) -> None:
-        trees = jax.device_get(self.learner.seed_trees(self.states))
+        trees = jax.device_get(self.seeds.trees(self.states))
         self._check_finite_params(trees)
         for s, d in enumerate(self.dirs):
             self.buffers[s].flush()
@@ -477,7 +397,7 @@ class Trainer:
         if step is None:  # killed before the first checkpoint: start again in the same directories
             tracking.RunLog.truncate(self.dirs, 0)
             return
-        template = jax.device_get(self.learner.seed_trees(self.states)[0])
+        template = jax.device_get(self.seeds.trees(self.states)[0])
         per_seed = []
         for s, r in enumerate(roots):
             arrays, host, meta = intact[s][step]
@@ -492,7 +412,7 @@ class Trainer:
             self.buffers[s].restore(meta["buffer"])
             envs_mod.set_env_state(self.envs[s], resume_mod.from_jsonable(meta["env"]))
             self.t, self.iteration, self.eval_index = meta["t"], meta["iteration"], meta["eval_index"]
-        self.states = self.learner.from_seed_trees(per_seed)
+        self.states = self.seeds.from_trees(per_seed)
         tracking.RunLog.truncate(self.dirs, step)
         for d in self.dirs:
             done = os.path.join(d, "done.json")
@@ -528,3 +448,34 @@ class Trainer:
             rundir.write_json(os.path.join(d, "done.json"), record)
             records.append(record)
         return records
+
+
+def _best_return(seed_dir: str) -> float:
+    """The mean evaluation return of ``seed_dir``'s ``checkpoint/best``, -inf where there is none (or it is
+    unreadable: the next evaluation replaces it)."""
+    try:
+        return float(ckpt.load_best(os.path.join(seed_dir, "checkpoint"))[1]["return_mean"])
+    except (UserError, KeyError, TypeError, ValueError):
+        return -math.inf
+
+
+def check_run_options(cfg: Config, stop_at, keep_checkpoints, track, video_every) -> None:
+    """How a run is carried out (not what it computes), checked before it writes anything: one line each."""
+    if stop_at is not None and (not isinstance(stop_at, int) or isinstance(stop_at, bool) or stop_at < 1):
+        raise UserError(f"--stop-at must be a positive step, got {stop_at!r}")
+    if not isinstance(keep_checkpoints, int) or isinstance(keep_checkpoints, bool) or keep_checkpoints < 1:
+        raise UserError(f"--keep-checkpoints must be a positive integer, got {keep_checkpoints!r}")
+    if track not in tracking.TRACKERS:
+        raise UserError(f"unknown --track {track!r}; choose one of {', '.join(tracking.TRACKERS)}")
+    if not isinstance(video_every, int) or video_every < 0:
+        raise UserError(f"--video-every must be an integer >= 0, got {video_every!r}")
+    if video_every and video_every % cfg.eval_every:
+        raise UserError(
+            f"--video-every {video_every} must be a multiple of --eval-every ({cfg.eval_every}): it films an "
+            "evaluation episode"
+        )
+    if video_every:
+        try:
+            import imageio  # noqa: F401  (checked now, before the run writes anything)
+        except ImportError:
+            raise UserError("--video-every needs imageio: pip install 'coopac[video]'") from None

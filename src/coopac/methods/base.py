@@ -134,7 +134,8 @@ class Method:
     notes: str = ""
     options: dict = field(default_factory=dict)  # constant name -> one-line help
     choices: dict = field(default_factory=dict)  # constant name -> its allowed values (checked up front)
-    constants: dict = field(default_factory=dict)  # a registered method's constants and defaults (--method-arg)
+    constants: dict = field(default_factory=dict)  # constant name -> default (--method-arg NAME=VALUE)
+    per_env: dict = field(default_factory=dict)  # environment family -> {constant: value} over the defaults
     ranges: dict = field(default_factory=dict)  # constant name -> (low, high), either None: inclusive bounds
 
     def resolved(self, consts: dict) -> Method:

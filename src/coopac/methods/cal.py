@@ -42,7 +42,8 @@ METHOD = Method(
     source="Li et al. 2022 (SDQ-CAL), official code LQNew/SDQ-CAL",
     notes="native gamma 0.98 is replaced by the protocol's 0.99 (spec A22)",
     options={
-        "beta": "conservative advantage-learning coefficient (0.019)",
+        "beta": "conservative advantage-learning coefficient",
         "pure_al": "bonus beta (Q'_p(s,a) - Q'_p(s,a^_p)) instead of the min of the critics",
     },
+    constants={"beta": 0.019, "pure_al": False},
 )

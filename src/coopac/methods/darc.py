@@ -28,6 +28,16 @@ def darc_critic_loss(ctx: Ctx, p, pred, y):
     return td + ctx.consts["nu"] * reg
 
 
+PER_ENV = {  # per environment family (spec section 2)
+    "HalfCheetah": {"lambda": 0.1},
+    "Hopper": {"lambda": 0.15},
+    "Walker2d": {"lambda": 0.1},
+    "Ant": {"lambda": 0.25},
+    "BipedalWalker": {"lambda": 0.4},
+    "Humanoid": {"lambda": 0.05},
+}
+
+
 METHOD = Method(
     name="darc",
     title="DARC",
@@ -39,6 +49,8 @@ METHOD = Method(
     actor_delay=1,
     fresh_batch_per_pair=True,
     source="Lyu et al. 2022, official code dmksjfl/DARC (per-env lambda from its run.sh)",
-    options={"lambda": "weight of the min in the lambda-mix (per env)", "nu": "critic regularisation (0.005)"},
+    options={"lambda": "weight of the min in the lambda-mix", "nu": "critic regularisation"},
     ranges={"lambda": (0.0, 1.0), "nu": (0.0, None)},  # lambda is a convex weight
+    constants={"lambda": 0.1, "nu": 0.005},
+    per_env=PER_ENV,
 )

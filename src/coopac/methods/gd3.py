@@ -52,10 +52,11 @@ METHOD = Method(
     options={
         "activation": "exponential, poly, tanh or relu",
         "beta": "activation slope/exponent",
-        "alpha": "poly scale (0.05)",
-        "bias": "activation bias (0)",
-        "root": "exponential base (e)",
-        "samples": "K target samples (50)",
+        "alpha": "poly scale",
+        "bias": "activation bias",
+        "root": "exponential base",
+        "samples": "K target samples",
     },
     choices={"activation": ACTIVATIONS},
+    constants={"activation": "poly", "beta": 2.0, "alpha": 0.05, "bias": 0.0, "root": 2.718281828459045, "samples": 50},
 )

@@ -57,8 +57,10 @@ METHOD = Method(
     confidence="low (reconstruction)",
     source="not found; reconstruction of spec 2.7",
     options={
-        "num_critics": "number of critics (3)",
+        "num_critics": "number of critics",
         "combiner": "min, mean, redq or triplet",
-        "triplet_beta": "beta of the triplet combiner (0.5)",
+        "triplet_beta": "beta of the triplet combiner",
     },
+    choices={"combiner": COMBINERS},
+    constants={"num_critics": 3, "combiner": "min", "triplet_beta": 0.5},
 )

@@ -65,6 +65,16 @@ def update_value_target(extra, tau):
     return dict(extra, v_target=nets.soft_update(extra["v_target"], extra["v"], tau))
 
 
+PER_ENV = {  # per environment family (spec section 2)
+    "HalfCheetah": {"n": 300, "alpha": 0.01, "lambda": 0.9},
+    "Hopper": {"n": 100, "alpha": 0.0005, "lambda": 0.9},
+    "Walker2d": {"n": 150, "alpha": 0.001, "lambda": 0.9},
+    "Ant": {"n": 100, "alpha": 0.005, "lambda": 0.1},
+    "Swimmer": {"n": 100, "alpha": 0.005, "lambda": 0.8},
+    "LunarLanderContinuous": {"n": 20, "alpha": 0.005, "lambda": 0.4},
+}
+
+
 METHOD = Method(
     name="nstep",
     title="N-Step",
@@ -81,8 +91,10 @@ METHOD = Method(
     confidence="medium-high",
     source="Zhang et al. 2024 (N-TD3), official code MiaomiaoZhang97/Multi-steps (per-env README settings)",
     options={
-        "n": "smoothing horizon N (per env)",
-        "alpha": "weight of the V_N regulariser (per env)",
-        "lambda": "smoothing decay (per env)",
+        "n": "smoothing horizon N",
+        "alpha": "weight of the V_N regulariser",
+        "lambda": "smoothing decay",
     },
+    constants={"n": 100, "alpha": 0.001, "lambda": 0.9},
+    per_env=PER_ENV,
 )

@@ -64,6 +64,7 @@ METHOD = Method(
     notes="the official code normalises w away (== TD3); default is the paper's unnormalised weight",
     options={
         "normalize": "true: official code, w cancels (== TD3)",
-        "ref_variance": "variance of the reference Gaussian (0.1, as the script)",
+        "ref_variance": "variance of the reference Gaussian, as the script's",
     },
+    constants={"normalize": False, "ref_variance": 0.1},
 )

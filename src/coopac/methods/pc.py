@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 
 from coopac.methods.base import Ctx, Method, min_over_critics_target, sampled_min_q, softmax_operator
+from coopac.methods.sd3 import PER_ENV as SD3_PER_ENV
 
 
 def pc_target(ctx: Ctx, p, key):
@@ -50,9 +51,11 @@ METHOD = Method(
     confidence="low (reconstruction)",
     source="probably Xu et al. 2024 (TNNLS), abstract only; reconstruction of spec 2.10",
     options={
-        "softmax_target": "SD3-style softmax target (on)",
-        "discrepancy_weight": "policy-proximity critic weights (on)",
-        "beta": "softmax beta (SD3's per-env table)",
-        "samples": "K samples (50)",
+        "softmax_target": "SD3-style softmax target",
+        "discrepancy_weight": "policy-proximity critic weights",
+        "beta": "softmax beta, SD3's per-env values",
+        "samples": "K samples",
     },
+    constants={"softmax_target": True, "discrepancy_weight": True, "beta": 0.001, "samples": 50},
+    per_env={family: {"beta": row["beta"]} for family, row in SD3_PER_ENV.items()},  # spec 2.10
 )

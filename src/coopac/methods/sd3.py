@@ -17,6 +17,18 @@ def sd3_target(ctx: Ctx, p, key):
     return ctx.bootstrap(softmax_operator(q, ctx.consts["beta"], log_prior))
 
 
+PER_ENV = {  # per environment family (spec section 2)
+    "Ant": {"beta": 0.001},
+    "HalfCheetah": {"beta": 0.005},
+    "Hopper": {"beta": 0.05},
+    "Walker2d": {"beta": 0.1},
+    "Humanoid": {"beta": 0.05},
+    "BipedalWalker": {"beta": 0.05},
+    "LunarLanderContinuous": {"beta": 0.5},
+    "Swimmer": {"beta": 500.0},
+}
+
+
 METHOD = Method(
     name="sd3",
     title="SD3",
@@ -28,8 +40,10 @@ METHOD = Method(
     fresh_batch_per_pair=True,
     source="Pan et al. 2020, official code ling-pan/SD3 (per-env beta, its lookup-table typos fixed)",
     options={
-        "beta": "softmax inverse temperature (per env)",
-        "samples": "K target samples (50)",
-        "importance_sampling": "divide the weights by the noise density (off)",
+        "beta": "softmax inverse temperature",
+        "samples": "K target samples",
+        "importance_sampling": "divide the weights by the noise density",
     },
+    constants={"beta": 0.001, "samples": 50, "importance_sampling": False},
+    per_env=PER_ENV,
 )

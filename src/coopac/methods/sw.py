@@ -41,8 +41,9 @@ METHOD = Method(
     configure=configure,
     source="Saglam et al. 2024b (SWTD3), official code baturaysaglam/SWTD3",
     options={
-        "beta_high": "upper end of the beta range (0.5)",
-        "alpha": "final lower end (0.05)",
+        "beta_high": "upper end of the beta range",
+        "alpha": "final lower end",
         "num_critics": "2 (source) or 3 (the seed's triple-critic reading)",
     },
+    constants={"beta_high": 0.5, "alpha": 0.05, "num_critics": 2},
 )

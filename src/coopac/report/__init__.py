@@ -24,12 +24,12 @@ Definitions (written into every report):
 
 from __future__ import annotations
 
-import argparse
 import os
 import warnings
 
 from coopac import rundir, stats
 from coopac.errors import UserError
+from coopac.flags import add_command
 from coopac.report.aggregates import (
     aggregates,
     aggregates_markdown,
@@ -126,10 +126,10 @@ def make_report(
         md = aggregates_markdown(agg)
         parts += [md, ""]
         rundir.atomic_write_text(os.path.join(out, "aggregates.md"), md)
-        rows = [["kind", "name", "point", "ci_low", "ci_high"]]
-        rows += [["iqm", k, *v] for k, v in agg["iqm"].items()] + [["poi", k, *v] for k, v in agg["poi"].items()]
+        lines = [["kind", "name", "point", "ci_low", "ci_high"]]
+        lines += [["iqm", k, *v] for k, v in agg["iqm"].items()] + [["poi", k, *v] for k, v in agg["poi"].items()]
         rundir.atomic_write_text(
-            os.path.join(out, "aggregates.csv"), "\n".join(",".join(map(str, r)) for r in rows) + "\n"
+            os.path.join(out, "aggregates.csv"), "\n".join(",".join(map(str, r)) for r in lines) + "\n"
         )
         if profile_plot(agg, os.path.join(out, "profiles.png")):
             parts.append("![performance profiles](profiles.png)\n")
@@ -149,12 +149,7 @@ def make_report(
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser(
-        "report",
-        help="tables (paper's Table 1/2 shape), rliable aggregates and curves",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = add_command(sub, "report", "tables (paper's Table 1/2 shape), rliable aggregates and curves", __doc__)
     p.add_argument("runs", help="root of the run directories (e.g. runs/)")
     p.add_argument("--out", default="report", help="output directory (default: report/)")
     p.add_argument("--reps", type=int, default=2000, help="bootstrap repetitions (default 2000)")

@@ -45,9 +45,9 @@ def normalised_finals(runs: list[Run], mode: str = "base", min_seeds: int = 1) -
 
 def score_matrix(norm: dict, coop: str, tasks: list[tuple[str, str]]) -> np.ndarray | None:
     """[runs, tasks] for one coop variant over the (env, algo) tasks; runs truncated to the common count."""
-    cols = [norm.get((env, algo, coop)) for env, algo in tasks]
-    if not cols or any(c is None for c in cols):  # no task, or a task this variant lacks
+    if not tasks or any((env, algo, coop) not in norm for env, algo in tasks):  # no task, or one this variant lacks
         return None
+    cols = [norm[(env, algo, coop)] for env, algo in tasks]
     n = min(len(c) for c in cols)
     return np.stack([c[:n] for c in cols], axis=1)
 

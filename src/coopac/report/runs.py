@@ -198,7 +198,8 @@ def scan(root: str, skipped: list | None = None) -> list[Run]:
             continue
         runs.append(run)
     label_settings(runs)
-    unique, seen = [], {}
+    unique: list[Run] = []
+    seen: dict[tuple, Run] = {}
     for r in runs:  # os.walk order is sorted, so the first copy kept is the same every time
         first = seen.setdefault(r.key + (r.seed,), r)
         if first is not r:
