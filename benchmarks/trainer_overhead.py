@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import collections
 import csv
+import json
 import os
 import statistics
 import tempfile
@@ -31,7 +32,11 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--learn", type=int, default=3000)
     parser.add_argument("--window", type=int, default=400)
-    parser.add_argument("--calls", type=int, default=600)
+    parser.add_argument("--calls", type=int, default=600, help="back-to-back calls after the run (0: none)")
+    parser.add_argument("--algo", default="td3")
+    parser.add_argument("--coop", default="none")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", action="store_true", help="print one JSON line instead of saving")
     args = parser.parse_args()
 
     import numpy as np
@@ -55,9 +60,10 @@ def main():
 
     with tempfile.TemporaryDirectory() as out:
         cfg = Config(
-            algo="td3",
             env=ENV,
-            seeds=[0],
+            algo=args.algo,
+            coop=args.coop,
+            seeds=[args.seed],
             steps=WARMUP + args.learn,
             warmup=WARMUP,
             eval_every=args.window,
@@ -88,19 +94,29 @@ def main():
         trainer.run()
         learning[0] = False
         rows = list(csv.DictReader(open(os.path.join(trainer.dirs[0], "timing.csv"))))
-        sps = statistics.median(float(r["sps"]) for r in rows if int(r["step"]) > WARMUP + args.window)
+        learning_rows = [r for r in rows if int(r["step"]) > WARMUP + args.window]
+        sps = statistics.median(float(r["sps"]) for r in learning_rows)
+        eval_ms = 1e3 * statistics.median(float(r["eval_seconds"]) for r in learning_rows) / args.window
 
         batch = trainer.buffers[0].sample(np.random.default_rng(1), learner.n_batches, cfg.batch_size)
         state = trainer.seeds.trees(trainer.states)[0]
-        _, _, back_to_back = time_steps(
-            trainer.seeds, state, batch, trainer.obs[0].copy(), trainer.iteration + 1, args.calls
-        )
+        back_to_back = []
+        if args.calls:
+            _, _, back_to_back = time_steps(
+                trainer.seeds, state, batch, trainer.obs[0].copy(), trainer.iteration + 1, args.calls
+            )
 
-    res = {"learn": args.learn, "window": args.window, "steps_per_s": sps, "ms_per_env_step": 1e3 / sps}
+    res = {"algo": args.algo, "coop": args.coop, "learn": args.learn, "window": args.window, "steps_per_s": sps}
+    res["ms_per_env_step"] = 1e3 / sps
+    res["eval_ms_per_env_step"] = eval_ms  # evaluation time of a window, spread over its steps
     for key, xs in times.items():
         res[f"{key}_ms_median"] = 1e3 * statistics.median(xs)
-    res["step_seeds_back_to_back_ms_median"] = 1e3 * statistics.median(back_to_back[50:])
+    if back_to_back:
+        res["step_seeds_back_to_back_ms_median"] = 1e3 * statistics.median(back_to_back[50:])
     res["overhead_ms"] = res["ms_per_env_step"] - res["step_seeds_ms_median"]
+    if args.json:
+        print(json.dumps(res))
+        return
     for key, value in res.items():
         print(f"{key}: {value:.3f}" if isinstance(value, float) else f"{key}: {value}")
     print("saved", save("trainer_overhead", res))
