@@ -27,12 +27,13 @@ from coopac.errors import UserError
 
 @dataclass
 class RunDirs:
-    """A run's seed directories, prepared: each locked, holding its config.json; ``resuming``: every seed
-    continues from its checkpoints (else the run starts at step 0)."""
+    """A run's seed directories, prepared: each locked, holding its config.json (``records``, as written or as
+    found by a resume); ``resuming``: every seed continues from its checkpoints (else the run starts at 0)."""
 
     dirs: list[str]
     locks: list
     resuming: bool
+    records: list[dict]
 
 
 def prepare(cfg: Config, resume: bool, overwrite: bool, run_root: str | None, record: Callable[[int], dict]) -> RunDirs:
@@ -50,11 +51,12 @@ def prepare(cfg: Config, resume: bool, overwrite: bool, run_root: str | None, re
         for d in dirs:  # before anything in them is read or changed
             locks.append(rundir.RunLock(d))
         resuming = _check_and_make(cfg, dirs, resume, overwrite, record)
+        records = [rundir.read_json(os.path.join(d, "config.json")) for d in dirs]
     except BaseException:  # refused: every lock file as it was, none left for seeds never trained
         for lock in locks:
             lock.abandon()
         raise
-    return RunDirs(dirs, locks, resuming)
+    return RunDirs(dirs, locks, resuming, records)
 
 
 def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool, record) -> bool:

@@ -106,7 +106,7 @@ class Trainer:
                 "so that the run can be resumed from there"
             )
         run = resume_mod.prepare(cfg, resume, overwrite, run_root, self._config_record)
-        self.dirs, self.locks, self.resuming = run.dirs, run.locks, run.resuming
+        self.dirs, self.locks, self.resuming, self.records = run.dirs, run.locks, run.resuming, run.records
 
     # -- run directories ----------------------------------------------------------------------------
     def _config_record(self, seed: int) -> dict:
@@ -156,9 +156,7 @@ class Trainer:
         else:
             tracking.RunLog.remove(self.dirs)
         self.best = [_best_return(d) for d in self.dirs]  # what checkpoint/best holds (-inf: nothing yet)
-        records = (
-            [rundir.read_json(os.path.join(d, "config.json")) for d in self.dirs] if self.track != "none" else None
-        )
+        records = self.records if self.track != "none" else None
         self.log = tracking.RunLog(self.dirs, self.learner.n_actors, self.t, self.tensorboard, self.track, records)
 
     # -- main loop ------------------------------------------------------------------------------------
