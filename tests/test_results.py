@@ -9,6 +9,8 @@ import sys
 
 import pytest
 
+from coopac import rundir
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(ROOT, "benchmarks", "results")
 # an absolute path in text: a slash after a space, quote, '=' or '(' (or the line's start), two segments deep
@@ -47,13 +49,40 @@ def test_the_path_check_finds_an_absolute_path():
     assert ABSOLUTE.findall("12.0 ms/step, 3 steps/s, runs/coop-td3-100k/x") == []
 
 
-# (campaign, seed directory) of the committed seeds that a rerun must reproduce row for row
+# (campaign, seed directory) of the committed seeds that a rerun must reproduce row for row, on the CPU kind
+# (rundir.cpu_kind) that made them; these three predate its record and were made and rerun on AVX-512 machines
+LEGACY_CPU = "x86_64-avx512"
 REPRODUCED = [
     ("td3-paper-100k", "HalfCheetah-v5/td3/seed0"),
     ("coop-td3-100k", "HalfCheetah-v5/td3-II/seed0"),
     ("paper-sw-halfcheetah-1m", "HalfCheetah-v5/sw/seed0"),
 ]
 RERUN_STEPS = 20_000
+PINNED = ("mujoco", "jax", "gymnasium", "numpy")  # the versions a bit-exact rerun needs (constraints.txt)
+
+
+def _installed(package: str) -> str:
+    from importlib.metadata import version
+
+    return version(package)
+
+
+def _constraints() -> dict:
+    with open(os.path.join(ROOT, "constraints.txt")) as f:
+        pairs = [line.split("#")[0].strip().split("==") for line in f]
+    return {p[0]: p[1] for p in pairs if len(p) == 2}
+
+
+def test_constraints_pin_the_versions_of_the_committed_evidence():
+    """constraints.txt (what scripts/_venv.sh and CI install) names the versions every committed run
+    recorded, so a fresh checkout reproduces the evidence; a campaign on other versions shows up here."""
+    recorded = set()
+    for dirpath, _, files in os.walk(os.path.join(RESULTS, "mujoco")):
+        if "config.json" in files:
+            versions = json.load(open(os.path.join(dirpath, "config.json")))["versions"]
+            recorded.add(tuple(versions[p] for p in PINNED))
+    pins = _constraints()
+    assert recorded == {tuple(pins[p] for p in PINNED)}
 
 
 @pytest.mark.slow
@@ -64,6 +93,12 @@ def test_committed_results_reproduce(tmp_path, campaign, seed_dir):
     commit, and regenerate nothing silently."""
     src = os.path.join(RESULTS, "mujoco", campaign, seed_dir)
     record = json.load(open(os.path.join(src, "config.json")))
+    other = {p: (_installed(p), record["versions"][p]) for p in PINNED if _installed(p) != record["versions"][p]}
+    if other:  # numbers are promised bit for bit only with the recorded versions (constraints.txt)
+        pytest.skip(f"installed versions differ from the run's: {other}; pip install -c constraints.txt -e .")
+    made_on = record["versions"].get("cpu", LEGACY_CPU)
+    if rundir.cpu_kind() != made_on:  # XLA's kernels round differently on another kind of CPU
+        pytest.skip(f"the run was made on an {made_on} CPU, this is {rundir.cpu_kind()}: its last bits differ")
     cfg = dict(
         record["config"], seeds=[record["seed"]], out=str(tmp_path / "runs")
     )  # steps kept: SW's schedule reads it

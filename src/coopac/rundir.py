@@ -31,7 +31,26 @@ def run_path(out: str, env: str, algo: str, coop: str, pairs: int | None, seed: 
     return os.path.join(out, env, method_label(algo, coop, pairs), f"seed{seed}")
 
 
+def cpu_kind() -> str:
+    """The class of CPU XLA compiles for here: ``x86_64-avx512``, ``x86_64-avx2`` or the machine's name. XLA's
+    CPU kernels round differently across these (an AVX-512 and an AVX2 machine disagree in the last bits of
+    a matmul), so a run reproduces bit for bit only on its own kind."""
+    import platform
+
+    machine = platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((line.split(":", 1)[1].split() for line in f if line.startswith("flags")), [])
+    except OSError:
+        flags = []
+    for feature, kind in (("avx512f", "avx512"), ("avx2", "avx2")):
+        if feature in flags:
+            return f"{machine}-{kind}"
+    return machine
+
+
 def versions() -> dict:
+    """What a run's numbers depend on besides its configuration (recorded in its config.json)."""
     import gymnasium
     import jax
     import mujoco
@@ -46,6 +65,7 @@ def versions() -> dict:
         "gymnasium": gymnasium.__version__,
         "mujoco": mujoco.__version__,
         "numpy": numpy.__version__,
+        "cpu": cpu_kind(),
     }
 
 
