@@ -455,10 +455,9 @@ def cmd_reproduce(args) -> int:
     c = campaign(args.campaign)
     runs = args.runs or os.path.join("runs", c.name)
     results = os.path.join(args.results or "results", c.name)
-    for flag in ("workers", "threads"):
-        value = getattr(args, flag, None)
-        if value is not None and value < 1:
-            raise UserError(f"--{flag} must be a positive integer, got {value}")
+    from coopac.sweep import check_counts
+
+    check_counts(workers=getattr(args, "workers", None), threads=getattr(args, "threads", None))
     selected = select(c, args.table, args.rows, args.cells, args.envs, args.coops, args.seeds)
     overrides = argparse.Namespace(**{k: v for k, v in vars(args).items() if k != "seeds"})  # --seeds selects
     base = base_config(c, runs, overrides if args.reproduce_command == "run" else None)

@@ -299,14 +299,20 @@ def job_flags(args) -> tuple:
     return tuple(flags)
 
 
+def check_counts(**counts) -> None:
+    """``--workers``, ``--threads`` (positive) and ``--retries`` (>= 0), where given: one line for a bad one."""
+    for name, value in counts.items():
+        low = 0 if name == "retries" else 1
+        if value is not None and value < low:
+            raise UserError(f"--{name} must be {'>= 0' if low == 0 else 'a positive integer'}, got {value}")
+
+
 def cmd_sweep(args) -> int:
     base = config_from_args(args)
     for flag, values in (("--envs", args.envs), ("--algos", args.algos), ("--coop", args.coops)):
         if not values:
             raise UserError(f"{flag} is empty; give at least one, comma-separated")
-    for flag, value in (("--workers", args.workers), ("--threads", args.threads), ("--retries", args.retries)):
-        if value is not None and value < (0 if flag == "--retries" else 1):
-            raise UserError(f"{flag} must be {'>= 0' if flag == '--retries' else 'a positive integer'}, got {value}")
+    check_counts(workers=args.workers, threads=args.threads, retries=args.retries)
     for env in args.envs:
         from coopac.envs import make_env
 
