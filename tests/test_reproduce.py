@@ -3,12 +3,14 @@ cell run locally and on local Ray."""
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
 import pytest
 
 from coopac import reproduce
+from coopac.config import Config
 from coopac.errors import UserError
 
 
@@ -107,6 +109,25 @@ def test_learning_rate_and_time_left_by_hand(tmp_path):
         reproduce.SeedStatus("b", 100, 100, 1.0, 4.0, "done"),
     ]
     assert [r.seconds_left for r in rows] == [30.0, 0.0]
+    # rows collected from another machine, no checkpoint here: the whole budget is left
+    assert reproduce.SeedStatus("c", 100, 40, 1.0, 2.0, "elsewhere").seconds_left == 50.0
+
+
+def test_status_tells_a_seed_that_restarts_from_zero(tmp_path):
+    """A seed whose rows are only in the evidence (collected on another machine, no checkpoint in the run
+    root) is 'elsewhere' and counts its whole budget; one stopped in the run root resumes from its rows."""
+    from coopac.sweep import Job
+
+    runs, results = str(tmp_path / "runs"), str(tmp_path / "results")
+    for rel in ("E/sw/seed0", "E/sw/seed1"):
+        d = _seed(results, rel, [(10, 1.0), (20, 2.0)])
+        open(os.path.join(d, "timing.csv"), "a").write("10,1.0,0.0,10.0\n20,1.0,0.0,20.0\n")
+    shutil.copytree(os.path.join(results, "E/sw/seed1"), os.path.join(runs, "E/sw/seed1"))
+    jobs = [Job(Config(env="E", algo="sw", seeds=[s], steps=30, warmup=0, eval_every=10, out=runs)) for s in (0, 1)]
+    rows, total = reproduce.status(jobs, 1, runs, results)
+    assert [(r.state, r.done, r.seconds_left) for r in rows] == [("elsewhere", 20, 30.0), ("stopped", 20, 10.0)]
+    assert total == 40.0
+    assert "restarts from 0" in reproduce.status_text(rows, total, 1)
 
 
 def _cli(*argv, cwd):

@@ -306,13 +306,14 @@ class SeedStatus:
     done: int  # environment steps reached (last evaluation)
     last_return: float | None
     rate: float | None  # steps/s over the last evaluations, evaluation time included
-    state: str  # done | running | stopped | new
+    state: str  # done | running | stopped | elsewhere (only collected rows here: restarts from 0) | new
 
     @property
     def seconds_left(self) -> float | None:
         if self.state == "done":
             return 0.0
-        return None if not self.rate else (self.steps - self.done) / self.rate
+        start = 0 if self.state == "elsewhere" else self.done
+        return None if not self.rate else (self.steps - start) / self.rate
 
 
 def learning_rate(timing: list[dict], warmup: int, last: int = 10) -> float | None:
@@ -349,9 +350,9 @@ def status(jobs: list, workers: int, runs: str, results: str) -> tuple[list[Seed
     (per seed, seconds left or None when no rate is known yet)."""
     out = []
     for job in jobs:
-        d = job.dirs[0]
+        d, here = job.dirs[0], True
         if not os.path.exists(os.path.join(d, "config.json")):
-            d = collected(job, runs, results)
+            d, here = collected(job, runs, results), False
         metrics = rundir.read_csv(os.path.join(d, "metrics.csv"))
         timing = rundir.read_csv(os.path.join(d, "timing.csv"))
         reached = int(metrics[-1]["step"]) if metrics else 0
@@ -360,8 +361,10 @@ def status(jobs: list, workers: int, runs: str, results: str) -> tuple[list[Seed
             state = "done"
         elif rundir.lock_holder(job.dirs[0]):
             state = "running"
-        else:
-            state = "stopped" if os.path.exists(os.path.join(d, "config.json")) else "new"
+        elif not os.path.exists(os.path.join(d, "config.json")):
+            state = "new"
+        else:  # a stopped run resumes from its checkpoint; rows collected from another machine start over
+            state = "stopped" if here else "elsewhere"
         out.append(SeedStatus(job.name, job.cfg.steps, reached, last, learning_rate(timing, job.cfg.warmup), state))
     known = [s.rate for s in out if s.rate]
     if not known:
@@ -375,7 +378,7 @@ def status(jobs: list, workers: int, runs: str, results: str) -> tuple[list[Seed
     loads = []
     for job, s in zip(jobs, out):
         rate = s.rate or float(np.median(by_kind.get((job.cfg.algo, job.cfg.coop), known)))
-        loads.append(0.0 if s.state == "done" else (s.steps - s.done) / rate)
+        loads.append(0.0 if s.state == "done" else (s.steps - (0 if s.state == "elsewhere" else s.done)) / rate)
     # greedy schedule of the remaining jobs in run order on `workers` workers (what the local runner does)
     free = [0.0] * max(1, workers)
     for load in loads:
@@ -397,10 +400,13 @@ def status_text(rows: list[SeedStatus], total: float | None, workers: int) -> st
         lines.append(
             f"{s.job:<44} {s.state:<8} {s.done:>9,} {s.steps:>9,} {last:>10} {rate:>8} {_hours(s.seconds_left):>8}"
         )
-    counts = {k: sum(s.state == k for s in rows) for k in ("done", "running", "stopped", "new")}
+    counts = {k: sum(s.state == k for s in rows) for k in ("done", "running", "stopped", "elsewhere", "new")}
     lines.append(
-        ", ".join(f"{v} {k}" for k, v in counts.items()) + f"; time left on {workers} worker(s): {_hours(total)}"
+        ", ".join(f"{v} {k}" for k, v in counts.items() if v or k != "elsewhere")
+        + f"; time left on {workers} worker(s): {_hours(total)}"
     )
+    if counts["elsewhere"]:
+        lines.append("elsewhere: rows collected from another machine, no checkpoint here: the seed restarts from 0")
     return "\n".join(lines)
 
 
@@ -440,6 +446,9 @@ def add_parser(sub) -> None:
             )
             q.add_argument("--ray-address", default=None, help="ray: a running cluster (default: start one here)")
             q.add_argument("--retries", type=int, default=3, help="ray: retries of a failed job (it resumes)")
+            from coopac.sweep import add_pin_flag
+
+            add_pin_flag(q)
             g = q.add_argument_group(
                 "overrides",
                 "config flags that replace the campaign's own (a different experiment: give it its own --runs)",
@@ -498,7 +507,12 @@ def _run(jobs: list, args, runs: str, results: str, workers: int) -> int:
             )
         else:
             out = sweep.run_local(
-                jobs, workers, args.threads, progress=False, on_done=lambda *_: collect(runs, results, notes)
+                jobs,
+                workers,
+                args.threads,
+                progress=False,
+                on_done=lambda *_: collect(runs, results, notes),
+                pin=args.pin,
             )
     finally:  # however the run stops, the rows of every seed so far are kept
         _print_collected(collect(runs, results, notes), results, notes)
