@@ -109,8 +109,9 @@ def main():
     res = {"algo": args.algo, "coop": args.coop, "learn": args.learn, "window": args.window, "steps_per_s": sps}
     res["ms_per_env_step"] = 1e3 / sps
     res["eval_ms_per_env_step"] = eval_ms  # evaluation time of a window, spread over its steps
-    for key, xs in times.items():
+    for key, xs in times.items():  # medians, and means (a step's parts add up in means, not in medians)
         res[f"{key}_ms_median"] = 1e3 * statistics.median(xs)
+        res[f"{key}_ms_mean"] = 1e3 * statistics.fmean(xs)
     if back_to_back:
         res["step_seeds_back_to_back_ms_median"] = 1e3 * statistics.median(back_to_back[50:])
     res["overhead_ms"] = res["ms_per_env_step"] - res["step_seeds_ms_median"]

@@ -321,6 +321,13 @@ def test_bad_seed_threads_variable_is_one_line(tmp_path, capsys, monkeypatch, va
     _assert_one_line_and_nothing_written(capsys, rc, "COOPAC_SEED_THREADS must be a positive integer", tmp_path, {})
 
 
+@pytest.mark.parametrize("value", ["abc", "1-", "99999", "0,,1"])
+def test_bad_coopac_cpus_variable_is_one_line(tmp_path, capsys, monkeypatch, value):
+    monkeypatch.setenv("COOPAC_CPUS", value)
+    rc = main(["train", "--env", "Pendulum-v1", *SMALL, "--out", str(tmp_path / "out")])
+    _assert_one_line_and_nothing_written(capsys, rc, "COOPAC_CPUS must list CPUs this process may use", tmp_path, {})
+
+
 def test_a_config_files_values_are_checked_even_where_a_flag_overrides_them(tmp_path, capsys):
     path = _config_file(tmp_path, steps="many")
     before = tree_digest(tmp_path)

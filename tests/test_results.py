@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from coopac import rundir
+from coopac import resources, rundir
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(ROOT, "benchmarks", "results")
@@ -50,8 +50,10 @@ def test_the_path_check_finds_an_absolute_path():
 
 
 # (campaign, seed directory) of the committed seeds that a rerun must reproduce row for row, on the CPU kind
-# (rundir.cpu_kind) that made them; these three predate its record and were made and rerun on AVX-512 machines
+# (rundir.cpu_kind) and CPU count (resources.xla_cpus) that made them; these three predate those records and
+# were made and rerun on 2-CPU AVX-512 machines
 LEGACY_CPU = "x86_64-avx512"
+LEGACY_CPUS = 2
 REPRODUCED = [
     ("td3-paper-100k", "HalfCheetah-v5/td3/seed0"),
     ("coop-td3-100k", "HalfCheetah-v5/td3-II/seed0"),
@@ -99,6 +101,9 @@ def test_committed_results_reproduce(tmp_path, campaign, seed_dir):
     made_on = record["versions"].get("cpu", LEGACY_CPU)
     if rundir.cpu_kind() != made_on:  # XLA's kernels round differently on another kind of CPU
         pytest.skip(f"the run was made on an {made_on} CPU, this is {rundir.cpu_kind()}: its last bits differ")
+    cpus, here = record["versions"].get("cpus", LEGACY_CPUS), len(resources.allowed_cpus())
+    if cpus != here:  # XLA partitions its loops by the CPUs it may use
+        pytest.skip(f"the run was made with {cpus} CPUs for XLA, this process has {here}: its last bits differ")
     cfg = dict(
         record["config"], seeds=[record["seed"]], out=str(tmp_path / "runs")
     )  # steps kept: SW's schedule reads it

@@ -1,5 +1,6 @@
 """Sweeps end to end: a small real grid, killed half-way and restarted, then reported; the Ray backend."""
 
+import dataclasses
 import glob
 import json
 import os
@@ -160,3 +161,74 @@ def test_a_local_ray_instance_gets_the_cpus_of_workers_times_threads(monkeypatch
     assert seen["num_cpus"] == 6
     sweep.run_ray([], None, threads=1, retries=0)
     assert seen["num_cpus"] == os.cpu_count()
+
+
+def test_cpu_slots_are_disjoint_and_only_where_they_fit(monkeypatch):
+    from coopac import resources, sweep
+
+    monkeypatch.setattr(resources, "allowed_cpus", lambda: {0, 1, 2, 3, 6})
+    assert sweep.cpu_slots(2, 1) == ["0", "1"]
+    assert sweep.cpu_slots(2, 2) == ["0-1", "2-3"]
+    assert sweep.cpu_slots(1, 5) == ["0-3,6"]
+    assert sweep.cpu_slots(3, 2) is None  # 6 CPUs asked, 5 allowed: the jobs run unbound
+
+
+@pytest.mark.parametrize(
+    "text, cpus", [("0", {0}), (" 0 ", {0}), ("0-2", {0, 1, 2}), ("0,2", {0, 2}), ("0-1,3", {0, 1, 3})]
+)
+def test_coopac_cpus_lists(monkeypatch, text, cpus):
+    from coopac import resources
+
+    monkeypatch.setattr(resources, "allowed_cpus", lambda: {0, 1, 2, 3})
+    monkeypatch.setenv("COOPAC_CPUS", text)
+    assert resources.job_cpus() == cpus
+    assert resources.cpu_list(cpus) == text.strip()
+
+
+def test_bound_run_keeps_the_numbers_and_its_core(tmp_path):
+    """A job bound by COOPAC_CPUS (as a local sweep binds each worker) trains the same numbers as an unbound
+    one, bit for bit (the binding comes after XLA has sized its thread pool), with every thread on that CPU."""
+    from coopac.resources import allowed_cpus
+
+    cpu = max(allowed_cpus())
+    probe = (
+        "import os, sys; from coopac.cli import main; rc = main(sys.argv[1:]); "
+        "print('CPUS', sorted({c for t in os.listdir('/proc/self/task') for c in os.sched_getaffinity(int(t))}))"
+    )
+    outs = {}
+    for name, value in (("unbound", ""), ("bound", str(cpu))):
+        out = str(tmp_path / name)
+        argv = ["train", "--algo", "sw", "--coop", "II", "--env", "Pendulum-v1", *SMALL[:-2], "--seeds", "0"]
+        env = dict(os.environ, COOPAC_CPUS=value)
+        res = subprocess.run(
+            [sys.executable, "-c", probe, *argv, "--out", out, "--no-progress", "--no-tensorboard"],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+        assert res.returncode == 0, res.stderr
+        outs[name] = res.stdout.split("CPUS")[-1].strip()
+        metrics = glob.glob(os.path.join(out, "*", "*", "seed0", "metrics.csv"))
+        outs[name + "_metrics"] = open(metrics[0]).read()
+    assert outs["bound"] == f"[{cpu}]"
+    assert outs["bound_metrics"] == outs["unbound_metrics"]
+    assert outs["bound_metrics"].count("\n") == 4  # header and three evaluations
+
+
+@pytest.mark.parametrize("pin, xla_cpus", [("bind", "all"), ("isolate", 1)])
+def test_pin_modes_place_the_job_and_record_xla_s_cpus(tmp_path, pin, xla_cpus):
+    """bind: the job starts with every CPU (XLA's pool, recorded as versions.cpus, as unbound) and binds
+    later; isolate: it starts on its CPU, so XLA sees one."""
+    from coopac import sweep
+    from coopac.resources import allowed_cpus
+
+    cpu = str(max(allowed_cpus()))
+    cfg = Config(env="Pendulum-v1", steps=300, warmup=100, eval_every=100, eval_episodes=1, batch_size=32)
+    cfg = dataclasses.replace(cfg, hidden=[32, 32], buffer_size=2000, seeds=[0], out=str(tmp_path))
+    job = sweep.Job(cfg, ("--no-tensorboard",))
+    code, log = sweep.run_job_process(job, 1, cpu, pin)
+    assert code == 0, open(log).read()[-2000:]
+    assert f"({pin} CPUs {cpu})" in open(log).read()
+    record = json.load(open(os.path.join(job.dirs[0], "config.json")))
+    assert record["versions"]["cpus"] == (len(allowed_cpus()) if xla_cpus == "all" else 1)

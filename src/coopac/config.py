@@ -110,9 +110,10 @@ class Config:
         from coopac import plugins
 
         plugins.load(self.imports)
-        from coopac.resources import seed_threads
+        from coopac.resources import job_cpus, seed_threads
 
-        seed_threads()  # a bad COOPAC_SEED_THREADS is one line here, before anything is written
+        seed_threads()  # a bad COOPAC_SEED_THREADS or COOPAC_CPUS is one line here, before anything is written
+        job_cpus()
         if self.algo not in methods.available():
             raise UserError(f"unknown --algo {self.algo!r}; choose one of {', '.join(methods.available())}")
         from coopac.presets import PRESETS

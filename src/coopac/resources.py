@@ -66,6 +66,81 @@ def seed_threads() -> int:
         return os.cpu_count() or 1
 
 
+def allowed_cpus() -> set[int]:
+    """The CPUs this process may run on."""
+    try:
+        return set(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return set(range(os.cpu_count() or 1))
+
+
+def cpu_list(cpus) -> str:
+    """``{0, 1, 2, 5}`` as ``0-2,5`` (the form ``COOPAC_CPUS`` and taskset take)."""
+    parts: list[str] = []
+    run: list[int] = []
+    for c in sorted(cpus):
+        if run and c != run[-1] + 1:
+            parts.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))
+            run = []
+        run.append(c)
+    if run:
+        parts.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))
+    return ",".join(parts)
+
+
+def parse_cpus(text: str) -> set[int]:
+    """``0-2,5`` as ``{0, 1, 2, 5}``; the empty set for a malformed list."""
+    cpus: set[int] = set()
+    for part in text.strip().split(","):
+        low, dash, high = part.strip().partition("-")
+        if not (low.isdigit() and (high.isdigit() or not dash)) or int(high or low) < int(low):
+            return set()
+        cpus.update(range(int(low), int(high or low) + 1))
+    return cpus
+
+
+def job_cpus() -> set[int] | None:
+    """The CPUs ``COOPAC_CPUS`` binds this run to (``0``, ``2,3``, ``0-3``; a local sweep sets it for each
+    worker), or None when it is unset."""
+    text = os.environ.get("COOPAC_CPUS", "").strip()
+    if not text:
+        return None
+    cpus = parse_cpus(text)
+    allowed = allowed_cpus()
+    if not cpus or not cpus <= allowed or not hasattr(os, "sched_setaffinity"):
+        raise UserError(f"COOPAC_CPUS must list CPUs this process may use ({cpu_list(allowed)}), got {text!r}")
+    return cpus
+
+
+_XLA_CPUS: int | None = None
+
+
+def xla_cpus() -> int:
+    """The CPUs this process could use when JAX's CPU client started. XLA sizes its thread pool by them and
+    partitions compiled loops by that size, so a run's last bits depend on it (1 against 2 CPUs: measured);
+    runs record it (``versions.cpus``)."""
+    global _XLA_CPUS
+    if _XLA_CPUS is None:
+        import jax
+
+        jax.devices()
+        _XLA_CPUS = len(allowed_cpus())
+    return _XLA_CPUS
+
+
+def bind_threads(cpus: set[int]) -> None:
+    """Bind every thread of this process to ``cpus``, after JAX's CPU client exists. XLA sizes its thread
+    pool by the CPUs a process may use when the client starts, and partitions compiled loops by that size,
+    which moves results in the last bits; binding afterwards keeps an unbound run's numbers while the job
+    stays off the other jobs' cores (threads started later inherit the binding)."""
+    xla_cpus()  # the client exists from here, its pool sized
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setaffinity(int(tid), cpus)
+        except ProcessLookupError:  # a thread that ended meanwhile
+            pass
+
+
 def format_size(nbytes: float) -> str:
     """A byte count in the unit that shows it: 0.6 GB, 12.0 MB, 512 B."""
     for unit, scale in (("GB", 2**30), ("MB", 2**20), ("KB", 2**10)):

@@ -57,6 +57,7 @@ def versions() -> dict:
     import numpy
 
     import coopac
+    from coopac import resources
 
     return {
         "coopac": coopac.__version__,
@@ -66,6 +67,7 @@ def versions() -> dict:
         "mujoco": mujoco.__version__,
         "numpy": numpy.__version__,
         "cpu": cpu_kind(),
+        "cpus": resources.xla_cpus(),
     }
 
 

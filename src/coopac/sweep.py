@@ -10,9 +10,11 @@ ordinary run directories whatever the backend.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import json
 import os
+import queue
 import subprocess
 import sys
 import time
@@ -68,7 +70,7 @@ def build_jobs(
     coops: list[str],
     split_seeds: bool,
     train_flags: tuple = (),
-    explicit: set = frozenset(),
+    explicit: set | frozenset = frozenset(),
 ) -> list[Job]:
     """One job per (env, algo, coop) (and seed, with ``split_seeds``); each job's ``--preset`` values are
     those of its own algo, for the fields not in ``explicit``."""
@@ -115,17 +117,41 @@ def thread_env(threads: int) -> dict:
     return env
 
 
-def run_job_process(job: Job, threads: int) -> tuple[int, str]:
-    """Run one job to completion in a child process; returns (exit code, log path)."""
+PIN_MODES = ("bind", "isolate", "off")
+
+
+def run_job_process(job: Job, threads: int, cpus: str | None = None, pin: str = "bind") -> tuple[int, str]:
+    """Run one job to completion in a child process on ``cpus`` (a ``COOPAC_CPUS`` list) if given: ``bind``
+    binds its threads once JAX has started (an unbound run's numbers), ``isolate`` starts it on them (XLA
+    then sizes its thread pool for them: faster, other last bits). Returns (exit code, log path)."""
     log = os.path.join(job.cfg.out, SWEEP_DIR, "logs", f"{job.name}.log")
     os.makedirs(os.path.dirname(log), exist_ok=True)
+    env, start = thread_env(threads), None
+    if cpus is not None and pin == "bind":
+        env["COOPAC_CPUS"] = cpus
+    elif cpus is not None and pin == "isolate":
+        from coopac.resources import parse_cpus
+
+        start = functools.partial(os.sched_setaffinity, 0, parse_cpus(cpus))
     with open(log, "a") as f:
-        f.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(job.argv())}\n")
+        where = "" if cpus is None or pin == "off" else f" ({pin} CPUs {cpus})"
+        f.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')}{where} {' '.join(job.argv())}\n")
         f.flush()
-        code = subprocess.call(
-            [sys.executable, "-m", "coopac", *job.argv()], stdout=f, stderr=subprocess.STDOUT, env=thread_env(threads)
-        )
+        argv = [sys.executable, "-m", "coopac", *job.argv()]
+        code = subprocess.call(argv, stdout=f, stderr=subprocess.STDOUT, env=env, preexec_fn=start)
     return code, log
+
+
+def cpu_slots(workers: int, threads: int) -> list[str] | None:
+    """One disjoint set of ``threads`` CPUs per worker (``COOPAC_CPUS`` lists), when they fit on the CPUs
+    this process may use; None when they do not (the jobs then run unbound). Two one-thread jobs on a
+    2-core machine each keep a core of their own instead of migrating between both."""
+    from coopac.resources import allowed_cpus, cpu_list
+
+    cpus = sorted(allowed_cpus())
+    if not hasattr(os, "sched_setaffinity") or workers * threads > len(cpus):
+        return None
+    return [cpu_list(cpus[k * threads : (k + 1) * threads]) for k in range(workers)]
 
 
 def default_workers() -> tuple[int, int]:
@@ -152,11 +178,25 @@ def _todo(jobs: list[Job], backend: str) -> list[Job]:
 
 
 def run_local(
-    jobs: list[Job], workers: int, threads: int, progress: bool = True, on_done=None
+    jobs: list[Job], workers: int, threads: int, progress: bool = True, on_done=None, pin: str = "bind"
 ) -> list[tuple[Job, int, str]]:
-    """Run the jobs not done on ``workers`` parallel processes; ``on_done(job, code, log)`` after each."""
+    """Run the jobs not done on ``workers`` parallel processes, each worker's on CPUs of its own where they
+    fit (``cpu_slots``; ``pin``: see ``run_job_process``, or ``off``); ``on_done(job, code, log)`` after each."""
     todo = _todo(jobs, "local")
-    print(f"coopac sweep: {workers} workers x {threads} threads", flush=True)
+    slots = cpu_slots(workers, threads) if pin != "off" else None
+    free: queue.Queue[str | None] = queue.Queue()
+    for slot in list(slots) if slots else [None] * workers:
+        free.put(slot)
+    where = f", {pin} CPUs {' | '.join(slots)}" if slots else ""
+    print(f"coopac sweep: {workers} workers x {threads} threads{where}", flush=True)
+
+    def run(job: Job) -> tuple[int, str]:
+        slot = free.get()
+        try:
+            return run_job_process(job, threads, slot, pin)
+        finally:
+            free.put(slot)
+
     results = []
     bar = None
     if progress and todo:
@@ -164,7 +204,7 @@ def run_local(
 
         bar = tqdm(total=len(todo), unit="job", file=sys.stderr)
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(run_job_process, job, threads): job for job in todo}
+        futures = {pool.submit(run, job): job for job in todo}
         for fut in as_completed(futures):
             job = futures[fut]
             code, log = fut.result()
@@ -259,9 +299,21 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--retries", type=int, default=3, help="ray: retries of a failed trial (it resumes)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar over the jobs")
+    add_pin_flag(p)
     add_job_flags(p)
     add_config_flags(p, skip=("algo", "env", "coop"))
     p.set_defaults(handler=cmd_sweep)
+
+
+def add_pin_flag(p) -> None:
+    p.add_argument(
+        "--pin",
+        choices=PIN_MODES,
+        default="bind",
+        help="local: each worker's jobs on CPUs of their own, where workers x threads fit: bind (default) their "
+        "threads once JAX has started (the numbers of an unbound run), isolate from the start (faster; XLA "
+        "sizes its pool for them, so the last bits differ from an unbound run's), or off",
+    )
 
 
 def add_job_flags(p) -> None:
@@ -325,7 +377,7 @@ def cmd_sweep(args) -> int:
     if args.backend == "ray":
         results = run_ray(jobs, args.ray_address, threads, args.retries, workers=args.workers)
     else:
-        results = run_local(jobs, workers, threads, progress=not args.no_progress)
+        results = run_local(jobs, workers, threads, progress=not args.no_progress, pin=args.pin)
     failed = [r for r in results if r[1] != 0]
     done = sum(j.status() == "done" for j in jobs)
     print(f"coopac sweep: {done}/{len(jobs)} jobs done, {len(failed)} failed", flush=True)

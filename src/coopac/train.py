@@ -128,6 +128,9 @@ class Trainer:
     # -- setup --------------------------------------------------------------------------------------
     def _setup(self) -> None:
         cfg = self.cfg
+        cpus = resources.job_cpus()
+        if cpus is not None:  # before the first compile; the numbers stay those of an unbound run
+            resources.bind_threads(cpus)
         self.envs = [envs_mod.make_env(cfg.env) for _ in cfg.seeds]
         self.eval_envs = [[envs_mod.make_env(cfg.env) for _ in range(cfg.eval_episodes)] for _ in cfg.seeds]
         keep = self.ckpt_every > 0
