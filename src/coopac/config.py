@@ -18,6 +18,9 @@ VALUE_NETS = ("skip", "train")
 RECORDED_BEFORE_FIELD = {"value_net": "train"}
 
 
+SEED_BATCHING = ("auto", "loop", "threads", "vmap")  # how a run's seeds are stepped (coopac.seeds)
+
+
 def _f(default, help: str, **kw):
     if isinstance(default, (list, dict, tuple)):
         return field(default_factory=lambda: type(default)(default), metadata={"help": help, **kw})
@@ -157,8 +160,8 @@ class Config:
             _positive_int("actor_delay", self.actor_delay)
         if self.checkpoint_every is not None and (self.checkpoint_every < 0):
             raise UserError(f"--checkpoint-every must be >= 0, got {self.checkpoint_every}")
-        if self.seed_batching not in ("auto", "loop", "threads", "vmap"):
-            raise UserError(f"unknown --seed-batching {self.seed_batching!r}; choose auto, loop, threads or vmap")
+        if self.seed_batching not in SEED_BATCHING:
+            raise UserError(f"unknown --seed-batching {self.seed_batching!r}; choose {_choices(SEED_BATCHING)}")
         if not self.seeds:
             raise UserError("--seeds is empty")
         if len(set(self.seeds)) != len(self.seeds):
@@ -299,3 +302,8 @@ def parse_seeds(text: str) -> list[int]:
         except ValueError:
             raise UserError(f"bad --seeds {text!r}: use e.g. 0,1,2 or 0-4") from None
     return seeds
+
+
+def _choices(names) -> str:
+    """``a, b, c or d``"""
+    return ", ".join(names[:-1]) + f" or {names[-1]}"

@@ -27,10 +27,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from coopac.config import SEED_BATCHING
 from coopac.learner import STAT_KEYS, Learner
 from coopac.resources import seed_threads
-
-CHOICES = ("auto", "loop", "threads", "vmap")
 
 
 def choose(choice: str) -> str:
@@ -40,7 +39,7 @@ def choose(choice: str) -> str:
         if jax.default_backend() != "cpu":
             return "vmap"
         return "threads" if seed_threads() > 1 else "loop"
-    if choice not in CHOICES:
+    if choice not in SEED_BATCHING:
         raise ValueError(f"seed_batching must be auto, loop, threads or vmap, got {choice!r}")
     return choice
 
