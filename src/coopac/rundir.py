@@ -1,7 +1,7 @@
 """The run directory contract (see README): one directory per (env, method, coop, seed).
 
 <out>/<env>/<method>[-<coop>][-p<n>]/seed<k>/
-  config.json   resolved config, seed, coopac/jax/gymnasium/mujoco versions, git revision
+  config.json   resolved config, seed, versions (coopac, jax, gymnasium, mujoco, numpy, git, CPU kind and count)
   metrics.csv   one row per evaluation (deterministic: same seed, same file)
   timing.csv    steps/s and wall-clock time per evaluation (not deterministic, so kept apart)
   tb/           TensorBoard events
