@@ -6,18 +6,19 @@
 The campaigns run as two one-thread jobs (``coopac sweep``'s default on this 2-core CPU), so that is what is
 measured: for each configuration, two ``benchmarks/trainer_overhead.py`` runs (HalfCheetah-v5, seeds 0 and
 1, ``coopac.sweep.thread_env(1)``) start together; each reports its learning-phase steps/s (``timing.csv``,
-evaluation excluded, first learning window dropped) and where an environment step's time goes (medians of
-per-step timers: the fused update-and-act call, the env step, replay sample and store, the rest of the loop;
-the evaluation's time spread over the window's steps). Configurations and variants are interleaved,
+evaluation excluded, first learning window dropped) and where an environment step's time goes (means of
+per-step timers, so the parts add up: the fused update-and-act call, the env step, replay sample and
+store, the rest of the loop; the evaluation's time spread over the window's steps). Configurations and
+variants are interleaved,
 ``--repeats`` times. A variant is how the two jobs run: ``unbound`` free to run on both cores (``coopac
-sweep --no-pin``), ``bound`` each job's threads bound to a core of its own once JAX's CPU client exists
+sweep --pin off``), ``bound`` each job's threads bound to a core of its own once JAX's CPU client exists
 (``COOPAC_CPUS``, what ``coopac sweep`` does by default: the numbers stay an unbound run's), ``pinned`` each
 job on its own core from its start (``os.sched_setaffinity`` before exec: XLA then sizes its thread pool to
 one and partitions its loops differently, so the numbers differ in the last bits), and ``flag=VALUE`` (or
 e.g. ``bound+flag=VALUE``) with ``--xla_cpu_<flag>=VALUE`` added to ``XLA_FLAGS``.
 
 Against that, in the same run: XLA's FLOP count of the compiled step (averaged over the method's delay
-schedule; for pair-by-pair methods the while loop's body counts once, see ``coop_cost.py``), and the one-core
+schedule, with the pair-by-pair methods' ``lax.scan`` unrolled so that every pair counts), and the one-core
 matmul rate (``common.matmul_gflops``'s chain of 256 x 256 matmuls in a one-thread process), alone and with a
 second such process beside it. The bound is that rate over the step's FLOPs; the ratio is steps/s over the
 bound. Pause background work while it runs.

@@ -309,11 +309,16 @@ class SeedStatus:
     state: str  # done | running | stopped | elsewhere (only collected rows here: restarts from 0) | new
 
     @property
+    def steps_left(self) -> int:
+        if self.state == "done":
+            return 0
+        return self.steps - (0 if self.state == "elsewhere" else self.done)
+
+    @property
     def seconds_left(self) -> float | None:
         if self.state == "done":
             return 0.0
-        start = 0 if self.state == "elsewhere" else self.done
-        return None if not self.rate else (self.steps - start) / self.rate
+        return None if not self.rate else self.steps_left / self.rate
 
 
 def learning_rate(timing: list[dict], warmup: int, last: int = 10) -> float | None:
@@ -378,7 +383,7 @@ def status(jobs: list, workers: int, runs: str, results: str) -> tuple[list[Seed
     loads = []
     for job, s in zip(jobs, out):
         rate = s.rate or float(np.median(by_kind.get((job.cfg.algo, job.cfg.coop), known)))
-        loads.append(0.0 if s.state == "done" else (s.steps - (0 if s.state == "elsewhere" else s.done)) / rate)
+        loads.append(s.steps_left / rate)
     # greedy schedule of the remaining jobs in run order on `workers` workers (what the local runner does)
     free = [0.0] * max(1, workers)
     for load in loads:

@@ -60,10 +60,7 @@ def seed_threads() -> int:
         if value < 1:
             raise UserError(f"COOPAC_SEED_THREADS must be a positive integer, got {text!r}")
         return value
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
+    return len(allowed_cpus())
 
 
 def allowed_cpus() -> set[int]:
