@@ -77,7 +77,7 @@ def test_markdown_latex_csv_and_figures(runs, tmp_path):
     written = report.make_report(runs, out, reps=200, min_seeds=2, bold="mean", normalise="minmax")
     md = open(written["table1.md"]).read()
     assert "| DARC | 25.00 ± 11.18 | 4.00 ± 2.24 |" in md
-    assert "**57.50 ± 8.29**" in md and "budget 1,000" in md and "last 10% of the budget" in md
+    assert "**57.50 ± 8.29**" in md and "budget 1,000" in md and "last 10% of each run's budget" in md
     assert "\\textbf{57.50 $\\pm$ 8.29 (+32.5 [" in open(written["table1.tex"]).read()
     assert "std_over_seed_finals" in open(written["table1.csv"]).read()
     for name in ("curves_darc.png", "profiles.png", "report.md"):
@@ -371,6 +371,55 @@ def test_runs_of_different_configurations_are_never_pooled(tmp_path):
         write_run(root3, "Hopper-v5", "td3-I", "td3", "I", seed, 1000, 50, pre + [5.0, 5.0], batch_size=256)
     rows, _ = report.table(report.scan(root3), ("none", "I", "II"), "none", min_seeds=3, reps=200)
     assert [(r.name, r.diffs) for r in rows] == [("TD3 [batch 100]", {}), ("Our TD3 (I) [batch 256]", {})]
+
+
+def test_a_default_spelled_out_is_the_same_experiment(tmp_path):
+    """--actor-delay 2 is TD3's default and lambda=0.1 DARC's HalfCheetah value: one cell each, no label;
+    a value that really differs (lambda 0.3, actor delay 3) is its own labelled row."""
+    root = str(tmp_path / "runs")
+    env = "HalfCheetah-v5"
+    write_run(root, env, "a/td3", "td3", "none", 0, 1000, 50, [1.0] * 20, actor_delay=None)
+    write_run(root, env, "b/td3", "td3", "none", 1, 1000, 50, [3.0] * 20, actor_delay=2)
+    write_run(root, env, "c/td3", "td3", "none", 2, 1000, 50, [9.0] * 20, actor_delay=3)
+    write_run(root, env, "a/darc", "darc", "none", 0, 1000, 50, [1.0] * 20, method_args={})
+    write_run(root, env, "b/darc", "darc", "none", 1, 1000, 50, [3.0] * 20, method_args={"lambda": 0.1})
+    write_run(root, env, "c/darc", "darc", "none", 2, 1000, 50, [9.0] * 20, method_args={"lambda": 0.3})
+    rows, _ = report.table(report.scan(root), ("none", "I", "II"), "none")
+    cells = {r.name: (r.cells[env].seeds, r.cells[env].mean) for r in rows}
+    assert cells == {
+        "TD3 [actor delay default]": (2, 2.0),
+        "TD3 [actor delay 3]": (1, 9.0),
+        "DARC [args default]": (2, 2.0),
+        "DARC [args lambda=0.3]": (1, 9.0),
+    }
+
+
+def test_seeds_still_going_are_not_compared(tmp_path):
+    """A cell's running seeds are shown (marked *) but left out of its difference and the aggregates: a seed
+    at 40% of its budget is not a final return."""
+    root = str(tmp_path / "runs")
+    env, pre = "Hopper-v5", [0.0] * 18
+    for seed in range(3):
+        write_run(root, env, "td3", "td3", "none", seed, 1000, 50, pre + [10.0, 10.0])
+        write_run(root, env, "td3-I", "td3", "I", seed, 1000, 50, pre + [16.0, 16.0])
+    write_run(root, env, "td3-I", "td3", "I", 3, 1000, 50, [100.0] * 8, done=False)  # at 400 of 1000
+    for seed in range(2):
+        write_run(root, env, "td3-II", "td3", "II", seed, 1000, 50, [100.0] * 8, done=False)
+    runs = report.scan(root)
+    rows, _ = report.table(runs, ("none", "I", "II"), "none", min_seeds=3, reps=200)
+    by_name = {r.name: r for r in rows}
+    one, two = by_name["Our TD3 (I)"], by_name["Our TD3 (II)"]
+    assert one.cells[env].seeds == 4 and one.cells[env].partial  # the cell shows all four
+    d = one.diffs[env]
+    assert d.diff == pytest.approx(6.0) and (d.seeds, d.base_seeds) == (3, 3) and d.running == (1, 0)
+    assert "1 seed(s) still going left out" in d.text()
+    assert two.diffs[env].text() == "not compared: 2 seed(s) still going left out" and not two.better[env]
+    agg = report.aggregates(runs, reps=100, min_seeds=3)
+    assert set(agg["iqm"]) == {"none", "I"}  # II has no finished seed
+    norm, _, _ = report.normalised_finals(runs, "none")
+    assert norm[("Hopper-v5", "td3", "I")] == pytest.approx([16.0, 16.0, 16.0])  # the running seed left out
+    csv_text = report.table_csv(rows)
+    assert ",nan," not in csv_text
 
 
 def test_output_paths_seeds_and_batching_do_not_split_a_cell(tmp_path):

@@ -6,8 +6,9 @@ Definitions (written into every report):
   * table cell: mean +- std of the *pooled* evaluations in that window over all seeds (population std, as
     spec A23 reads the paper's "standard deviation of these rewards"); the CSV also has the std over seeds of
     the per-seed final returns;
-  * a run still going is reported on the evaluations it has, marked with ``*`` (its window is the last 10%
-    of the steps it has reached);
+  * a run still going is reported in its cell on the evaluations it has, marked with ``*`` (its window is
+    the last 10% of the steps it has reached), and left out of the differences and the aggregates, which
+    compare finished runs only (a run still going is at another point of its learning curve);
   * difference of a coop cell to its base: mean over seeds of the final returns minus the base's, with a 95%
     percentile-bootstrap interval (the seeds of each cell resampled independently, 2000 times, fixed seed),
     and the probability of improvement P(X > Y) per env (rliable); only where both cells have at least

@@ -33,7 +33,7 @@ def normalised_finals(runs: list[Run], mode: str = "base", min_seeds: int = 1) -
     for having fewer than ``min_seeds`` seeds). See ``coopac.stats.normalise`` for ``mode``."""
     finals = defaultdict(list)
     for r in runs:  # a task is a method in one configuration: the tag joins the algo, the coop tag the variant
-        if r.window_values() and r.pairs is None:
+        if r.window_values() and r.pairs is None and not r.partial:  # finished runs only, as the differences
             algo = r.algo + (f" [{r.tag}]" if r.tag else "")
             coop = r.coop + (f" [{r.coop_tag}]" if r.coop_tag else "")
             finals[(r.env, algo, coop)].append((r.seed, r.final))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 
 from coopac import paper
 from coopac.methods.constants import env_family
@@ -95,6 +96,10 @@ def latex(rows, envs, title: str, runs: list[Run], bold: str = "interval") -> st
     return "\n".join(lines) + "\n"
 
 
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None  # not compared: a cell whose seeds are all still going
+
+
 def table_csv(rows) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -126,7 +131,7 @@ def table_csv(rows) -> str:
         for env, c in row.cells.items():
             ref = paper.lookup(row.algo, row.coop, env_family(env))
             d = row.diffs.get(env)
-            diff = ["", "", "", ""] if d is None else [repr(d.diff), opt(d.lo), opt(d.hi), d.base_seeds]
+            diff = ["", "", "", ""] if d is None else [opt(_finite(d.diff)), opt(d.lo), opt(d.hi), d.base_seeds]
             poi = ["", "", ""] if d is None or d.poi is None else [repr(x) for x in d.poi]
             w.writerow(
                 [

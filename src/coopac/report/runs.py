@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import warnings
 from collections import defaultdict
 from dataclasses import dataclass, field
 
@@ -88,11 +89,40 @@ SETTING_NAMES = {
 }
 
 
-def settings_of(cfg: dict) -> dict:
-    """A recorded config's experiment-defining keys, a key it lacks (added to coopac since) at the value that
-    run computed, so that old and new records of one experiment compare equal."""
+def settings_of(cfg: dict, method: dict | None = None) -> dict:
+    """A recorded config's experiment-defining keys at the values the run computed with, so that old and
+    new records of one experiment compare equal: a key it lacks (added to coopac since) at the value that run
+    used; the actor delay and the method constants as what they change from the method's defaults on the
+    run's env (``None`` and ``{}`` where nothing), so that ``--actor-delay 2`` and TD3's default, or
+    ``--method-arg lambda=0.1`` and DARC's HalfCheetah value, are one experiment. ``method`` is the record's
+    ``method`` entry (the values the run resolved); a method this process does not know (a plugin not
+    imported) is compared as recorded."""
     full = {**Config().to_dict(), **RECORDED_BEFORE_FIELD, **cfg}
+    defaults = _method_defaults(full)
+    if defaults is not None:
+        delay, consts = defaults
+        method = method or {}
+        used = {**consts, **(full.get("method_args") or {}), **method.get("constants", {})}
+        full["method_args"] = {k: v for k, v in used.items() if consts.get(k, object()) != v}
+        effective = method.get("actor_delay", full.get("actor_delay") or delay)
+        full["actor_delay"] = None if effective == delay else effective
     return {k: v for k, v in full.items() if k not in NOT_SETTINGS}
+
+
+def _method_defaults(cfg: dict) -> tuple[int, dict] | None:
+    """The method's own actor delay and constants on the run's env, from its registration; None where this
+    process does not know the method."""
+    from coopac import methods
+    from coopac.methods.constants import resolve
+
+    try:
+        method = methods.get(cfg["algo"])
+        with warnings.catch_warnings():  # a missing per-env row was said when the run trained
+            warnings.simplefilter("ignore")
+            consts = resolve(method, cfg["env"])
+    except (KeyError, ValueError, TypeError):
+        return None
+    return method.resolved(consts).actor_delay, consts
 
 
 def _setting_text(key: str, value) -> str:
@@ -160,7 +190,7 @@ def scan(root: str, skipped: list | None = None) -> list[Run]:
                 int(record["seed"]),
                 int(cfg["steps"]),
                 int(cfg["eval_every"]),
-                settings=settings_of(cfg),
+                settings=settings_of(cfg, record.get("method")),
             )
             if run.eval_every < 1 or run.steps < 1:
                 raise ValueError

@@ -85,26 +85,43 @@ class Difference:
     seeds: int
     base_seeds: int
     poi: tuple[float, float, float] | None = None  # P(X > Y) and its interval, per env
+    running: tuple[int, int] = (0, 0)  # seeds still going, of this cell and of the base: not compared
 
     def text(self) -> str:
-        n = f"n = {self.seeds} vs {self.base_seeds}"
+        left = self.running_text()
+        if not np.isfinite(self.diff):
+            return f"not compared: {left}"
+        n = f"n = {self.seeds} vs {self.base_seeds}" + (f"; {left}" if left else "")
         if self.lo is None:
             return f"{self.diff:+.2f} ({n}; no interval below --min-seeds)"
         poi = "" if self.poi is None else f"; P(X>Y) {self.poi[0]:.2f} [{self.poi[1]:.2f}, {self.poi[2]:.2f}]"
         return f"{self.diff:+.2f} [{self.lo:+.2f}, {self.hi:+.2f}] ({n}{poi})"
 
+    def running_text(self) -> str:
+        mine, base = self.running
+        parts = [f"{k} seed(s) {who}still going" for k, who in ((mine, ""), (base, "of the base ")) if k]
+        return " and ".join(parts) + " left out" if parts else ""
+
 
 def seed_finals(runs: list[Run]) -> list[float]:
-    return [r.final for r in sorted(runs, key=lambda r: r.seed) if r.window_values()]
+    """The final returns, by seed, of the runs that finished (a run still going is at another horizon)."""
+    return [r.final for r in sorted(runs, key=lambda r: r.seed) if r.window_values() and not r.partial]
 
 
 def difference(runs: list[Run], base_runs: list[Run], min_seeds: int, reps: int) -> Difference | None:
+    """Only finished runs are compared: a seed still going is at another point of its learning curve."""
     x, y = seed_finals(runs), seed_finals(base_runs)
-    if not x or not y:
+    running = (
+        sum(r.partial for r in runs if r.window_values()),
+        sum(r.partial for r in base_runs if r.window_values()),
+    )
+    if not (x or running[0]) or not (y or running[1]):
         return None
+    if not x or not y:
+        return Difference(float("nan"), None, None, len(x), len(y), running=running)
     if min(len(x), len(y)) < min_seeds:
-        return Difference(float(np.mean(x) - np.mean(y)), None, None, len(x), len(y))
-    d = Difference(*stats.bootstrap_difference(x, y, reps=reps), len(x), len(y))
+        return Difference(float(np.mean(x) - np.mean(y)), None, None, len(x), len(y), running=running)
+    d = Difference(*stats.bootstrap_difference(x, y, reps=reps), len(x), len(y), running=running)
     try:
         from rliable import library as rly
         from rliable import metrics
@@ -164,15 +181,14 @@ def _row(groups, envs, algo, v, pairs, tag, coop_tag, base_variant, min_seeds, b
         return None
     is_base = (v, pairs, coop_tag) == (base_variant, None, "")
     diffs, better = {}, {}
-    for env, c in cells.items():
+    for env in cells:
         base_runs = groups.get((env, algo, base_variant, None, tag, ""), [])
         mine = groups[(env, algo, v, pairs, tag, coop_tag)]
         d = None if is_base else difference(mine, base_runs, min_seeds, reps)
         if d is not None:
             diffs[env] = d
-        if bold == "mean":
-            base = cell(base_runs)
-            better[env] = not is_base and base is not None and c.mean > base.mean
+        if bold == "mean":  # the paper's convention, on the finished runs as the difference
+            better[env] = d is not None and bool(np.isfinite(d.diff)) and d.diff > 0
         else:
             better[env] = d is not None and d.lo is not None and d.lo > 0
     return Row(variant_name(algo, v, pairs, tag, coop_tag), algo, v, cells, better, diffs)
@@ -181,9 +197,10 @@ def _row(groups, envs, algo, v, pairs, tag, coop_tag, base_variant, min_seeds, b
 def budget_note(runs: list[Run]) -> str:
     budgets = sorted({r.steps for r in runs})
     text = ", ".join(f"{b:,}" for b in budgets)
-    note = f"budget {text} env steps per run"
+    note = f"budget{'s' if len(budgets) > 1 else ''} {text} env steps per run"
     if any(b < 1_000_000 for b in budgets):
-        note += " (shorter than the paper's 1M: final-return window = last 10% of the budget)"
+        which = "shorter" if all(b < 1_000_000 for b in budgets) else "some shorter"
+        note += f" ({which} than the paper's 1M: final-return window = last 10% of each run's budget)"
     partial = sum(r.partial for r in runs)
     if partial:
         note += f"; * = {partial} run(s) still going, reported on what they have"
