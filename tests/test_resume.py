@@ -4,6 +4,7 @@ the final metrics and parameters equal an uninterrupted run bit for bit. Safe lo
 import json
 import os
 import pickle
+import shutil
 import signal
 import subprocess
 import sys
@@ -279,6 +280,30 @@ def test_resume_takes_the_run_root_as_eval_does(finished_run, capsys, tmp_path):
     capsys.readouterr()
     rc, err = _resume_error(capsys, os.path.dirname(finished_run))
     assert rc == 2 and "holds 2 separately trained runs; resume one of:" in err and finished_run in err
+
+
+def test_the_out_directory_of_one_run_names_it(finished_run, capsys, tmp_path):
+    """``--out`` is what a user typed: eval, export, load_policy and --resume take it (or ``<out>/<env>``) for
+    the one run below it, and list the runs where there are several."""
+    from coopac import load_policy
+
+    out = os.path.dirname(os.path.dirname(os.path.dirname(finished_run)))
+    for path in (out, os.path.dirname(os.path.dirname(finished_run))):
+        assert main(["eval", path, "--episodes", "1"]) == 0
+        assert finished_run in capsys.readouterr().out
+        assert repr(load_policy(path)) == repr(load_policy(finished_run))
+    metrics = open(os.path.join(finished_run, "metrics.csv")).read()
+    os.remove(os.path.join(finished_run, "done.json"))
+    assert main(["train", "--resume", out, "--no-progress", "--no-tensorboard"]) == 0
+    assert open(os.path.join(finished_run, "metrics.csv")).read() == metrics
+    shutil.copytree(os.path.dirname(finished_run), os.path.join(out, "Pendulum-v1", "td3-copy"))
+    capsys.readouterr()
+    for argv in (["eval", out], ["export", out, "--out", str(tmp_path / "p.npz")]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert "holds 2 runs; name one of:" in err and os.path.dirname(finished_run) in err
+    rc, err = _resume_error(capsys, out)
+    assert rc == 2 and "--resume" in err and "holds 2 runs" in err
 
 
 def test_video_every_is_checked_before_anything_is_written(tmp_path, capsys):

@@ -93,7 +93,9 @@ def build_parser() -> Parser:
         description="Load a checkpoint, act as training evaluates (the competing pairs' "
         "selection, no noise) and report the returns and how often each pair acted.",
     )
-    ev.add_argument("run_dir", help="a seed directory, or a run root <out>/<env>/<method> with --seed")
+    ev.add_argument(
+        "run_dir", help="a seed directory, or a run root <out>/<env>/<method> (or the --out of one run) with --seed"
+    )
     _policy_source_flags(ev)
     ev.add_argument(
         "--episodes",
@@ -124,7 +126,7 @@ def build_parser() -> Parser:
         description="Write the actors and the critics the competition reads, with a JSON "
         "description (shapes, env id, action bounds), loadable by coopac.load_policy.",
     )
-    ex.add_argument("run_dir", help="a seed directory, or a run root with --seed")
+    ex.add_argument("run_dir", help="a seed directory, or a run root (or the --out of one run) with --seed")
     _policy_source_flags(ex)
     ex.add_argument(
         "--out",
@@ -282,13 +284,14 @@ def cmd_train(args) -> int:
 
 
 def resume_seed_dir(path: str) -> str:
-    """``--resume``'s seed directory: ``path`` itself, or, for a run root ``<out>/<env>/<method>`` as ``eval``
-    takes, the first seed of the one run trained there (a root holding seeds trained separately is
-    ambiguous: the error lists them)."""
+    """``--resume``'s seed directory: ``path`` itself, or, for a run root ``<out>/<env>/<method>`` (or the
+    ``--out`` directory of one run) as ``eval`` takes, the first seed of the one run trained there (a root
+    holding seeds trained separately is ambiguous: the error lists them)."""
     from coopac import rundir
 
     if os.path.isfile(os.path.join(path, "config.json")) or not os.path.isdir(path):
         return path
+    path = rundir.one_run_root(path, "--resume")
     runs: dict = {}
     for name in sorted(os.listdir(path)):
         seed_dir = os.path.join(path, name)

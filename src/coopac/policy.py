@@ -176,9 +176,13 @@ def _greedy(actor, critic, obs, selection):
 
 # -- loading --------------------------------------------------------------------------------------------
 def seed_dir(run_dir: str, seed: int | None = None) -> str:
-    """A seed directory from a seed directory, or from a run root (``<out>/<env>/<method>``) and ``seed``."""
+    """A seed directory from a seed directory, or from a run root (``<out>/<env>/<method>``, or the ``--out``
+    directory of one run) and ``seed``."""
+    from coopac import rundir
+
     if not os.path.isdir(run_dir):
         raise UserError(f"{run_dir!r} is not a directory")
+    run_dir = rundir.one_run_root(run_dir, "RUN_DIR")
     if os.path.exists(os.path.join(run_dir, "config.json")):
         if seed is not None and os.path.basename(os.path.normpath(run_dir)) != f"seed{seed}":
             raise UserError(f"{run_dir!r} is a seed directory of another seed than --seed {seed}")

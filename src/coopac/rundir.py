@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import glob
 import io
 import json
 import os
+import re
 import subprocess
 import tempfile
 
@@ -29,6 +31,35 @@ def method_label(algo: str, coop: str, pairs: int | None) -> str:
 
 def run_path(out: str, env: str, algo: str, coop: str, pairs: int | None, seed: int) -> str:
     return os.path.join(out, env, method_label(algo, coop, pairs), f"seed{seed}")
+
+
+def run_roots(path: str) -> list[str]:
+    """The run roots (``<out>/<env>/<method>``: directories with ``seed<k>/config.json``) at ``path`` or up to
+    two levels below it, so that the ``--out`` directory or ``<out>/<env>`` names the runs they hold."""
+    found = []
+    for depth in range(3):
+        pattern = os.path.join(glob.escape(path), *["*"] * depth, "seed*", "config.json")
+        for config in sorted(glob.glob(pattern)):
+            seed = os.path.dirname(config)
+            if re.fullmatch(r"seed\d+", os.path.basename(seed)):
+                root = os.path.dirname(seed)
+                if root not in found:
+                    found.append(root)
+        if found:
+            return found
+    return found
+
+
+def one_run_root(path: str, what: str) -> str:
+    """``path`` if it is a seed directory or a run root; else the one run root below it (an ``--out``
+    directory of one run); several are a one-line error that lists them. ``what`` names the argument."""
+    if not os.path.isdir(path) or os.path.isfile(os.path.join(path, "config.json")):
+        return path
+    roots = run_roots(path)
+    if len(roots) > 1:
+        shown = ", ".join(roots[:6]) + (f", ... ({len(roots)} in all)" if len(roots) > 6 else "")
+        raise UserError(f"{what} {path!r} holds {len(roots)} runs; name one of: {shown}")
+    return roots[0] if roots else path
 
 
 def cpu_kind() -> str:
