@@ -161,7 +161,7 @@ class Config:
         if self.checkpoint_every is not None and (self.checkpoint_every < 0):
             raise UserError(f"--checkpoint-every must be >= 0, got {self.checkpoint_every}")
         if self.seed_batching not in SEED_BATCHING:
-            raise UserError(f"unknown --seed-batching {self.seed_batching!r}; choose {_choices(SEED_BATCHING)}")
+            raise UserError(f"unknown --seed-batching {self.seed_batching!r}; choose {one_of(SEED_BATCHING)}")
         if not self.seeds:
             raise UserError("--seeds is empty")
         if len(set(self.seeds)) != len(self.seeds):
@@ -304,6 +304,6 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
-def _choices(names) -> str:
-    """``a, b, c or d``"""
+def one_of(names) -> str:
+    """``a, b, c or d``: the choices an error message offers."""
     return ", ".join(names[:-1]) + f" or {names[-1]}"

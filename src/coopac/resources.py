@@ -19,6 +19,7 @@ every other actor's action, n(n - 1) passes), and ``Trainer`` says so before it 
 
 from __future__ import annotations
 
+import itertools
 import os
 
 from coopac.errors import UserError
@@ -73,15 +74,10 @@ def allowed_cpus() -> set[int]:
 
 def cpu_list(cpus) -> str:
     """``{0, 1, 2, 5}`` as ``0-2,5`` (the form ``COOPAC_CPUS`` and taskset take)."""
-    parts: list[str] = []
-    run: list[int] = []
-    for c in sorted(cpus):
-        if run and c != run[-1] + 1:
-            parts.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))
-            run = []
-        run.append(c)
-    if run:
-        parts.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))
+    parts = []
+    for _, run in itertools.groupby(enumerate(sorted(cpus)), key=lambda ic: ic[1] - ic[0]):  # consecutive CPUs
+        first, *rest = [c for _, c in run]
+        parts.append(f"{first}-{rest[-1]}" if rest else str(first))
     return ",".join(parts)
 
 

@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from coopac.config import SEED_BATCHING
+from coopac.config import SEED_BATCHING, one_of
 from coopac.learner import STAT_KEYS, Learner
 from coopac.resources import seed_threads
 
@@ -40,7 +40,7 @@ def choose(choice: str) -> str:
             return "vmap"
         return "threads" if seed_threads() > 1 else "loop"
     if choice not in SEED_BATCHING:
-        raise ValueError(f"seed_batching must be auto, loop, threads or vmap, got {choice!r}")
+        raise ValueError(f"seed_batching must be {one_of(SEED_BATCHING)}, got {choice!r}")
     return choice
 
 
