@@ -121,7 +121,8 @@ def test_partial_runs_and_torn_lines(tmp_path):
     written = report.make_report(root, str(tmp_path / "rep"), reps=100)
     md = open(written["table1.md"]).read()
     # the torn row is ignored; window = last 10% of the 500 steps reached = the evaluation at 500
-    assert "| TD3 | 3.00 (1 evaluation)* |" in md and "still going" in md and "± 0.00" not in md
+    assert "| TD3 | 3.00 (1 evaluation)* |" in md and "± 0.00" not in md
+    assert "2 run(s) still going (at 0 to 500 steps)" in md
 
 
 def test_paper_numbers_beside_ours_at_one_million(tmp_path):

@@ -201,7 +201,9 @@ def budget_note(runs: list[Run]) -> str:
     if any(b < 1_000_000 for b in budgets):
         which = "shorter" if all(b < 1_000_000 for b in budgets) else "some shorter"
         note += f" ({which} than the paper's 1M: final-return window = last 10% of each run's budget)"
-    partial = sum(r.partial for r in runs)
-    if partial:
-        note += f"; * = {partial} run(s) still going, reported on what they have"
+    going = [r for r in runs if r.partial]
+    if going:
+        reached = sorted({r.reached for r in going})
+        at = f"{reached[0]:,}" if len(reached) == 1 else f"{reached[0]:,} to {reached[-1]:,}"
+        note += f"; * = {len(going)} run(s) still going (at {at} steps), reported on what they have"
     return note
