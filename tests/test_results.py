@@ -50,14 +50,15 @@ def test_the_path_check_finds_an_absolute_path():
 
 
 # (campaign, seed directory) of the committed seeds that a rerun must reproduce row for row, on the CPU kind
-# (rundir.cpu_kind) and CPU count (resources.xla_cpus) that made them; these three predate those records and
-# were made and rerun on 2-CPU AVX-512 machines
+# (rundir.cpu_kind) and CPU count (resources.xla_cpus) that made them; the first three predate those records
+# and were made and rerun on 2-CPU AVX-512 machines, SW seed 1 records a 2-CPU AVX2 machine
 LEGACY_CPU = "x86_64-avx512"
 LEGACY_CPUS = 2
 REPRODUCED = [
     ("td3-paper-100k", "HalfCheetah-v5/td3/seed0"),
     ("coop-td3-100k", "HalfCheetah-v5/td3-II/seed0"),
     ("paper-sw-halfcheetah-1m", "HalfCheetah-v5/sw/seed0"),
+    ("paper-sw-halfcheetah-1m", "HalfCheetah-v5/sw/seed1"),  # made on AVX2: the guard runs on either CPU kind
 ]
 RERUN_STEPS = 20_000
 PINNED = ("mujoco", "jax", "gymnasium", "numpy")  # the versions a bit-exact rerun needs (constraints.txt)
@@ -88,7 +89,7 @@ def test_constraints_pin_the_versions_of_the_committed_evidence():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("campaign, seed_dir", REPRODUCED, ids=[c for c, _ in REPRODUCED])
+@pytest.mark.parametrize("campaign, seed_dir", REPRODUCED, ids=[f"{c}:{d}" for c, d in REPRODUCED])
 def test_committed_results_reproduce(tmp_path, campaign, seed_dir):
     """The first 20k steps of a committed seed, rerun from its config.json, give its metrics.csv rows
     exactly (every column, every digit). A change that breaks this changes the numbers: say why in the
