@@ -190,7 +190,7 @@ def seed_dir(run_dir: str, seed: int | None = None) -> str:
     seeds = sorted(
         d
         for d in os.listdir(run_dir)
-        if re.fullmatch(r"seed\d+", d) and os.path.exists(os.path.join(run_dir, d, "config.json"))
+        if rundir.SEED_DIR.fullmatch(d) and os.path.exists(os.path.join(run_dir, d, "config.json"))
     )
     if not seeds:
         raise UserError(f"{run_dir!r} holds no run (no config.json, no seed<k>/ directories)")

@@ -33,6 +33,9 @@ def run_path(out: str, env: str, algo: str, coop: str, pairs: int | None, seed: 
     return os.path.join(out, env, method_label(algo, coop, pairs), f"seed{seed}")
 
 
+SEED_DIR = re.compile(r"seed\d+")  # a seed directory's name (run_path writes it)
+
+
 def run_roots(path: str) -> list[str]:
     """The run roots (``<out>/<env>/<method>``: directories with ``seed<k>/config.json``) at ``path`` or up to
     two levels below it, so that the ``--out`` directory or ``<out>/<env>`` names the runs they hold."""
@@ -41,7 +44,7 @@ def run_roots(path: str) -> list[str]:
         pattern = os.path.join(glob.escape(path), *["*"] * depth, "seed*", "config.json")
         for config in sorted(glob.glob(pattern)):
             seed = os.path.dirname(config)
-            if re.fullmatch(r"seed\d+", os.path.basename(seed)):
+            if SEED_DIR.fullmatch(os.path.basename(seed)):
                 root = os.path.dirname(seed)
                 if root not in found:
                     found.append(root)
