@@ -59,6 +59,7 @@ REPRODUCED = [
     ("coop-td3-100k", "HalfCheetah-v5/td3-II/seed0"),
     ("paper-sw-halfcheetah-1m", "HalfCheetah-v5/sw/seed0"),
     ("paper-sw-halfcheetah-1m", "HalfCheetah-v5/sw/seed1"),  # made on AVX2: the guard runs on either CPU kind
+    ("coop-darc-100k", "HalfCheetah-v5/darc-I/seed4"),  # AVX2: the guard of Implementation I
 ]
 RERUN_STEPS = 20_000
 PINNED = ("mujoco", "jax", "gymnasium", "numpy")  # the versions a bit-exact rerun needs (constraints.txt)
