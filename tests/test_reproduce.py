@@ -97,6 +97,17 @@ def test_collect_keeps_evidence_and_no_machine_path(tmp_path):
     assert "DIFFERS" in notes[1] and "step 10" in notes[1] and open(d1).read().endswith("20,6.0\n")
 
 
+def test_collect_from_a_missing_run_root_is_an_error(capsys, tmp_path):
+    from coopac.cli import main
+
+    results = tmp_path / "results"
+    args = ["reproduce", "collect", "paper-sw-halfcheetah-1m", "--runs", str(tmp_path / "typo"), "--results"]
+    assert main([*args, str(results)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("coopac: error: --runs") and "no such run root" in err and "\n" not in err
+    assert not results.exists()
+
+
 def test_learning_rate_and_time_left_by_hand(tmp_path):
     timing = [
         {"step": 10, "sps": 1000.0, "eval_seconds": 0.0},  # warm-up: left out

@@ -482,6 +482,8 @@ def cmd_reproduce(args) -> int:
         print(status_text(rows, total, workers))
         return 0
     if args.reproduce_command == "collect":
+        if not os.path.isdir(runs):  # a mistyped --runs would otherwise collect nothing, silently
+            raise UserError(f"--runs {runs!r}: no such run root (where `coopac reproduce run` trained the seeds)")
         notes: list = []
         _print_collected(collect(runs, results, notes), results, notes)
         return 0
