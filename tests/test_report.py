@@ -396,8 +396,9 @@ def test_a_default_spelled_out_is_the_same_experiment(tmp_path):
 
 
 def test_seeds_still_going_are_not_compared(tmp_path):
-    """A cell's running seeds are shown (marked *) but left out of its difference and the aggregates: a seed
-    at 40% of its budget is not a final return."""
+    """A seed at 40% of its budget is not a final return: a cell with finished seeds reports those and counts
+    the running ones apart, a cell of running seeds only is marked *, and neither enters a difference or the
+    aggregates."""
     root = str(tmp_path / "runs")
     env, pre = "Hopper-v5", [0.0] * 18
     for seed in range(3):
@@ -410,7 +411,10 @@ def test_seeds_still_going_are_not_compared(tmp_path):
     rows, _ = report.table(runs, ("none", "I", "II"), "none", min_seeds=3, reps=200)
     by_name = {r.name: r for r in rows}
     one, two = by_name["Our TD3 (I)"], by_name["Our TD3 (II)"]
-    assert one.cells[env].seeds == 4 and one.cells[env].partial  # the cell shows all four
+    c1, c2 = one.cells[env], two.cells[env]
+    assert (c1.seeds, c1.going, c1.partial, c1.mean) == (3, 1, False, 16.0)  # the 100.0s of seed 3 left out
+    assert c1.text() == "16.00 ± 0.00 (+1 going)"
+    assert (c2.seeds, c2.going, c2.partial, c2.mean) == (2, 0, True, 100.0) and c2.text() == "100.00 ± 0.00*"
     d = one.diffs[env]
     assert d.diff == pytest.approx(6.0) and (d.seeds, d.base_seeds) == (3, 3) and d.running == (1, 0)
     assert "1 seed(s) still going left out" in d.text()

@@ -45,8 +45,9 @@ def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
         for r in mine:
             if r.env == env:
                 by_label[label_of(r)].append(r)
-        for label, members in sorted(by_label.items(), key=lambda kv: order(kv[0])):
+        for label, every in sorted(by_label.items(), key=lambda kv: order(kv[0])):
             coop = label[0]
+            members = [r for r in every if not r.partial] or every  # as the table's cells: finished runs first
             steps = sorted(set.intersection(*[{s for s, _ in r.evals} for r in members]))
             if not steps:
                 continue
@@ -54,6 +55,7 @@ def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
             mean, lo, hi = stats.bootstrap_mean_band(curves)
             name = variant_name(algo, *label)
             seeds = f"{len(members)} seed" + ("s" if len(members) > 1 else "")
+            seeds += f", +{len(every) - len(members)} going" if len(every) > len(members) else ""
             (line,) = ax.plot(steps, mean, label=f"{name} ({seeds})", color=colours[label])
             if len(members) > 1:
                 ax.fill_between(steps, lo, hi, alpha=0.2, color=line.get_color())

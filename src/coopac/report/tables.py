@@ -29,29 +29,38 @@ class Cell:
     std: float
     seed_std: float
     seeds: int
-    partial: bool
+    partial: bool  # the cell holds only runs still going (reported on what they have)
     evals: int = 0  # evaluations pooled
+    going: int = 0  # runs still going left out of a cell of finished runs
 
     def text(self) -> str:
         if not np.isfinite(self.mean):
             return "—"
         spread = " (1 evaluation)" if self.evals == 1 else f" ± {self.std:.2f}"
-        return f"{self.mean:.2f}{spread}" + ("*" if self.partial else "")
+        return (
+            f"{self.mean:.2f}{spread}"
+            + ("*" if self.partial else "")
+            + (f" (+{self.going} going)" if self.going else "")
+        )
 
 
 def cell(runs: list[Run]) -> Cell | None:
+    """A cell of finished runs where it has any (a run still going is at another point of its curve, so it is
+    left out and counted), else of the runs still going, marked partial."""
     runs = [r for r in runs if r.window_values()]
     if not runs:
         return None
-    pooled = np.concatenate([r.window_values() for r in runs])
-    finals = np.array([r.final for r in runs])
+    shown = [r for r in runs if not r.partial] or runs
+    pooled = np.concatenate([r.window_values() for r in shown])
+    finals = np.array([r.final for r in shown])
     return Cell(
         float(pooled.mean()),
         float(pooled.std()),
         float(finals.std()),
-        len(runs),
-        any(r.partial for r in runs),
+        len(shown),
+        all(r.partial for r in shown),
         len(pooled),
+        len(runs) - len(shown),
     )
 
 
@@ -205,5 +214,8 @@ def budget_note(runs: list[Run]) -> str:
     if going:
         reached = sorted({r.reached for r in going})
         at = f"{reached[0]:,}" if len(reached) == 1 else f"{reached[0]:,} to {reached[-1]:,}"
-        note += f"; * = {len(going)} run(s) still going (at {at} steps), reported on what they have"
+        note += (
+            f"; {len(going)} run(s) still going (at {at} steps): left out of a cell that has finished runs (+k"
+            " going), a cell of running runs only is reported on what they have (*)"
+        )
     return note
