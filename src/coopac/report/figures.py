@@ -9,7 +9,7 @@ import numpy as np
 from coopac import paper, stats
 from coopac.methods.constants import env_family
 from coopac.report.runs import VARIANT_NAMES, Run
-from coopac.report.tables import title, variant_name
+from coopac.report.tables import shown, title, variant_name
 
 
 def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
@@ -47,7 +47,7 @@ def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
                 by_label[label_of(r)].append(r)
         for label, every in sorted(by_label.items(), key=lambda kv: order(kv[0])):
             coop = label[0]
-            members = [r for r in every if not r.partial] or every  # as the table's cells: finished runs first
+            members = shown(every)  # as the table's cells
             steps = sorted(set.intersection(*[{s for s, _ in r.evals} for r in members]))
             if not steps:
                 continue

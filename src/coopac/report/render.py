@@ -81,7 +81,7 @@ def latex(rows, envs, title: str, runs: list[Run], bold: str = "interval") -> st
                 continue
             c = cells[e]
             spread = " (1 evaluation)" if c.evals == 1 else f" $\\pm$ {c.std:.2f}"
-            text = f"{c.mean:.2f}{spread}" + ("$^*$" if c.partial else "") + (f" (+{c.going} going)" if c.going else "")
+            text = f"{c.mean:.2f}{spread}{c.marks('$^*$')}"
             d = diffs.get(e)
             if d is not None and d.lo is not None:
                 text += f" ({d.diff:+.1f} [{d.lo:+.1f}, {d.hi:+.1f}])"

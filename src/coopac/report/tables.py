@@ -33,34 +33,39 @@ class Cell:
     evals: int = 0  # evaluations pooled
     going: int = 0  # runs still going left out of a cell of finished runs
 
+    def marks(self, star: str = "*") -> str:
+        """What follows the number: ``star`` for a cell of running runs, "(+k going)" for those left out."""
+        return (star if self.partial else "") + (f" (+{self.going} going)" if self.going else "")
+
     def text(self) -> str:
         if not np.isfinite(self.mean):
             return "—"
         spread = " (1 evaluation)" if self.evals == 1 else f" ± {self.std:.2f}"
-        return (
-            f"{self.mean:.2f}{spread}"
-            + ("*" if self.partial else "")
-            + (f" (+{self.going} going)" if self.going else "")
-        )
+        return f"{self.mean:.2f}{spread}{self.marks()}"
+
+
+def shown(runs: list[Run]) -> list[Run]:
+    """The runs a cell or curve shows: the finished ones where there are any (a run still going is at another
+    point of its curve), else those still going."""
+    return [r for r in runs if not r.partial] or runs
 
 
 def cell(runs: list[Run]) -> Cell | None:
-    """A cell of finished runs where it has any (a run still going is at another point of its curve, so it is
-    left out and counted), else of the runs still going, marked partial."""
+    """A cell of ``shown(runs)``, counting the running runs it leaves out."""
     runs = [r for r in runs if r.window_values()]
     if not runs:
         return None
-    shown = [r for r in runs if not r.partial] or runs
-    pooled = np.concatenate([r.window_values() for r in shown])
-    finals = np.array([r.final for r in shown])
+    shown_runs = shown(runs)
+    pooled = np.concatenate([r.window_values() for r in shown_runs])
+    finals = np.array([r.final for r in shown_runs])
     return Cell(
         float(pooled.mean()),
         float(pooled.std()),
         float(finals.std()),
-        len(shown),
-        all(r.partial for r in shown),
+        len(shown_runs),
+        all(r.partial for r in shown_runs),
         len(pooled),
-        len(runs) - len(shown),
+        len(runs) - len(shown_runs),
     )
 
 
