@@ -1,5 +1,7 @@
 """The report on synthetic run directories with known metrics: numbers by hand and by rliable directly."""
 
+import csv
+import io
 import json
 import math
 import os
@@ -425,6 +427,10 @@ def test_seeds_still_going_are_not_compared(tmp_path):
     assert norm[("Hopper-v5", "td3", "I")] == pytest.approx([16.0, 16.0, 16.0])  # the running seed left out
     csv_text = report.table_csv(rows)
     assert ",nan," not in csv_text
+    by_row = {(r["method"], r["env"]): r for r in csv.DictReader(io.StringIO(csv_text))}
+    first, second = by_row[("Our TD3 (I)", env)], by_row[("Our TD3 (II)", env)]
+    assert (first["seeds"], first["going"], first["partial"]) == ("3", "1", "0")  # seed 3 counted apart
+    assert (second["seeds"], second["going"], second["partial"]) == ("2", "0", "1")
 
 
 def test_output_paths_seeds_and_batching_do_not_split_a_cell(tmp_path):
