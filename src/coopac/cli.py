@@ -13,7 +13,7 @@ import sys
 from coopac import plugins
 from coopac.config import Config
 from coopac.errors import NumericalError, StorageError, UserError
-from coopac.flags import Parser, add_config_flags, config_from_args, given_fields, strict_int
+from coopac.flags import Parser, add_config_flags, add_stop_by_flag, config_from_args, given_fields, strict_int
 
 
 def build_parser() -> Parser:
@@ -63,6 +63,7 @@ def build_parser() -> Parser:
         help="stop after STEP environment steps (a multiple of the checkpoint period); --resume "
         "continues bit-exactly: a long run in chunks",
     )
+    add_stop_by_flag(train, "checkpoint the step reached and stop at WHEN")
     train.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard events")
     train.add_argument(
         "--track",
@@ -243,6 +244,7 @@ def cmd_train(args) -> int:
         video_every=args.video_every,
         stop_at=args.stop_at,
         keep_checkpoints=args.keep_checkpoints,
+        stop_by=args.stop_by,
     )
     if args.resume is not None:
         args.resume = resume_seed_dir(args.resume)
@@ -272,7 +274,11 @@ def cmd_train(args) -> int:
         )
         return 4
     if not records:
-        print(f"stopped at step {trainer.t} of {cfg.steps}; continue with: coopac train --resume {trainer.dirs[0]}")
+        why = f" ({trainer.stopped})" if trainer.stopped else ""
+        print(
+            f"stopped at step {trainer.t} of {cfg.steps}{why}; continue with: coopac train --resume {trainer.dirs[0]}",
+            flush=True,
+        )
         return 0
     for rec in records:
         print(

@@ -26,6 +26,20 @@ def add_command(sub, name: str, help: str, doc: str) -> argparse.ArgumentParser:
     return sub.add_parser(name, help=help, description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
 
 
+def add_stop_by_flag(p, what: str) -> None:
+    """``--stop-by WHEN`` (a deadline, seconds since the epoch once parsed: ``coopac.stopping``)."""
+    from coopac.stopping import parse_deadline
+
+    p.add_argument(
+        "--stop-by",
+        type=parse_deadline,
+        default=None,
+        metavar="WHEN",
+        help=f"{what}: a duration (90m, 2h30m), a clock time (13:25, its next occurrence) or an ISO date and "
+        "time; SIGTERM stops the same way. --resume continues bit-exactly",
+    )
+
+
 def int_list(text: str) -> list[int]:
     try:
         return [int(x) for x in text.split(",") if x.strip()]

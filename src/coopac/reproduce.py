@@ -2,6 +2,7 @@
 
     coopac reproduce list                                   # campaigns, and the paper's cells with their numbers
     coopac reproduce run paper-sw-halfcheetah-1m --workers 2
+    coopac reproduce run paper-sw-halfcheetah-1m --stop-by 13:30   # checkpoint, collect and stop at 13:30
     coopac reproduce run paper --cells sw:HalfCheetah       # one Table-1 cell: SW, Our SW (I) and (II), 5 seeds
     coopac reproduce run paper --table 1 --backend ray --ray-address auto   # all of Table 1 on a cluster
     coopac reproduce status paper-sw-halfcheetah-1m --workers 2
@@ -16,7 +17,9 @@ warm-up, 10 evaluation episodes every 10k steps, 1M steps, 5 seeds). ``--table``
 skipped, one with a checkpoint resumes bit-exactly. ``collect`` copies each seed's ``config.json``,
 ``metrics.csv``, ``timing.csv`` and, once finished, ``done.json`` (no checkpoints or replay), for seeds still
 running too, with the run root recorded relative to the campaign, so that no evidence depends on the machine
-that made it; ``run`` collects after every job and when it stops.
+that made it; ``run`` collects after every job and when it stops. ``--stop-by`` (or SIGTERM, what a scheduler
+sends before preempting a job) stops every job at a checkpoint of the step it reached, so a campaign on a
+machine lent for a fixed time loses nothing.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ import shutil
 from coopac import paper, rundir
 from coopac.config import Config, parse_seeds
 from coopac.errors import UserError
-from coopac.flags import Parser, add_command, add_config_flags, config_from_args
+from coopac.flags import Parser, add_command, add_config_flags, add_stop_by_flag, config_from_args
 
 KEPT_FILES = ("config.json", "metrics.csv", "timing.csv", "done.json")
 ENV_IDS = {"HalfCheetah": "HalfCheetah-v5", "Hopper": "Hopper-v5", "Walker2d": "Walker2d-v5", "Ant": "Ant-v5"}
@@ -453,6 +456,12 @@ def add_parser(sub) -> None:
             q.add_argument("--retries", type=int, default=3, help="ray: retries of a failed job (it resumes)")
             from coopac.sweep import add_pin_flag
 
+            add_stop_by_flag(
+                q,
+                "every job checkpoints and stops at WHEN, no job starts after it, and the rows of "
+                "every seed so far are collected",
+            )
+
             add_pin_flag(q)
             g = q.add_argument_group(
                 "overrides",
@@ -511,6 +520,7 @@ def _run(jobs: list, args, runs: str, results: str, workers: int) -> int:
                 args.retries,
                 workers=args.workers,
                 on_done=lambda *_: collect(runs, results, notes),
+                deadline=args.stop_by,
             )
         else:
             out = sweep.run_local(
@@ -520,11 +530,12 @@ def _run(jobs: list, args, runs: str, results: str, workers: int) -> int:
                 progress=False,
                 on_done=lambda *_: collect(runs, results, notes),
                 pin=args.pin,
+                deadline=args.stop_by,
             )
     finally:  # however the run stops, the rows of every seed so far are kept
         _print_collected(collect(runs, results, notes), results, notes)
     failed = [r for r in out if r[1] != 0]
-    print(f"coopac reproduce: {sum(j.status() == 'done' for j in jobs)}/{len(jobs)} jobs done, {len(failed)} failed")
+    print(f"coopac reproduce: {sweep.summary(jobs, failed)}", flush=True)
     return 1 if failed else 0
 
 

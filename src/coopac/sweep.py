@@ -5,6 +5,9 @@ whose seed directories all hold ``done.json`` is skipped; one with a run directo
 resumed from its checkpoint (``coopac train --resume``); the others start fresh. Jobs run as separate
 ``python -m coopac train`` processes, so a crash of one never takes the grid down, and results land in the
 ordinary run directories whatever the backend.
+
+``--stop-by WHEN`` (or SIGTERM to the sweep) stops every job at a checkpoint (``coopac.stopping``) and starts
+no more: the same command later resumes them.
 """
 
 from __future__ import annotations
@@ -15,15 +18,16 @@ import itertools
 import json
 import os
 import queue
+import signal
 import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 
-from coopac import rundir
+from coopac import rundir, stopping
 from coopac.config import Config
 from coopac.errors import UserError
-from coopac.flags import add_command, add_config_flags, config_from_args, given_fields, strict_int
+from coopac.flags import add_command, add_config_flags, add_stop_by_flag, config_from_args, given_fields, strict_int
 
 SWEEP_DIR = ".sweep"
 
@@ -120,10 +124,19 @@ def thread_env(threads: int) -> dict:
 PIN_MODES = ("bind", "isolate", "off")
 
 
-def run_job_process(job: Job, threads: int, cpus: str | None = None, pin: str = "bind") -> tuple[int, str]:
+def run_job_process(
+    job: Job,
+    threads: int,
+    cpus: str | None = None,
+    pin: str = "bind",
+    deadline: float | None = None,
+    started=None,
+) -> tuple[int, str]:
     """Run one job to completion in a child process on ``cpus`` (a ``COOPAC_CPUS`` list) if given: ``bind``
     binds its threads once JAX has started (an unbound run's numbers), ``isolate`` starts it on them (XLA
-    then sizes its thread pool for them: faster, other last bits). Returns (exit code, log path)."""
+    then sizes its thread pool for them: faster, other last bits). ``deadline``: the job stops there
+    (``--stop-by``); ``started(process)`` is called with the child once it runs. Returns (exit code, log
+    path)."""
     log = os.path.join(job.cfg.out, SWEEP_DIR, "logs", f"{job.name}.log")
     os.makedirs(os.path.dirname(log), exist_ok=True)
     env, start = thread_env(threads), None
@@ -138,7 +151,12 @@ def run_job_process(job: Job, threads: int, cpus: str | None = None, pin: str = 
         f.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')}{where} {' '.join(job.argv())}\n")
         f.flush()
         argv = [sys.executable, "-m", "coopac", *job.argv()]
-        code = subprocess.call(argv, stdout=f, stderr=subprocess.STDOUT, env=env, preexec_fn=start)
+        if deadline is not None:
+            argv += ["--stop-by", stopping.iso(deadline)]
+        with subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, env=env, preexec_fn=start) as child:
+            if started is not None:
+                started(child)
+            code = child.wait()
     return code, log
 
 
@@ -178,11 +196,26 @@ def _todo(jobs: list[Job], backend: str) -> list[Job]:
 
 
 def run_local(
-    jobs: list[Job], workers: int, threads: int, progress: bool = True, on_done=None, pin: str = "bind"
+    jobs: list[Job],
+    workers: int,
+    threads: int,
+    progress: bool = True,
+    on_done=None,
+    pin: str = "bind",
+    deadline: float | None = None,
 ) -> list[tuple[Job, int, str]]:
     """Run the jobs not done on ``workers`` parallel processes, each worker's on CPUs of its own where they
-    fit (``cpu_slots``; ``pin``: see ``run_job_process``, or ``off``); ``on_done(job, code, log)`` after each."""
+    fit (``cpu_slots``; ``pin``: see ``run_job_process``, or ``off``); ``on_done(job, code, log)`` after each.
+    At ``deadline``, or on SIGTERM (passed on to the jobs running), the jobs checkpoint and stop and no job
+    starts any more; a job not started is reported with exit code 0 and no log."""
     todo = _todo(jobs, "local")
+    children: set = set()
+
+    def forward() -> None:  # SIGTERM: the jobs running checkpoint and stop
+        for child in list(children):
+            child.send_signal(signal.SIGTERM)
+
+    stop = stopping.Stop(deadline, on_term=forward)
     slots = cpu_slots(workers, threads) if pin != "off" else None
     free: queue.Queue[str | None] = queue.Queue()
     for slot in list(slots) if slots else [None] * workers:
@@ -193,7 +226,12 @@ def run_local(
     def run(job: Job) -> tuple[int, str]:
         slot = free.get()
         try:
-            return run_job_process(job, threads, slot, pin)
+            if stop.due():
+                return 0, ""
+            code, log = run_job_process(job, threads, slot, pin, deadline, children.add)
+            if stop.reason == "SIGTERM" and code == -signal.SIGTERM:  # signalled before it could checkpoint
+                code = 0  # it resumes from its last checkpoint like any stopped job
+            return code, log
         finally:
             free.put(slot)
 
@@ -203,7 +241,7 @@ def run_local(
         from tqdm import tqdm
 
         bar = tqdm(total=len(todo), unit="job", file=sys.stderr)
-    with ThreadPoolExecutor(max_workers=workers) as pool:
+    with stop, ThreadPoolExecutor(max_workers=workers) as pool:
         futures = {pool.submit(run, job): job for job in todo}
         for fut in as_completed(futures):
             job = futures[fut]
@@ -220,10 +258,17 @@ def run_local(
 
 
 def run_ray(
-    jobs: list[Job], address: str | None, threads: int, retries: int, workers: int | None = None, on_done=None
+    jobs: list[Job],
+    address: str | None,
+    threads: int,
+    retries: int,
+    workers: int | None = None,
+    on_done=None,
+    deadline: float | None = None,
 ) -> list[tuple[Job, int, str]]:
     """The jobs as Ray tasks of ``threads`` CPUs each; without ``address`` a local Ray instance with
-    ``workers * threads`` CPUs (default: every CPU), so at most ``workers`` jobs run at once."""
+    ``workers * threads`` CPUs (default: every CPU), so at most ``workers`` jobs run at once. At
+    ``deadline`` the jobs checkpoint and stop, and a task that starts after it returns at once."""
     try:
         import ray
     except ImportError:
@@ -236,7 +281,9 @@ def run_ray(
 
     @ray.remote(num_cpus=threads, max_retries=retries, retry_exceptions=True)
     def trial(job: Job) -> tuple[int, str]:
-        code, log = run_job_process(job, threads)
+        if deadline is not None and time.time() >= deadline:
+            return 0, ""
+        code, log = run_job_process(job, threads, deadline=deadline)
         if code not in (0, 2):  # 2 = bad input: retrying cannot help
             raise RuntimeError(f"{job.name} exited with {code}; see {log}")
         return code, log
@@ -262,7 +309,11 @@ def run_ray(
 
 
 def _report_job(job: Job, code: int, log: str) -> None:
-    if code == 0:
+    if code == 0 and not log:
+        print(f"later  {job.name}: not started (--stop-by or SIGTERM)", flush=True)
+    elif code == 0 and job.status() != "done":
+        print(f"paused {job.name}: stopped at a checkpoint (--stop-by or SIGTERM); rerun to resume", flush=True)
+    elif code == 0:
         finals = []
         for d in job.dirs:
             path = os.path.join(d, "done.json")
@@ -272,6 +323,13 @@ def _report_job(job: Job, code: int, log: str) -> None:
         print(f"done   {job.name}: final return {text}", flush=True)
     else:
         print(f"FAILED {job.name} (exit {code}); log: {log}", flush=True)
+
+
+def summary(jobs: list[Job], failed: list) -> str:
+    """``k/n jobs done, f failed`` (and how many are left to a later run, after a stop)."""
+    done = sum(j.status() == "done" for j in jobs)
+    left = len(jobs) - done - len(failed)
+    return f"{done}/{len(jobs)} jobs done, {len(failed)} failed" + (f", {left} to resume" if left else "")
 
 
 def parse_list(text: str) -> list[str]:
@@ -299,6 +357,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--retries", type=int, default=3, help="ray: retries of a failed trial (it resumes)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar over the jobs")
+    add_stop_by_flag(p, "every job checkpoints and stops at WHEN, and no job starts after it")
     add_pin_flag(p)
     add_job_flags(p)
     add_config_flags(p, skip=("algo", "env", "coop"))
@@ -375,10 +434,9 @@ def cmd_sweep(args) -> int:
     workers = workers if args.workers is None else args.workers
     threads = threads if args.threads is None else args.threads
     if args.backend == "ray":
-        results = run_ray(jobs, args.ray_address, threads, args.retries, workers=args.workers)
+        results = run_ray(jobs, args.ray_address, threads, args.retries, workers=args.workers, deadline=args.stop_by)
     else:
-        results = run_local(jobs, workers, threads, progress=not args.no_progress, pin=args.pin)
+        results = run_local(jobs, workers, threads, progress=not args.no_progress, pin=args.pin, deadline=args.stop_by)
     failed = [r for r in results if r[1] != 0]
-    done = sum(j.status() == "done" for j in jobs)
-    print(f"coopac sweep: {done}/{len(jobs)} jobs done, {len(failed)} failed", flush=True)
+    print(f"coopac sweep: {summary(jobs, failed)}", flush=True)
     return 1 if failed else 0

@@ -20,7 +20,7 @@ import numpy as np
 import coopac
 from coopac import checkpoint as ckpt
 from coopac import envs as envs_mod
-from coopac import methods, resources, rundir, tracking
+from coopac import methods, resources, rundir, stopping, tracking
 from coopac import resume as resume_mod
 from coopac import seeds as seeds_mod
 from coopac.buffer import ReplayBuffer
@@ -54,11 +54,14 @@ class Trainer:
         video_every: int = 0,
         stop_at: int | None = None,
         keep_checkpoints: int = 2,
+        stop_by: float | None = None,
     ):
         cfg.validate()
         self.cfg, self.progress, self.tensorboard = cfg, progress, tensorboard
         check_run_options(cfg, stop_at, keep_checkpoints, track, video_every)
         self.stop_at = stop_at  # train up to this step only: the run stays resumable (a chunk of a long run)
+        self.stop_by = stop_by  # seconds since the epoch: checkpoint and stop there (coopac.stopping)
+        self.stopped: str | None = None  # why the run stopped before its budget: "deadline", "SIGTERM"
         self.keep_checkpoints, self.track, self.video_every = keep_checkpoints, track, video_every
         self.method = methods.get(cfg.algo)
         try:
@@ -105,6 +108,8 @@ class Trainer:
                 f"--stop-at {stop_at} must be a multiple of the checkpoint period ({self.ckpt_every}), "
                 "so that the run can be resumed from there"
             )
+        if stop_by is not None and not self.ckpt_every:
+            raise UserError("--stop-by needs checkpoints to resume from; drop --checkpoint-every 0")
         run = resume_mod.prepare(cfg, resume, overwrite, run_root, self._config_record)
         self.dirs, self.locks, self.resuming, self.records = run.dirs, run.locks, run.resuming, run.records
 
@@ -145,6 +150,7 @@ class Trainer:
         for env, s in zip(self.envs, cfg.seeds):
             env.action_space.seed(s)
         self.t = 0
+        self.saved_at = 0  # the step of the newest checkpoint (0: none)
         self.iteration = 0
         self.eval_index = 0
         self.pending = np.zeros((self.S, self.act_dim), np.float32)
@@ -164,8 +170,8 @@ class Trainer:
 
     # -- main loop ------------------------------------------------------------------------------------
     def run(self) -> list[dict]:
-        """Train to ``cfg.steps``; returns the ``done.json`` record of every seed (none when ``stop_at`` ended
-        the run before its budget: it is resumable from there)."""
+        """Train to ``cfg.steps``; returns the ``done.json`` record of every seed (none when ``stop_at``,
+        ``stop_by`` or SIGTERM ended the run before its budget: it is resumable from there)."""
         try:
             return self._run()
         finally:
@@ -193,40 +199,16 @@ class Trainer:
             )
         self.wall0 = time.time()
         self.mark = (self.t, time.time())
-        smooth = self.method.episode_rewards
         last = cfg.steps if self.stop_at is None else min(cfg.steps, self.stop_at)
+        stop = stopping.Stop(self.stop_by, catch_term=self.ckpt_every > 0)
         try:
-            for t in range(self.t + 1, last + 1):
-                if t <= cfg.warmup:
-                    actions = np.stack([rng.uniform(-1.0, 1.0, self.act_dim) for rng in self.rngs]).astype(np.float32)
-                else:
-                    actions = self.pending
-                    self.picks[np.arange(self.S), self.pending_pick] += 1
-                for s, env in enumerate(self.envs):
-                    next_obs, reward, term, trunc, _ = env.step(self.scaler.to_env(actions[s]))
-                    transition = (self.obs[s].copy(), actions[s].copy(), float(reward), next_obs, bool(term))
-                    if smooth is None:
-                        self.buffers[s].add(*transition)
-                    else:
-                        self.staged[s].append(transition)
-                    self.ep_return[s] += reward
-                    self.ep_length[s] += 1
-                    if term or trunc:
-                        if smooth is not None:
-                            self._flush_episode(s)
-                        self.window_returns[s].append(float(self.ep_return[s]))
-                        self.ep_return[s], self.ep_length[s] = 0.0, 0
-                        next_obs, _ = env.reset()
-                    self.obs[s] = next_obs
-                self.t = t
-                if t >= cfg.warmup:
-                    self._learn_and_act(t)
-                if t % cfg.eval_every == 0 or t == cfg.steps:
-                    self._evaluate_and_log(bar)
-                if self.ckpt_every and (t % self.ckpt_every == 0 or t == cfg.steps):
-                    self.save_checkpoint()
-                if bar is not None:
-                    bar.update(1)
+            with stop:
+                for t in range(self.t + 1, last + 1):
+                    if stop.due():
+                        break
+                    self._step(t, bar)
+                if stop.reason is not None and self.t < last:
+                    self._stopped(stop.reason)
         finally:
             if bar is not None:
                 bar.close()
@@ -234,6 +216,47 @@ class Trainer:
         if self.t < cfg.steps:
             return []
         return self._finish()
+
+    def _step(self, t: int, bar) -> None:
+        """Environment step ``t`` of every seed, then the update, the evaluation and the checkpoint it is due."""
+        cfg, smooth = self.cfg, self.method.episode_rewards
+        if t <= cfg.warmup:
+            actions = np.stack([rng.uniform(-1.0, 1.0, self.act_dim) for rng in self.rngs]).astype(np.float32)
+        else:
+            actions = self.pending
+            self.picks[np.arange(self.S), self.pending_pick] += 1
+        for s, env in enumerate(self.envs):
+            next_obs, reward, term, trunc, _ = env.step(self.scaler.to_env(actions[s]))
+            transition = (self.obs[s].copy(), actions[s].copy(), float(reward), next_obs, bool(term))
+            if smooth is None:
+                self.buffers[s].add(*transition)
+            else:
+                self.staged[s].append(transition)
+            self.ep_return[s] += reward
+            self.ep_length[s] += 1
+            if term or trunc:
+                if smooth is not None:
+                    self._flush_episode(s)
+                self.window_returns[s].append(float(self.ep_return[s]))
+                self.ep_return[s], self.ep_length[s] = 0.0, 0
+                next_obs, _ = env.reset()
+            self.obs[s] = next_obs
+        self.t = t
+        if t >= cfg.warmup:
+            self._learn_and_act(t)
+        if t % cfg.eval_every == 0 or t == cfg.steps:
+            self._evaluate_and_log(bar)
+        if self.ckpt_every and (t % self.ckpt_every == 0 or t == cfg.steps):
+            self.save_checkpoint()
+        if bar is not None:
+            bar.update(1)
+
+    def _stopped(self, reason: str) -> None:
+        """A stop before the budget (``stop_by`` or SIGTERM): checkpoint the step reached, so that nothing
+        done is lost; ``--resume`` continues from it bit-exactly."""
+        if self.t > self.saved_at:
+            self.save_checkpoint()
+        self.stopped = reason
 
     def _flush_episode(self, s: int) -> None:
         episode = self.staged[s]
@@ -390,6 +413,7 @@ class Trainer:
             root = os.path.join(d, "checkpoint")
             ckpt.save(root, self.t, state, host, meta, keep=self.keep_checkpoints)
             self.buffers[s].prune_undo(ckpt.oldest_buffer_added(root))
+        self.saved_at = self.t
 
     def _restore(self) -> None:
         roots = [os.path.join(d, "checkpoint") for d in self.dirs]
@@ -413,6 +437,7 @@ class Trainer:
             self.buffers[s].restore(meta["buffer"])
             envs_mod.set_env_state(self.envs[s], resume_mod.from_jsonable(meta["env"]))
             self.t, self.iteration, self.eval_index = meta["t"], meta["iteration"], meta["eval_index"]
+        self.saved_at = self.t
         self.states = self.seeds.from_trees(per_seed)
         tracking.RunLog.truncate(self.dirs, step)
         for d in self.dirs:
