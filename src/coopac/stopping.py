@@ -49,6 +49,11 @@ def parse_deadline(text: str, now: float | None = None) -> float:
     return at.timestamp()  # a naive time is local
 
 
+def passed(deadline: float | None) -> bool:
+    """Whether ``deadline`` (seconds since the epoch; None: none) has come."""
+    return deadline is not None and time.time() >= deadline
+
+
 def iso(deadline: float) -> str:
     """``deadline`` as an ISO 8601 time with its UTC offset: what a sweep passes on to its jobs."""
     return dt.datetime.fromtimestamp(deadline).astimezone().isoformat(timespec="seconds")
@@ -80,6 +85,6 @@ class Stop:
             self.on_term()
 
     def due(self) -> str | None:
-        if self.reason is None and self.deadline is not None and time.time() >= self.deadline:
+        if self.reason is None and passed(self.deadline):
             self.reason = "deadline"
         return self.reason

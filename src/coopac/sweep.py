@@ -281,7 +281,7 @@ def run_ray(
 
     @ray.remote(num_cpus=threads, max_retries=retries, retry_exceptions=True)
     def trial(job: Job) -> tuple[int, str]:
-        if deadline is not None and time.time() >= deadline:
+        if stopping.passed(deadline):
             return 0, ""
         code, log = run_job_process(job, threads, deadline=deadline)
         if code not in (0, 2):  # 2 = bad input: retrying cannot help
