@@ -84,6 +84,7 @@ def test_markdown_latex_csv_and_figures(runs, tmp_path):
     assert "std_over_seed_finals" in open(written["table1.csv"]).read()
     for name in ("curves_darc.png", "profiles.png", "report.md"):
         assert os.path.getsize(written[name]) > 1000 or name == "report.md"
+    assert sorted(written) == sorted(os.listdir(out))  # every file it writes, and only those
 
 
 def test_iqm_and_probability_of_improvement_match_rliable_and_hand(runs):

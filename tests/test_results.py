@@ -140,3 +140,28 @@ def test_committed_results_reproduce(tmp_path, campaign, seed_dir):
     assert new_header == header
     assert new_rows == expected
     shutil.rmtree(cfg["out"])
+
+
+REPORTED = sorted(os.listdir(os.path.join(ROOT, "docs", "mujoco")))
+
+
+def test_every_committed_campaign_has_its_report():
+    assert REPORTED == sorted(os.listdir(os.path.join(RESULTS, "mujoco")))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("campaign", REPORTED)
+def test_committed_reports_are_rebuilt_from_the_committed_results(tmp_path, monkeypatch, campaign):
+    """docs/mujoco/<campaign> is what `coopac report benchmarks/results/mujoco/<campaign>` writes now, text
+    byte for byte (tables, aggregates, report.md) and the same figures: rows committed without rebuilding the
+    report, or a change to the report's code, fail here. Rebuild with the command in docs/results-mujoco.md."""
+    from coopac.report import make_report
+
+    monkeypatch.chdir(ROOT)  # report.md names the root as it is given
+    committed = os.path.join("docs", "mujoco", campaign)
+    written = make_report(os.path.join("benchmarks", "results", "mujoco", campaign), str(tmp_path))
+    assert sorted(written) == sorted(os.listdir(committed))
+    for name in sorted(written):
+        if not name.endswith(".png"):  # figures: their pixels depend on the fonts and matplotlib installed
+            with open(os.path.join(committed, name)) as old, open(written[name]) as new:
+                assert new.read() == old.read(), f"{committed}/{name} is not what the report writes now"

@@ -126,12 +126,14 @@ def make_report(
     if agg is not None and agg["iqm"]:
         md = aggregates_markdown(agg)
         parts += [md, ""]
-        rundir.atomic_write_text(os.path.join(out, "aggregates.md"), md)
         lines = [["kind", "name", "point", "ci_low", "ci_high"]]
         lines += [["iqm", k, *v] for k, v in agg["iqm"].items()] + [["poi", k, *v] for k, v in agg["poi"].items()]
-        rundir.atomic_write_text(
-            os.path.join(out, "aggregates.csv"), "\n".join(",".join(map(str, r)) for r in lines) + "\n"
-        )
+        for name, text in (
+            ("aggregates.md", md),
+            ("aggregates.csv", "\n".join(",".join(map(str, r)) for r in lines) + "\n"),
+        ):
+            written[name] = os.path.join(out, name)
+            rundir.atomic_write_text(written[name], text)
         if profile_plot(agg, os.path.join(out, "profiles.png")):
             parts.append("![performance profiles](profiles.png)\n")
             written["profiles.png"] = os.path.join(out, "profiles.png")
