@@ -50,23 +50,34 @@ def pytest_configure(config):
         gym.register("coopac-test/Unbounded-v0", entry_point=UnboundedEnv, max_episode_steps=20)
 
 
+# A short, cheap run: tiny networks and few steps (tests override what they need).
+SMALL_RUN = dict(
+    steps=600, warmup=200, eval_every=200, eval_episodes=2, batch_size=32, buffer_size=10_000, hidden=[32, 32]
+)
+
+
+# A tinier one, for subprocesses and sweeps of several jobs.
+TINY_RUN = dict(
+    steps=300, warmup=100, eval_every=100, eval_episodes=1, batch_size=16, buffer_size=1000, hidden=[16, 16]
+)
+
+
 def small_config(tmp_path, **kw) -> Config:
-    """A short, cheap run: tiny networks and few steps (learning tests override what they need)."""
-    base = dict(
-        algo="td3",
-        env="Pendulum-v1",
-        steps=600,
-        warmup=200,
-        eval_every=200,
-        eval_episodes=2,
-        batch_size=32,
-        buffer_size=10_000,
-        hidden=[32, 32],
-        value_hidden=[32, 32],
-        out=str(tmp_path / "runs"),
-    )
+    """SMALL_RUN as a Config of TD3 on Pendulum-v1, written below ``tmp_path``."""
+    base = dict(SMALL_RUN, algo="td3", env="Pendulum-v1", value_hidden=[32, 32], out=str(tmp_path / "runs"))
     base.update(kw)
     return Config(**base)
+
+
+def small_flags(quiet: bool = True, **kw) -> list[str]:
+    """SMALL_RUN, updated by ``kw`` (Config field names; None leaves a flag out, to its default), as
+    command-line flags; ``quiet`` adds --no-progress --no-tensorboard."""
+    argv = []
+    for field, value in {**SMALL_RUN, **kw}.items():
+        if value is not None:
+            text = ",".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
+            argv += ["--" + field.replace("_", "-"), text]
+    return argv + (["--no-progress", "--no-tensorboard"] if quiet else [])
 
 
 @pytest.fixture

@@ -6,25 +6,11 @@ import subprocess
 import sys
 
 import pytest
+from conftest import small_flags
 
 from coopac.cli import main
 
-SMALL = [
-    "--steps",
-    "400",
-    "--warmup",
-    "200",
-    "--eval-every",
-    "200",
-    "--eval-episodes",
-    "1",
-    "--batch-size",
-    "32",
-    "--hidden",
-    "32,32",
-    "--no-progress",
-    "--no-tensorboard",
-]
+SMALL = small_flags(steps=400, eval_episodes=1, buffer_size=None)
 
 
 def run_cli(capsys, args):

@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import pytest
+from conftest import TINY_RUN, small_flags
 
 from coopac import methods, plugins
 from coopac.errors import UserError
@@ -25,24 +26,7 @@ if "MinePendulum-v0" not in gym.registry:
     gym.register(id="MinePendulum-v0", entry_point="gymnasium.envs.classic_control.pendulum:PendulumEnv",
                  max_episode_steps=50)
 """
-TINY = [
-    "--steps",
-    "300",
-    "--warmup",
-    "100",
-    "--eval-every",
-    "100",
-    "--eval-episodes",
-    "1",
-    "--hidden",
-    "16,16",
-    "--batch-size",
-    "16",
-    "--buffer-size",
-    "1000",
-    "--no-progress",
-    "--no-tensorboard",
-]
+TINY = small_flags(**TINY_RUN)
 
 
 def test_a_missing_plugin_is_one_line(capsys):

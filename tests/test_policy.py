@@ -6,6 +6,7 @@ import os
 
 import numpy as np
 import pytest
+from conftest import small_config, small_flags
 
 from coopac import load_policy
 from coopac.cli import main
@@ -18,7 +19,6 @@ from coopac.train import Trainer
 def trained(tmp_path_factory):
     """Two runs on Pendulum: wrapped TD3 with 2 competing pairs (own-critic selection) and CAL (sum of
     critics), 600 steps, an evaluation of 3 episodes and a checkpoint every 200 steps."""
-    from conftest import small_config
 
     tmp = tmp_path_factory.mktemp("policy")
     dirs = {}
@@ -182,25 +182,8 @@ def test_train_films_an_evaluation_episode_every_k_steps(tmp_path, monkeypatch):
     """--video-every K: an MP4 of the evaluation's first episode at every K-th step, metrics unchanged."""
     imageio = pytest.importorskip("imageio.v2")
     monkeypatch.delenv("DISPLAY", raising=False)
-    args = [
-        "train",
-        "--env",
-        "InvertedPendulum-v5",
-        "--steps",
-        "400",
-        "--warmup",
-        "200",
-        "--eval-every",
-        "200",
-        "--eval-episodes",
-        "2",
-        "--batch-size",
-        "16",
-        "--hidden",
-        "8,8",
-        "--no-progress",
-        "--no-tensorboard",
-    ]
+    run = small_flags(steps=400, batch_size=16, hidden=[8, 8], buffer_size=None)
+    args = ["train", "--env", "InvertedPendulum-v5", *run]
     assert main(args + ["--out", str(tmp_path / "plain")]) == 0
     assert main(args + ["--out", str(tmp_path / "filmed"), "--video-every", "400"]) == 0
     seed_dir = tmp_path / "filmed" / "InvertedPendulum-v5" / "td3" / "seed0"

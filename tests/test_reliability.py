@@ -10,27 +10,13 @@ import time
 
 import numpy as np
 import pytest
-from test_resume import ARGS, coopac, final_arrays
+from conftest import small_flags
+from test_resume import ARGS, coopac, final_arrays, train_args
 
 from coopac import checkpoint as ckpt
 from coopac.cli import main
 
-SMALL = [
-    "--steps",
-    "600",
-    "--warmup",
-    "200",
-    "--eval-every",
-    "200",
-    "--eval-episodes",
-    "2",
-    "--batch-size",
-    "32",
-    "--hidden",
-    "16,16",
-    "--no-progress",
-    "--no-tensorboard",
-]
+SMALL = small_flags(hidden=[16, 16], buffer_size=None)
 
 
 def tree_digest(root) -> dict:
@@ -98,7 +84,7 @@ def test_moved_run_resumes_in_place(tmp_path):
 def test_wraparound_resume_is_bit_exact_under_sigkill(tmp_path):
     """A 300-transition buffer in a 1400-step run wraps four times; killed mid-training after it wrapped and
     resumed, the run equals an uninterrupted one bit for bit (the undo log restores overwritten rows)."""
-    args = [("300" if a == "5000" else a) for a in ARGS]
+    args = train_args(buffer_size=300)
     ref_out, run_out = str(tmp_path / "ref"), str(tmp_path / "killed")
     rc, _, err = coopac(args + ["--out", ref_out])
     assert rc == 0, err
@@ -143,7 +129,7 @@ def test_undo_log_restores_overwritten_rows(tmp_path):
 @pytest.mark.slow
 def test_second_process_on_the_same_run_directory_is_refused(tmp_path):
     out = str(tmp_path / "runs")
-    long_args = [("20000" if a == "1400" else a) for a in ARGS] + ["--out", out]
+    long_args = train_args(steps=20000) + ["--out", out]
     first = coopac(long_args, wait=False)
     seed_dir = os.path.join(out, "Pendulum-v1", "td3", "seed0")
     deadline = time.time() + 120

@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import pytest
+from conftest import TINY_RUN, small_flags
 
 from coopac import reproduce
 from coopac.config import Config
@@ -145,30 +146,8 @@ def _cli(*argv, cwd):
     return subprocess.run([sys.executable, "-m", "coopac", "reproduce", *argv], capture_output=True, text=True, cwd=cwd)
 
 
-TINY = [
-    "--cells",
-    "sw:HalfCheetah",
-    "--coops",
-    "none",
-    "--seeds",
-    "0",
-    "--steps",
-    "300",
-    "--warmup",
-    "100",
-    "--eval-every",
-    "100",
-    "--eval-episodes",
-    "1",
-    "--hidden",
-    "16,16",
-    "--batch-size",
-    "16",
-    "--buffer-size",
-    "1000",
-    "--workers",
-    "1",
-]
+CELL = ["--cells", "sw:HalfCheetah", "--coops", "none", "--seeds", "0"]
+TINY = [*CELL, *small_flags(False, **TINY_RUN), "--workers", "1"]
 
 
 @pytest.mark.slow

@@ -12,35 +12,19 @@ import time
 
 import numpy as np
 import pytest
+from conftest import small_flags
 
 from coopac import checkpoint as ckpt
 from coopac.cli import main
 
-ARGS = [
-    "train",
-    "--algo",
-    "td3",
-    "--coop",
-    "none",
-    "--env",
-    "Pendulum-v1",
-    "--steps",
-    "1400",
-    "--warmup",
-    "200",
-    "--eval-every",
-    "200",
-    "--eval-episodes",
-    "2",
-    "--batch-size",
-    "32",
-    "--hidden",
-    "32,32",
-    "--buffer-size",
-    "5000",
-    "--no-progress",
-    "--no-tensorboard",
-]
+
+def train_args(**kw) -> list[str]:
+    """`coopac train` of TD3 on Pendulum-v1 for 1400 steps with a 5000-row buffer; ``kw`` as small_flags'."""
+    run = {"steps": 1400, "buffer_size": 5000, **kw}
+    return ["train", "--algo", "td3", "--coop", "none", "--env", "Pendulum-v1", *small_flags(**run)]
+
+
+ARGS = train_args()
 
 
 def coopac(args, env=None, wait=True):
@@ -143,7 +127,7 @@ def _resume_error(capsys, seed_dir):
 @pytest.fixture
 def finished_run(tmp_path):
     out = str(tmp_path / "runs")
-    args = [("400" if a == "1400" else a) for a in ARGS]
+    args = train_args(steps=400)
     assert main(args + ["--out", out]) == 0
     return os.path.join(out, "Pendulum-v1", "td3", "seed0")
 

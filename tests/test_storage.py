@@ -8,34 +8,14 @@ import stat
 
 import numpy as np
 import pytest
+from conftest import small_flags
 
 from coopac import buffer, checkpoint, rundir
 from coopac.cli import main
 from coopac.errors import StorageError
 
-ARGS = [
-    "train",
-    "--algo",
-    "td3",
-    "--env",
-    "Pendulum-v1",
-    "--steps",
-    "800",
-    "--warmup",
-    "200",
-    "--eval-every",
-    "200",
-    "--eval-episodes",
-    "1",
-    "--batch-size",
-    "32",
-    "--hidden",
-    "16,16",
-    "--buffer-size",
-    "2000",
-    "--no-progress",
-    "--no-tensorboard",
-]
+RUN = small_flags(steps=800, eval_episodes=1, hidden=[16, 16], buffer_size=2000)
+ARGS = ["train", "--algo", "td3", "--env", "Pendulum-v1", *RUN]
 
 
 def _full(*args):

@@ -10,28 +10,13 @@ import sys
 import time
 
 import pytest
+from conftest import small_flags
 
 from coopac.config import Config
 from coopac.sweep import build_jobs
 
-SMALL = [
-    "--steps",
-    "300",
-    "--warmup",
-    "100",
-    "--eval-every",
-    "100",
-    "--eval-episodes",
-    "1",
-    "--batch-size",
-    "32",
-    "--hidden",
-    "32,32",
-    "--buffer-size",
-    "2000",
-    "--seeds",
-    "0-1",
-]
+RUN = small_flags(False, steps=300, warmup=100, eval_every=100, eval_episodes=1, buffer_size=2000)
+SMALL = [*RUN, "--seeds", "0-1"]
 GRID = ["--envs", "Pendulum-v1,InvertedPendulum-v5", "--algos", "td3,darc", "--coop", "none,I"]
 
 
@@ -198,7 +183,7 @@ def test_bound_run_keeps_the_numbers_and_its_core(tmp_path):
     outs = {}
     for name, value in (("unbound", ""), ("bound", str(cpu))):
         out = str(tmp_path / name)
-        argv = ["train", "--algo", "sw", "--coop", "II", "--env", "Pendulum-v1", *SMALL[:-2], "--seeds", "0"]
+        argv = ["train", "--algo", "sw", "--coop", "II", "--env", "Pendulum-v1", *RUN, "--seeds", "0"]
         env = dict(os.environ, COOPAC_CPUS=value)
         res = subprocess.run(
             [sys.executable, "-c", probe, *argv, "--out", out, "--no-progress", "--no-tensorboard"],

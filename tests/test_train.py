@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import ConstantRewardEnv, small_flags
 
 from coopac import nets
 from coopac.train import Trainer
@@ -100,7 +101,6 @@ def test_truncation_bootstraps_termination_does_not(make_config):
 def test_termination_is_not_bootstrapped(make_config):
     """Terminate after 1 step with reward 1 (Pendulum with a terminating wrapper): Q = r = 1 exactly."""
     import gymnasium as gym
-    from conftest import ConstantRewardEnv
 
     class Terminating(ConstantRewardEnv):
         def step(self, action):
@@ -177,19 +177,8 @@ def test_track_wandb_offline_smoke(tmp_path, monkeypatch):
                 "train",
                 "--env",
                 "Pendulum-v1",
-                "--steps",
-                "400",
-                "--warmup",
-                "200",
-                "--eval-every",
-                "200",
-                "--eval-episodes",
-                "1",
-                "--batch-size",
-                "16",
-                "--hidden",
-                "8,8",
-                "--no-progress",
+                *small_flags(False, steps=400, eval_episodes=1, batch_size=16, hidden=[8, 8], buffer_size=None),
+                "--no-progress",  # TensorBoard stays on: it is written beside W&B
                 "--track",
                 "wandb",
                 "--out",
