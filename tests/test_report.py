@@ -87,6 +87,36 @@ def test_markdown_latex_csv_and_figures(runs, tmp_path):
     assert sorted(written) == sorted(os.listdir(out))  # every file it writes, and only those
 
 
+def test_per_seed_finals_by_hand(runs):
+    """seeds.md and seeds.csv: every seed's final return (the last 10% of its budget; of the steps reached
+    while it is going), in the tables' order, and each cell's mean over its finished seeds."""
+    write_run(runs, "HalfCheetah-v5", "darc-I", "darc", "I", 2, 1000, 50, [0.0] * 7 + [12.0], done=False)
+    scanned = report.scan(runs)  # seed 2 at 400 of 1000: its window is the evaluation at 400 alone
+    md = report.seeds_markdown(scanned).splitlines()
+    assert md[2] == "| Method | Env | seed 0 | seed 1 | seed 2 | mean |"
+    assert md[4:] == [
+        "| DARC | HalfCheetah-v5 | 15.0 | 35.0 | — | 25.0 (2) |",
+        "| Our DARC (I) | HalfCheetah-v5 | 50.0 | 65.0 | 12.0* (at 400) | 57.5 (2) |",
+        "| DARC | Hopper-v5 | 2.0 | 6.0 | — | 4.0 (2) |",
+        "| Our DARC (I) | Hopper-v5 | 2.0 | 4.0 | — | 3.0 (2) |",
+    ]
+    rows = list(csv.DictReader(io.StringIO(report.seeds_csv(scanned, runs))))
+    assert [(r["method"], r["env"][:3], r["seed"]) for r in rows] == [
+        ("DARC", "Hal", "0"),
+        ("DARC", "Hal", "1"),
+        ("Our DARC (I)", "Hal", "0"),
+        ("Our DARC (I)", "Hal", "1"),
+        ("Our DARC (I)", "Hal", "2"),
+        ("DARC", "Hop", "0"),
+        ("DARC", "Hop", "1"),
+        ("Our DARC (I)", "Hop", "0"),
+        ("Our DARC (I)", "Hop", "1"),
+    ]
+    fields = ("steps", "reached", "finished", "final_return", "window_evaluations", "last_return", "run")
+    assert tuple(rows[0][k] for k in fields) == ("1000", "1000", "1", "15.0", "2", "20.0", "HalfCheetah-v5/darc/seed0")
+    assert tuple(rows[4][k] for k in fields) == ("1000", "400", "0", "12.0", "1", "12.0", "HalfCheetah-v5/darc-I/seed2")
+
+
 def test_iqm_and_probability_of_improvement_match_rliable_and_hand(runs):
     from rliable import metrics
 

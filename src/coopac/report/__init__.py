@@ -9,6 +9,8 @@ Definitions (written into every report):
   * a run still going is reported in its cell on the evaluations it has, marked with ``*`` (its window is
     the last 10% of the steps it has reached), and left out of the differences and the aggregates, which
     compare finished runs only (a run still going is at another point of its learning curve);
+  * per seed (seeds.md, seeds.csv): every seed's final return, the steps it reached and whether it finished,
+    and the mean of each cell's finished seeds;
   * difference of a coop cell to its base: mean over seeds of the final returns minus the base's, with a 95%
     percentile-bootstrap interval (the seeds of each cell resampled independently, 2000 times, fixed seed),
     and the probability of improvement P(X > Y) per env (rliable); only where both cells have at least
@@ -41,7 +43,7 @@ from coopac.report.aggregates import (
     score_matrix,
 )
 from coopac.report.figures import learning_curves, profile_plot
-from coopac.report.render import BOLD_CAPTIONS, latex, markdown, table_csv
+from coopac.report.render import BOLD_CAPTIONS, latex, markdown, seeds_csv, seeds_markdown, table_csv
 from coopac.report.runs import Run, group, scan, settings_of
 from coopac.report.tables import Cell, Difference, Row, table, title, variant_name
 
@@ -66,6 +68,8 @@ __all__ = [
     "rliable_seeded",
     "scan",
     "score_matrix",
+    "seeds_csv",
+    "seeds_markdown",
     "settings_of",
     "table",
     "table_csv",
@@ -116,6 +120,11 @@ def make_report(
             rundir.atomic_write_text(path, text)
             written[f"{name}.{ext}"] = path
         parts += [md, ""]
+    md = seeds_markdown(runs)
+    for name, text in (("seeds.md", md), ("seeds.csv", seeds_csv(runs, root))):
+        written[name] = os.path.join(out, name)
+        rundir.atomic_write_text(written[name], text)
+    parts += [md, ""]
     agg = None
     try:
         with warnings.catch_warnings():  # rliable hands arch a RandomState, which arch now deprecates

@@ -5,11 +5,14 @@ from __future__ import annotations
 import csv
 import io
 import math
+import os
+
+import numpy as np
 
 from coopac import paper
 from coopac.methods.constants import env_family
-from coopac.report.runs import Run
-from coopac.report.tables import budget_note
+from coopac.report.runs import VARIANT_NAMES, Run
+from coopac.report.tables import algo_order, budget_note, env_order, variant_name
 
 BOLD_CAPTIONS = {
     "interval": "**bold** = the 95% bootstrap interval of the difference to the base method lies above 0",
@@ -154,3 +157,85 @@ def table_csv(rows) -> str:
                 ]
             )
     return buf.getvalue()
+
+
+def by_cell(runs: list[Run]) -> list[Run]:
+    """The runs in the tables' order (env, method, variant, configuration), then by seed."""
+    envs, algos, variants = env_order(runs), algo_order(runs), list(VARIANT_NAMES)
+    return sorted(
+        runs,
+        key=lambda r: (
+            envs.index(r.env),
+            algos.index(r.algo),
+            variants.index(r.coop) if r.coop in variants else len(variants),
+            r.coop,
+            r.pairs or -1,
+            r.tag,
+            r.coop_tag,
+            r.seed,
+        ),
+    )
+
+
+def seeds_csv(runs: list[Run], root: str) -> str:
+    """One row per seed: its cell, the steps it reached of its budget, whether it finished, its final return
+    (the mean of its ``window_evaluations``; of the steps reached while it is going), its last evaluation,
+    and its run directory relative to the report's root."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(
+        ["method", "algo", "coop", "env", "seed", "steps", "reached", "finished"]
+        + ["final_return", "window_evaluations", "last_return", "run"]
+    )
+    for r in by_cell(runs):
+        name = variant_name(r.algo, r.coop, r.pairs, r.tag, r.coop_tag)
+        final = repr(r.final) if r.window_values() else ""
+        last = repr(r.evals[-1][1]) if r.evals else ""
+        w.writerow(
+            [
+                name,
+                r.algo,
+                r.coop,
+                r.env,
+                r.seed,
+                r.steps,
+                r.reached,
+                int(not r.partial),
+                final,
+                len(r.window_values()),
+                last,
+                os.path.relpath(r.path, root),
+            ]
+        )
+    return buf.getvalue()
+
+
+def seeds_markdown(runs: list[Run]) -> str:
+    """Every seed's final return, one row per cell and one column per seed, and the mean of the finished
+    seeds (the runs the differences compare)."""
+    ordered = by_cell(runs)
+    seeds = sorted({r.seed for r in runs})
+    rows: dict = {}
+    for r in ordered:
+        rows.setdefault((variant_name(r.algo, r.coop, r.pairs, r.tag, r.coop_tag), r.env), []).append(r)
+    lines = [
+        "**Per seed** — each seed's final return (the mean of its evaluations in the last 10% of its budget); "
+        "a seed still going is marked `*` with the steps it has reached (its window: the last 10% of those). "
+        "Mean: of the finished seeds, with their number.",
+        "",
+        "| Method | Env | " + " | ".join(f"seed {s}" for s in seeds) + " | mean |",
+        "|" + "---|" * (len(seeds) + 3),
+    ]
+    for (name, env), members in rows.items():
+        by_seed = {r.seed: r for r in members}
+        vals = []
+        for s in seeds:
+            run = by_seed.get(s)
+            if run is None or not run.window_values():
+                vals.append("—")
+            else:
+                vals.append(f"{run.final:.1f}" + ("" if not run.partial else f"* (at {run.reached:,})"))
+        done = [r.final for r in members if not r.partial and r.window_values()]
+        mean = f"{np.mean(done):.1f} ({len(done)})" if done else "—"
+        lines.append("| " + " | ".join([name, env, *vals, mean]) + " |")
+    return "\n".join(lines) + "\n"

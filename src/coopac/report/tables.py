@@ -151,6 +151,20 @@ def difference(runs: list[Run], base_runs: list[Run], min_seeds: int, reps: int)
     return d
 
 
+def env_order(runs: list[Run]) -> list[str]:
+    """The runs' envs in the paper's order (HalfCheetah, Hopper, Walker2d, Ant), then any other by name."""
+    return sorted(
+        {r.env for r in runs}, key=lambda e: (paper.ENVS.index(env_family(e)) if env_family(e) in paper.ENVS else 99, e)
+    )
+
+
+def algo_order(runs: list[Run]) -> list[str]:
+    """The runs' methods in the paper's order, then any registered method by name."""
+    from coopac.methods import ALGOS
+
+    return [a for a in ALGOS if any(r.algo == a for r in runs)] + sorted({r.algo for r in runs} - set(ALGOS))
+
+
 def table(
     runs: list[Run],
     variants: tuple[str, ...],
@@ -163,14 +177,9 @@ def table(
     its differences are to the base method with the same non-coop settings. Bold: the difference's interval
     lies above 0 (``bold="interval"``) or the mean is above the base's (``"mean"``)."""
     groups = group(runs)
-    envs = sorted(
-        {r.env for r in runs}, key=lambda e: (paper.ENVS.index(env_family(e)) if env_family(e) in paper.ENVS else 99, e)
-    )
-    from coopac.methods import ALGOS  # the paper's order, then any registered method
-
-    algos = [a for a in ALGOS if any(r.algo == a for r in runs)] + sorted({r.algo for r in runs} - set(ALGOS))
+    envs = env_order(runs)
     rows = []
-    for algo in algos:
+    for algo in algo_order(runs):
         for tag in sorted({k[4] for k in groups if k[1] == algo}):
             mine = {k: v for k, v in groups.items() if k[1] == algo and k[4] == tag}
             present = [v for v in variants if any(k[2] == v for k in mine)]
