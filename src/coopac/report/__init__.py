@@ -97,6 +97,11 @@ def make_report(
     rundir.check_out_dir(out)
     os.makedirs(out, exist_ok=True)
     written = {}
+
+    def write(name: str, text: str) -> None:
+        written[name] = os.path.join(out, name)
+        rundir.atomic_write_text(written[name], text)
+
     parts = [f"# coopac report: {root}\n", __doc__.split("\n\n", 1)[1], ""]
     most_seeds = max(len(v) for v in group(runs).values())
     if most_seeds == 1:
@@ -116,14 +121,11 @@ def make_report(
         md = markdown(rows, envs, heading, runs, with_paper=True, bold=bold, min_seeds=min_seeds)
         tex = latex(rows, envs, heading, runs, bold=bold)
         for ext, text in (("md", md), ("tex", tex), ("csv", table_csv(rows))):
-            path = os.path.join(out, f"{name}.{ext}")
-            rundir.atomic_write_text(path, text)
-            written[f"{name}.{ext}"] = path
+            write(f"{name}.{ext}", text)
         parts += [md, ""]
     md = seeds_markdown(runs)
-    for name, text in (("seeds.md", md), ("seeds.csv", seeds_csv(runs, root))):
-        written[name] = os.path.join(out, name)
-        rundir.atomic_write_text(written[name], text)
+    write("seeds.md", md)
+    write("seeds.csv", seeds_csv(runs, root))
     parts += [md, ""]
     agg = None
     try:
@@ -137,12 +139,8 @@ def make_report(
         parts += [md, ""]
         lines = [["kind", "name", "point", "ci_low", "ci_high"]]
         lines += [["iqm", k, *v] for k, v in agg["iqm"].items()] + [["poi", k, *v] for k, v in agg["poi"].items()]
-        for name, text in (
-            ("aggregates.md", md),
-            ("aggregates.csv", "\n".join(",".join(map(str, r)) for r in lines) + "\n"),
-        ):
-            written[name] = os.path.join(out, name)
-            rundir.atomic_write_text(written[name], text)
+        write("aggregates.md", md)
+        write("aggregates.csv", "\n".join(",".join(map(str, r)) for r in lines) + "\n")
         if profile_plot(agg, os.path.join(out, "profiles.png")):
             parts.append("![performance profiles](profiles.png)\n")
             written["profiles.png"] = os.path.join(out, "profiles.png")
@@ -155,8 +153,7 @@ def make_report(
             written[os.path.basename(path)] = path
     if skipped:
         parts += ["**Skipped**:", ""] + [f"- `{path}`: {reason}" for path, reason in skipped] + [""]
-    rundir.atomic_write_text(os.path.join(out, "report.md"), "\n".join(parts))
-    written["report.md"] = os.path.join(out, "report.md")
+    write("report.md", "\n".join(parts))
     return written
 
 
