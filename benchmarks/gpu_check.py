@@ -32,14 +32,16 @@ def steps_per_second(algo: str, coop: str, seeds: list[int], learn: int, window:
     from coopac.config import Config
     from coopac.train import Trainer
 
+    # Warm-up of one window, so that the only evaluations (which the steps/s leave out, but which cost a
+    # 1000-step episode each) are those that end a window; the first learning window (compilation) is dropped.
     with tempfile.TemporaryDirectory() as out:
         cfg = Config(
             algo=algo,
             coop=coop,
             env=ENV,
             seeds=seeds,
-            steps=1000 + learn,
-            warmup=1000,
+            steps=window + learn,
+            warmup=window,
             eval_every=window,
             eval_episodes=1,
             checkpoint_every=0,
@@ -49,7 +51,7 @@ def steps_per_second(algo: str, coop: str, seeds: list[int], learn: int, window:
         trainer = Trainer(cfg, progress=False, tensorboard=False)
         trainer.run()
         rows = list(csv.DictReader(open(os.path.join(trainer.dirs[0], "timing.csv"))))
-    sps = statistics.median(float(r["sps"]) for r in rows if int(r["step"]) > 1000 + window)
+    sps = statistics.median(float(r["sps"]) for r in rows if int(r["step"]) > 2 * window)
     return {"per_seed": sps, "all_seeds": sps * len(seeds)}
 
 
@@ -103,7 +105,7 @@ def shared_sweep(out: str, steps: int) -> dict:
         "--steps",
         str(steps),
         "--warmup",
-        "1000",
+        str(min(1000, steps // 2)),
         "--eval-every",
         str(steps),
         "--eval-episodes",
@@ -130,9 +132,11 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cpu", action="store_true", help="run everything on the CPU (JAX_PLATFORMS=cpu)")
     ap.add_argument("--learn", type=int, default=1500, help="learning steps per throughput run")
-    ap.add_argument("--window", type=int, default=300)
+    ap.add_argument("--window", type=int, default=300, help="steps per timing window (--learn: 2 or more)")
     ap.add_argument("--sweep-steps", type=int, default=3000)
     args = ap.parse_args()
+    if args.learn < 2 * args.window:
+        ap.error(f"--learn ({args.learn}) must be at least two windows (--window {args.window}): the first is dropped")
     if args.cpu:
         os.environ["JAX_PLATFORMS"] = "cpu"
     import jax
