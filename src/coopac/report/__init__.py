@@ -44,8 +44,8 @@ from coopac.report.aggregates import (
 )
 from coopac.report.figures import learning_curves, profile_plot
 from coopac.report.render import BOLD_CAPTIONS, latex, markdown, seeds_csv, seeds_markdown, table_csv
-from coopac.report.runs import Run, group, scan, settings_of
-from coopac.report.tables import Cell, Difference, Row, table, title, variant_name
+from coopac.report.runs import Run, group, scan, settings_of, title, variant_name
+from coopac.report.tables import Cell, Difference, Row, table
 
 __all__ = [
     "Cell",

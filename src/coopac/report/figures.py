@@ -8,8 +8,8 @@ import numpy as np
 
 from coopac import paper, stats
 from coopac.methods.constants import env_family
-from coopac.report.runs import VARIANT_NAMES, Run
-from coopac.report.tables import shown, title, variant_name
+from coopac.report.runs import VARIANT_NAMES, Run, title, variant_name
+from coopac.report.tables import shown
 
 
 def learning_curves(runs: list[Run], path: str, algo: str) -> bool:

@@ -12,7 +12,7 @@ import numpy as np
 from coopac import paper
 from coopac.methods.constants import env_family
 from coopac.report.runs import VARIANT_NAMES, Run
-from coopac.report.tables import algo_order, budget_note, env_order, variant_name
+from coopac.report.tables import algo_order, budget_note, env_order
 
 BOLD_CAPTIONS = {
     "interval": "**bold** = the 95% bootstrap interval of the difference to the base method lies above 0",
@@ -188,7 +188,7 @@ def seeds_csv(runs: list[Run], root: str) -> str:
         + ["final_return", "window_evaluations", "last_return", "run"]
     )
     for r in by_cell(runs):
-        name = variant_name(r.algo, r.coop, r.pairs, r.tag, r.coop_tag)
+        name = r.name
         final = repr(r.final) if r.window_values() else ""
         last = repr(r.evals[-1][1]) if r.evals else ""
         w.writerow(
@@ -217,7 +217,7 @@ def seeds_markdown(runs: list[Run]) -> str:
     seeds = sorted({r.seed for r in runs})
     rows: dict = {}
     for r in ordered:
-        rows.setdefault((variant_name(r.algo, r.coop, r.pairs, r.tag, r.coop_tag), r.env), []).append(r)
+        rows.setdefault((r.name, r.env), []).append(r)
     lines = [
         "**Per seed** — each seed's final return (the mean of its evaluations in the last 10% of its budget); "
         "a seed still going is marked `*` with the steps it has reached (its window: the last 10% of those). "

@@ -23,6 +23,24 @@ VARIANT_NAMES = {
 }
 
 
+def title(algo: str) -> str:
+    """A method's display name, from its registration (``Method.title``); the algo itself if unknown here."""
+    from coopac import methods
+
+    try:
+        return methods.get(algo).title
+    except KeyError:
+        return algo
+
+
+def variant_name(algo: str, coop: str, pairs: int | None = None, tag: str = "", coop_tag: str = "") -> str:
+    """ "Our DARC (II)", with the pair count and the settings that set the run apart, e.g. "TD3 [batch 100]"."""
+    name = VARIANT_NAMES.get(coop, "{X} " + coop).format(X=title(algo))
+    name += "" if pairs is None else f" n={pairs}"
+    extra = ", ".join(t for t in (tag, coop_tag) if t)
+    return name + (f" [{extra}]" if extra else "")
+
+
 @dataclass
 class Run:
     path: str
@@ -39,6 +57,11 @@ class Run:
     settings: dict = field(default_factory=dict)  # the config keys that define the experiment (SETTING_KEYS)
     tag: str = ""  # what sets this run's experiment apart from the others of its method (label_settings)
     coop_tag: str = ""  # likewise among the collaborative-loss settings of its variant
+
+    @property
+    def name(self) -> str:
+        """Its variant's display name, e.g. "Our DARC (II)" or "TD3 [batch 100]"."""
+        return variant_name(self.algo, self.coop, self.pairs, self.tag, self.coop_tag)
 
     @property
     def reached(self) -> int:

@@ -10,17 +10,7 @@ import numpy as np
 from coopac import paper, stats
 from coopac.methods.constants import env_family
 from coopac.report.aggregates import rliable_seeded
-from coopac.report.runs import VARIANT_NAMES, Run, group
-
-
-def title(algo: str) -> str:
-    """A method's display name, from its registration (``Method.title``); the algo itself if unknown here."""
-    from coopac import methods
-
-    try:
-        return methods.get(algo).title
-    except KeyError:
-        return algo
+from coopac.report.runs import Run, group, variant_name
 
 
 @dataclass
@@ -67,14 +57,6 @@ def cell(runs: list[Run]) -> Cell | None:
         len(pooled),
         len(runs) - len(shown_runs),
     )
-
-
-def variant_name(algo: str, coop: str, pairs: int | None = None, tag: str = "", coop_tag: str = "") -> str:
-    """ "Our DARC (II)", with the pair count and the settings that set the run apart, e.g. "TD3 [batch 100]"."""
-    name = VARIANT_NAMES.get(coop, "{X} " + coop).format(X=title(algo))
-    name += "" if pairs is None else f" n={pairs}"
-    extra = ", ".join(t for t in (tag, coop_tag) if t)
-    return name + (f" [{extra}]" if extra else "")
 
 
 @dataclass
