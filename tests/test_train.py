@@ -126,32 +126,28 @@ def test_termination_is_not_bootstrapped(make_config):
 # Learning to a threshold: 64-64 networks are enough for Pendulum in 15k steps (seeds 0-3 end between -133 and
 # -181, alone and with either coop variant; the threshold is -250) and cost far less than the paper's 256-256.
 LEARN = dict(
-    steps=15_000, warmup=1000, eval_every=1000, eval_episodes=5, batch_size=256, hidden=[64, 64], value_hidden=[64, 64]
+    steps=15_000,
+    warmup=1000,
+    eval_every=1000,
+    eval_episodes=5,
+    batch_size=256,
+    hidden=[64, 64],
+    value_hidden=[64, 64],
+    buffer_size=1_000_000,
+    checkpoint_every=0,
 )
 
 
 @pytest.mark.slow
 def test_td3_learns_pendulum(make_config):
-    cfg = make_config(
-        **LEARN,
-        buffer_size=1_000_000,
-        checkpoint_every=0,
-    )
-    _, records = run(cfg)
+    _, records = run(make_config(**LEARN))
     assert records[0]["final_return"] >= -250, records
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("coop", ["I", "II"])
 def test_td3_two_pairs_with_coop_learns_pendulum(make_config, coop):
-    cfg = make_config(
-        coop=coop,
-        pairs=2,
-        **LEARN,
-        buffer_size=1_000_000,
-        checkpoint_every=0,
-    )
-    trainer, records = run(cfg)
+    trainer, records = run(make_config(coop=coop, pairs=2, **LEARN))
     assert records[0]["final_return"] >= -250, records
     rows = open(os.path.join(trainer.dirs[0], "metrics.csv")).read().splitlines()
     header = rows[0].split(",")
