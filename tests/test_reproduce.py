@@ -29,6 +29,16 @@ def test_stages_run_base_and_II_before_I():
     assert [(c, s) for _, _, c, s in jobs[10:]] == [("I", s) for s in range(5)]
 
 
+def test_list_names_every_campaign_and_the_published_cells():
+    text = reproduce.list_text()
+    assert "paper: 620 jobs (124 configurations x seeds 0-4)" in text  # 9x3x4 + 2x2x4 cells, 5 seeds
+    assert "td3-paper-100k: 5 jobs (1 configuration x seeds 0-4)" in text
+    assert all(f"{name}: " in text for name in reproduce.CAMPAIGNS)
+    # Table 1's SW row and Table 2's ablations, with the published mean and std
+    assert "table 1     sw II     HalfCheetah 12092±442" in text
+    assert "table 2     mc critic" in text and "table 2    cal actor" in text
+
+
 def test_selections():
     paper = reproduce.CAMPAIGNS["paper"]
     one = reproduce.select(paper, cells="sw:HalfCheetah")

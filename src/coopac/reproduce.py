@@ -551,7 +551,7 @@ def list_text() -> str:
     for c in CAMPAIGNS.values():
         jobs = c.jobs()
         lines += [
-            f"{c.name}: {len(jobs)} jobs ({len(c.cells)} configurations x seeds {c.seeds})",
+            f"{c.name}: {len(jobs)} jobs ({len(c.cells)} configuration{'s' * (len(c.cells) != 1)} x seeds {c.seeds})",
             f"  {c.about}",
             f"  flags: {' '.join(c.flags)}",
         ]
