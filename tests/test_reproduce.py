@@ -150,6 +150,14 @@ def test_status_tells_a_seed_that_restarts_from_zero(tmp_path):
     assert [(r.state, r.done, r.seconds_left) for r in rows] == [("elsewhere", 20, 30.0), ("stopped", 20, 10.0)]
     assert total == 40.0
     assert "restarts from 0" in reproduce.status_text(rows, total, 1)
+    # the seed elsewhere was made on another kind of CPU: its rerun here cannot reproduce its rows, and says so
+    cfg = os.path.join(results, "E/sw/seed0/config.json")
+    json.dump({**json.load(open(cfg)), "versions": {"cpu": "x86_64-avx2"}}, open(cfg, "w"))
+    rows, _ = reproduce.status(jobs, 1, runs, results)
+    assert [r.made_on for r in rows] == ["x86_64-avx2", None]
+    other = reproduce.status_text(rows, total, 1, here="x86_64-avx512").splitlines()[-1]
+    assert other.startswith("  E__sw__s0: made on x86_64-avx2, this machine is x86_64-avx512")
+    assert "made on" not in reproduce.status_text(rows, total, 1, here="x86_64-avx2")
 
 
 def _cli(*argv, cwd):

@@ -310,6 +310,7 @@ class SeedStatus:
     last_return: float | None
     rate: float | None  # steps/s over the last evaluations, evaluation time included
     state: str  # done | running | stopped | elsewhere (only collected rows here: restarts from 0) | new
+    made_on: str | None = None  # the CPU kind its config.json records (XLA's last bits depend on it)
 
     @property
     def steps_left(self) -> int:
@@ -361,8 +362,9 @@ def status(jobs: list, workers: int, runs: str, results: str) -> tuple[list[Seed
         d, here = job.dirs[0], True
         if not os.path.exists(os.path.join(d, "config.json")):
             d, here = collected(job, runs, results), False
-        metrics = rundir.read_csv(os.path.join(d, "metrics.csv"))
+        metrics, cfg_path = rundir.read_csv(os.path.join(d, "metrics.csv")), os.path.join(d, "config.json")
         timing = rundir.read_csv(os.path.join(d, "timing.csv"))
+        made_on = rundir.read_json(cfg_path).get("versions", {}).get("cpu") if os.path.exists(cfg_path) else None
         reached = int(metrics[-1]["step"]) if metrics else 0
         last = float(metrics[-1]["return_mean"]) if metrics else None
         if os.path.exists(os.path.join(d, "done.json")):
@@ -373,7 +375,8 @@ def status(jobs: list, workers: int, runs: str, results: str) -> tuple[list[Seed
             state = "new"
         else:  # a stopped run resumes from its checkpoint; rows collected from another machine start over
             state = "stopped" if here else "elsewhere"
-        out.append(SeedStatus(job.name, job.cfg.steps, reached, last, learning_rate(timing, job.cfg.warmup), state))
+        rate = learning_rate(timing, job.cfg.warmup)
+        out.append(SeedStatus(job.name, job.cfg.steps, reached, last, rate, state, made_on))
     known = [s.rate for s in out if s.rate]
     if not known:
         return out, None
@@ -400,13 +403,24 @@ def _hours(seconds: float | None) -> str:
     return f"{seconds / 3600:.1f} h" if seconds >= 3600 else f"{seconds / 60:.0f} min"
 
 
-def status_text(rows: list[SeedStatus], total: float | None, workers: int) -> str:
-    lines = [f"{'job':<44} {'state':<8} {'steps':>9} {'of':>9} {'last eval':>10} {'steps/s':>8} {'left':>8}"]
+def other_kind_lines(rows: list[SeedStatus], here: str) -> list[str]:
+    """A line for each seed that restarts from 0 on this machine while its collected rows were made on another
+    kind of CPU: the rerun cannot reproduce them to the last bit (``collect`` keeps them until it passes them)."""
+    return [
+        f"  {s.job}: made on {s.made_on}, this machine is {here}: its rerun from 0 will differ in the last bits "
+        "(the collected rows are kept until it passes them)"
+        for s in rows
+        if s.state == "elsewhere" and s.made_on and s.made_on != here
+    ]
+
+
+def status_text(rows: list[SeedStatus], total: float | None, workers: int, here: str | None = None) -> str:
+    lines = [f"{'job':<44} {'state':<9} {'steps':>9} {'of':>9} {'last eval':>10} {'steps/s':>8} {'left':>8}"]
     for s in rows:
         last = "" if s.last_return is None else f"{s.last_return:.1f}"
         rate = "" if not s.rate else f"{s.rate:.1f}"
         lines.append(
-            f"{s.job:<44} {s.state:<8} {s.done:>9,} {s.steps:>9,} {last:>10} {rate:>8} {_hours(s.seconds_left):>8}"
+            f"{s.job:<44} {s.state:<9} {s.done:>9,} {s.steps:>9,} {last:>10} {rate:>8} {_hours(s.seconds_left):>8}"
         )
     counts = {k: sum(s.state == k for s in rows) for k in ("done", "running", "stopped", "elsewhere", "new")}
     lines.append(
@@ -415,6 +429,7 @@ def status_text(rows: list[SeedStatus], total: float | None, workers: int) -> st
     )
     if counts["elsewhere"]:
         lines.append("elsewhere: rows collected from another machine, no checkpoint here: the seed restarts from 0")
+        lines += other_kind_lines(rows, here or rundir.cpu_kind())
     return "\n".join(lines)
 
 
@@ -510,6 +525,8 @@ def _run(jobs: list, args, runs: str, results: str, workers: int) -> int:
         f"{results} already; evidence into {results}",
         flush=True,
     )
+    for line in other_kind_lines(status(jobs, workers, runs, results)[0], rundir.cpu_kind()):
+        print(line.strip(), flush=True)
     notes: list = []
     try:
         if args.backend == "ray":
