@@ -106,6 +106,16 @@ def test_python_m_coopac_help_and_error_line():
     assert res.stderr.strip().splitlines() == ["coopac: error: --steps must be a positive integer, got 0"]
 
 
+def test_a_closed_pipe_ends_quietly():
+    """`coopac reproduce list | head -1`: the reader has gone before coopac writes; no traceback, exit 141."""
+    p = subprocess.Popen(
+        [sys.executable, "-m", "coopac", "reproduce", "list"], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    p.stdout.close()  # long before the interpreter has started: the first write finds no reader
+    assert p.wait(timeout=120) == 141
+    assert p.stderr.read() == b""
+
+
 def test_seed_ranges():
     from coopac.config import parse_seeds
 

@@ -355,6 +355,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("coopac: interrupted; resume with coopac train --resume RUN_DIR", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (`coopac reproduce list | head`): stop quietly, as cat does
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so the exit's flush finds no pipe
+        return 141  # 128 + SIGPIPE, what a shell reports for a process the pipe ended
 
 
 if __name__ == "__main__":
