@@ -352,31 +352,34 @@ def finished(job, runs: str, results: str) -> bool:
     return job.status() == "done" or os.path.exists(os.path.join(collected(job, runs, results), "done.json"))
 
 
+def seed_status(job, runs: str, results: str) -> SeedStatus:
+    """The job's seed: steps reached, last evaluation, rate and state, read from the run root, or from the
+    collected evidence where the run root lacks the seed."""
+    d, here = job.dirs[0], True
+    if not os.path.exists(os.path.join(d, "config.json")):
+        d, here = collected(job, runs, results), False
+    metrics, cfg_path = rundir.read_csv(os.path.join(d, "metrics.csv")), os.path.join(d, "config.json")
+    timing = rundir.read_csv(os.path.join(d, "timing.csv"))
+    made_on = rundir.read_json(cfg_path).get("versions", {}).get("cpu") if os.path.exists(cfg_path) else None
+    reached = int(metrics[-1]["step"]) if metrics else 0
+    last = float(metrics[-1]["return_mean"]) if metrics else None
+    if os.path.exists(os.path.join(d, "done.json")):
+        state = "done"
+    elif rundir.lock_holder(job.dirs[0]):
+        state = "running"
+    elif not os.path.exists(os.path.join(d, "config.json")):
+        state = "new"
+    else:  # a stopped run resumes from its checkpoint; rows collected from another machine start over
+        state = "stopped" if here else "elsewhere"
+    rate = learning_rate(timing, job.cfg.warmup)
+    return SeedStatus(job.name, job.cfg.steps, reached, last, rate, state, made_on)
+
+
 def status(jobs: list, workers: int, runs: str, results: str) -> tuple[list[SeedStatus], float | None]:
-    """Every job's seed: steps reached, last evaluation, rate, time left (read from the run root, or from the
-    collected evidence where the run root lacks the seed); and the campaign's time left on ``workers``
-    parallel jobs (each unstarted job at the median rate of its method and variant, else of all). Returns
-    (per seed, seconds left or None when no rate is known yet)."""
-    out = []
-    for job in jobs:
-        d, here = job.dirs[0], True
-        if not os.path.exists(os.path.join(d, "config.json")):
-            d, here = collected(job, runs, results), False
-        metrics, cfg_path = rundir.read_csv(os.path.join(d, "metrics.csv")), os.path.join(d, "config.json")
-        timing = rundir.read_csv(os.path.join(d, "timing.csv"))
-        made_on = rundir.read_json(cfg_path).get("versions", {}).get("cpu") if os.path.exists(cfg_path) else None
-        reached = int(metrics[-1]["step"]) if metrics else 0
-        last = float(metrics[-1]["return_mean"]) if metrics else None
-        if os.path.exists(os.path.join(d, "done.json")):
-            state = "done"
-        elif rundir.lock_holder(job.dirs[0]):
-            state = "running"
-        elif not os.path.exists(os.path.join(d, "config.json")):
-            state = "new"
-        else:  # a stopped run resumes from its checkpoint; rows collected from another machine start over
-            state = "stopped" if here else "elsewhere"
-        rate = learning_rate(timing, job.cfg.warmup)
-        out.append(SeedStatus(job.name, job.cfg.steps, reached, last, rate, state, made_on))
+    """Every job's :func:`seed_status`, and the campaign's time left on ``workers`` parallel jobs (each
+    unstarted job at the median rate of its method and variant, else of all). Returns (per seed, seconds
+    left or None when no rate is known yet)."""
+    out = [seed_status(job, runs, results) for job in jobs]
     known = [s.rate for s in out if s.rate]
     if not known:
         return out, None
@@ -525,7 +528,7 @@ def _run(jobs: list, args, runs: str, results: str, workers: int) -> int:
         f"{results} already; evidence into {results}",
         flush=True,
     )
-    for line in other_kind_lines(status(jobs, workers, runs, results)[0], rundir.cpu_kind()):
+    for line in other_kind_lines([seed_status(j, runs, results) for j in jobs], rundir.cpu_kind()):
         print(line.strip(), flush=True)
     notes: list = []
     try:
