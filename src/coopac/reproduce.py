@@ -358,16 +358,17 @@ def seed_status(job, runs: str, results: str) -> SeedStatus:
     d, here = job.dirs[0], True
     if not os.path.exists(os.path.join(d, "config.json")):
         d, here = collected(job, runs, results), False
-    metrics, cfg_path = rundir.read_csv(os.path.join(d, "metrics.csv")), os.path.join(d, "config.json")
-    timing = rundir.read_csv(os.path.join(d, "timing.csv"))
-    made_on = rundir.read_json(cfg_path).get("versions", {}).get("cpu") if os.path.exists(cfg_path) else None
+    cfg_path = os.path.join(d, "config.json")
+    started = os.path.exists(cfg_path)
+    metrics, timing = (rundir.read_csv(os.path.join(d, f)) for f in ("metrics.csv", "timing.csv"))
+    made_on = rundir.read_json(cfg_path).get("versions", {}).get("cpu") if started else None
     reached = int(metrics[-1]["step"]) if metrics else 0
     last = float(metrics[-1]["return_mean"]) if metrics else None
     if os.path.exists(os.path.join(d, "done.json")):
         state = "done"
     elif rundir.lock_holder(job.dirs[0]):
         state = "running"
-    elif not os.path.exists(os.path.join(d, "config.json")):
+    elif not started:
         state = "new"
     else:  # a stopped run resumes from its checkpoint; rows collected from another machine start over
         state = "stopped" if here else "elsewhere"
