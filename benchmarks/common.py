@@ -1,6 +1,7 @@
 """Shared helpers of the benchmark scripts: where results go and which machine made them, the machine's matmul
-rate, a Learner or seed runner without an environment, the one compiled-step timer (``time_steps``) and the
-one learning-phase steps/s reader (``learning_sps``)."""
+rate, a Learner or seed runner without an environment, the one compiled-step timer (``time_steps``), the
+one learning-phase steps/s reader (``learning_sps``) and the short timed training run behind it
+(``trained_sps``)."""
 
 from __future__ import annotations
 
@@ -30,6 +31,34 @@ def learning_sps(seed_dir: str, warmup: int, window: int) -> list[float]:
     with open(os.path.join(seed_dir, "timing.csv"), newline="") as f:
         rows = list(csv.DictReader(f))
     return [float(r["sps"]) for r in rows if int(r["step"]) > warmup + window]
+
+
+def trained_sps(algo: str, coop: str = "none", *, warmup: int, learn: int, window: int, **config) -> list[float]:
+    """Train ``algo`` x ``coop`` (HalfCheetah-v5 unless ``env`` is given) for ``warmup`` uniform steps and
+    ``learn`` learning steps in a temporary directory, one 1-episode evaluation per ``window`` steps, no
+    checkpoints, and return its first seed's ``learning_sps`` windows; ``config``: any other ``Config`` field
+    (``seeds``, ``seed_batching``, ``pairs``, ...). How every benchmark of end-to-end training steps/s runs."""
+    import tempfile
+
+    from coopac.config import Config
+    from coopac.train import Trainer
+
+    config.setdefault("env", "HalfCheetah-v5")
+    with tempfile.TemporaryDirectory() as out:
+        cfg = Config(
+            algo=algo,
+            coop=coop,
+            steps=warmup + learn,
+            warmup=warmup,
+            eval_every=window,
+            eval_episodes=1,
+            checkpoint_every=0,
+            out=out,
+            **config,
+        )
+        trainer = Trainer(cfg, progress=False, tensorboard=False)
+        trainer.run()
+        return learning_sps(trainer.dirs[0], warmup, window)
 
 
 def time_steps(runner, state, rows, obs, first: int, calls: int, skip: int = 0):

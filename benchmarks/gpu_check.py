@@ -16,7 +16,6 @@ Results go to ``benchmarks/results/gpu_check[_cpu].json`` (or ``$OUT`` when set)
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import statistics
@@ -29,29 +28,14 @@ ENV = "HalfCheetah-v5"
 
 
 def steps_per_second(algo: str, coop: str, seeds: list[int], learn: int, window: int) -> dict:
-    from coopac.config import Config
-    from coopac.train import Trainer
+    from common import trained_sps
 
     # Warm-up of one window, so that the only evaluations (which the steps/s leave out, but which cost a
     # 1000-step episode each) are those that end a window; the first learning window (compilation) is dropped.
-    with tempfile.TemporaryDirectory() as out:
-        cfg = Config(
-            algo=algo,
-            coop=coop,
-            env=ENV,
-            seeds=seeds,
-            steps=window + learn,
-            warmup=window,
-            eval_every=window,
-            eval_episodes=1,
-            checkpoint_every=0,
-            out=out,
-            seed_batching="vmap",
-        )
-        trainer = Trainer(cfg, progress=False, tensorboard=False)
-        trainer.run()
-        rows = list(csv.DictReader(open(os.path.join(trainer.dirs[0], "timing.csv"))))
-    sps = statistics.median(float(r["sps"]) for r in rows if int(r["step"]) > 2 * window)
+    windows = trained_sps(
+        algo, coop, warmup=window, learn=learn, window=window, env=ENV, seeds=seeds, seed_batching="vmap"
+    )
+    sps = statistics.median(windows)
     return {"per_seed": sps, "all_seeds": sps * len(seeds)}
 
 

@@ -27,7 +27,7 @@ import subprocess
 import sys
 import tempfile
 
-from common import learning_sps, matmul_gflops, save
+from common import learning_sps, matmul_gflops, save, trained_sps
 from common import runner as make_runner
 
 ENV = "HalfCheetah-v5"
@@ -35,27 +35,10 @@ WARMUP = 1000
 
 
 def one_process(algo: str, coop: str, seeds: list[int], learn: int, window: int, batching: str) -> float:
-    from coopac.config import Config
-    from coopac.train import Trainer
-
-    with tempfile.TemporaryDirectory() as out:
-        cfg = Config(
-            algo=algo,
-            coop=coop,
-            env=ENV,
-            seeds=seeds,
-            steps=WARMUP + learn,
-            warmup=WARMUP,
-            eval_every=window,
-            eval_episodes=1,
-            checkpoint_every=0,
-            out=out,
-            seed_batching=batching,
-        )
-        trainer = Trainer(cfg, progress=False, tensorboard=False)
-        trainer.run()
-        per_seed = statistics.median(learning_sps(trainer.dirs[0], WARMUP, window))
-    return per_seed * len(seeds)
+    windows = trained_sps(
+        algo, coop, warmup=WARMUP, learn=learn, window=window, env=ENV, seeds=seeds, seed_batching=batching
+    )
+    return statistics.median(windows) * len(seeds)
 
 
 def two_processes(algo: str, coop: str, learn: int, window: int) -> float:

@@ -19,36 +19,20 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import tempfile
 import time
 from functools import partial
 
-from common import learning_sps, save
+from common import save, trained_sps
 
 ENV = "HalfCheetah-v5"
 WARMUP = 1000
 
 
 def coopac_sps(seeds: list[int], learn: int, window: int, seed_batching: str = "auto") -> float:
-    from coopac.config import Config
-    from coopac.train import Trainer
-
-    with tempfile.TemporaryDirectory() as out:
-        cfg = Config(
-            algo="td3",
-            env=ENV,
-            seeds=seeds,
-            steps=WARMUP + learn,
-            warmup=WARMUP,
-            eval_every=window,
-            eval_episodes=1,
-            checkpoint_every=0,
-            out=out,
-            seed_batching=seed_batching,
-        )
-        trainer = Trainer(cfg, progress=False, tensorboard=False)
-        trainer.run()
-        return statistics.median(learning_sps(trainer.dirs[0], WARMUP, window))
+    windows = trained_sps(
+        "td3", warmup=WARMUP, learn=learn, window=window, env=ENV, seeds=seeds, seed_batching=seed_batching
+    )
+    return statistics.median(windows)
 
 
 def sb3_sps(learn: int, window: int, library: str = "sb3") -> float:

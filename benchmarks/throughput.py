@@ -11,32 +11,14 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import tempfile
 
-from common import learning_sps, save
+from common import save, trained_sps
 
 from coopac import methods
-from coopac.config import Config
-from coopac.train import Trainer
 
 
-def run_sps(algo: str, coop: str, pairs: int | None, learn: int, window: int, env: str = "HalfCheetah-v5") -> dict:
-    with tempfile.TemporaryDirectory() as out:
-        cfg = Config(
-            algo=algo,
-            coop=coop,
-            pairs=pairs,
-            env=env,
-            steps=1000 + learn,
-            warmup=1000,
-            eval_every=window,
-            eval_episodes=1,
-            checkpoint_every=0,
-            out=out,
-        )
-        trainer = Trainer(cfg, progress=False, tensorboard=False)
-        trainer.run()
-        learning = learning_sps(trainer.dirs[0], 1000, window)
+def run_sps(algo: str, coop: str, pairs: int | None, learn: int, window: int) -> dict:
+    learning = trained_sps(algo, coop, warmup=1000, learn=learn, window=window, pairs=pairs)
     return {"median": statistics.median(learning), "windows": learning}
 
 
