@@ -160,6 +160,28 @@ def test_status_tells_a_seed_that_restarts_from_zero(tmp_path):
     assert "made on" not in reproduce.status_text(rows, total, 1, here="x86_64-avx2")
 
 
+def test_status_checks_a_rerun_from_zero_against_the_collected_rows(tmp_path):
+    """A seed restarted from zero in the run root, still behind its collected rows: status says whether the
+    rows both hold are equal so far (bit-exact resume says they are); a rerun that passed them says nothing."""
+    from coopac.sweep import Job
+
+    runs, results = str(tmp_path / "runs"), str(tmp_path / "results")
+    _seed(results, "E/sw/seed0", [(10, 1.0), (20, 2.0), (30, 3.0)])
+    job = Job(Config(env="E", algo="sw", seeds=[0], steps=30, warmup=0, eval_every=10, out=runs))
+    for rows, note in (
+        ([(10, 1.0), (20, 2.0)], "rerun reproduced the first 2 of 3 collected evaluation(s) exactly"),
+        ([(10, 1.0), (20, 2.5)], "rerun DIFFERS from the collected rows at step 20"),
+        ([(10, 1.0), (20, 2.0), (30, 3.0)], ""),
+    ):
+        shutil.rmtree(runs, ignore_errors=True)
+        _seed(runs, "E/sw/seed0", rows)
+        (s,), _ = reproduce.status([job], 1, runs, results)
+        assert (s.state, s.done) == ("stopped", rows[-1][0])
+        assert s.rerun.startswith(note) and bool(s.rerun) == bool(note)
+        text = reproduce.status_text([s], None, 1).splitlines()
+        assert (text[-1] == f"E__sw__s0: {s.rerun}") == bool(note)
+
+
 def _cli(*argv, cwd):
     return subprocess.run([sys.executable, "-m", "coopac", "reproduce", *argv], capture_output=True, text=True, cwd=cwd)
 

@@ -311,6 +311,7 @@ class SeedStatus:
     rate: float | None  # steps/s over the last evaluations, evaluation time included
     state: str  # done | running | stopped | elsewhere (only collected rows here: restarts from 0) | new
     made_on: str | None = None  # the CPU kind its config.json records (XLA's last bits depend on it)
+    rerun: str = ""  # a rerun from 0 behind the collected rows: whether the rows both hold are equal
 
     @property
     def steps_left(self) -> int:
@@ -354,9 +355,15 @@ def finished(job, runs: str, results: str) -> bool:
 
 def seed_status(job, runs: str, results: str) -> SeedStatus:
     """The job's seed: steps reached, last evaluation, rate and state, read from the run root, or from the
-    collected evidence where the run root lacks the seed."""
-    d, here = job.dirs[0], True
-    if not os.path.exists(os.path.join(d, "config.json")):
+    collected evidence where the run root lacks the seed; for a rerun still behind the evidence, whether the
+    rows both hold are equal so far (``compare_rows``)."""
+    d, here, rerun = job.dirs[0], True, ""
+    if os.path.exists(os.path.join(d, "config.json")):
+        behind, note = compare_rows(
+            os.path.join(collected(job, runs, results), "metrics.csv"), os.path.join(d, "metrics.csv")
+        )
+        rerun = note if behind else ""
+    else:
         d, here = collected(job, runs, results), False
     cfg_path = os.path.join(d, "config.json")
     started = os.path.exists(cfg_path)
@@ -373,7 +380,7 @@ def seed_status(job, runs: str, results: str) -> SeedStatus:
     else:  # a stopped run resumes from its checkpoint; rows collected from another machine start over
         state = "stopped" if here else "elsewhere"
     rate = learning_rate(timing, job.cfg.warmup)
-    return SeedStatus(job.name, job.cfg.steps, reached, last, rate, state, made_on)
+    return SeedStatus(job.name, job.cfg.steps, reached, last, rate, state, made_on, rerun)
 
 
 def status(jobs: list, workers: int, runs: str, results: str) -> tuple[list[SeedStatus], float | None]:
@@ -434,6 +441,7 @@ def status_text(rows: list[SeedStatus], total: float | None, workers: int, here:
     if counts["elsewhere"]:
         lines.append("elsewhere: rows collected from another machine, no checkpoint here: the seed restarts from 0")
         lines += other_kind_lines(rows, here or rundir.cpu_kind())
+    lines += [f"{s.job}: {s.rerun}" for s in rows if s.rerun]
     return "\n".join(lines)
 
 
