@@ -160,6 +160,30 @@ def test_status_tells_a_seed_that_restarts_from_zero(tmp_path):
     assert "made on" not in reproduce.status_text(rows, total, 1, here="x86_64-avx2")
 
 
+def test_status_assumes_a_new_seed_runs_at_its_variants_median_rate(tmp_path):
+    from coopac.sweep import Job
+
+    runs, results = str(tmp_path / "runs"), str(tmp_path / "results")
+    for seed, sps in ((0, 0.01), (1, 0.03), (2, 0.05)):  # seed 2 is another variant (sw-I)
+        d = _seed(runs, f"E/sw{'-I' * (seed == 2)}/seed{seed}", [(10, 1.0)])
+        open(os.path.join(d, "timing.csv"), "a").write(f"10,{sps},0.0,1.0\n20,{sps},0.0,2.0\n")
+
+    def job(seed, coop="none"):
+        return Job(Config(env="E", algo="sw", coop=coop, seeds=[seed], steps=30, warmup=10, eval_every=10, out=runs))
+
+    rows, total = reproduce.status([job(0), job(1), job(2, "I"), job(3), job(4, "I")], 2, runs, results)
+    # seeds 0-2 at their own rates (their one learning interval's), 20 steps left; new seed 3 at the median of
+    # sw's two (0.02 steps/s), new seed 4 at sw-I's one (0.05); 30 steps each
+    assert [r.rate for r in rows[:3]] == pytest.approx([0.01, 0.03, 0.05]) and rows[3].rate is rows[4].rate is None
+    assert [r.assumed for r in rows[3:]] == pytest.approx([0.02, 0.05]) and {r.assumed for r in rows[:3]} == {None}
+    assert [r.seconds_left for r in rows] == pytest.approx([2000, 2000 / 3, 400, 1500, 600])
+    # greedy, in run order, on 2 workers: 2000 + 600 on the first, 2000/3 + 400 + 1500 on the second
+    assert total == pytest.approx(2600)
+    text = reproduce.status_text(rows, total, 2).splitlines()
+    assert text[1].endswith(" 33 min") and text[4].endswith(" ~25 min") and text[5].endswith(" ~10 min")
+    assert any(line.startswith("~: no rate of its own yet") for line in text)
+
+
 def test_status_checks_a_rerun_from_zero_against_the_collected_rows(tmp_path):
     """A seed restarted from zero in the run root, still behind its collected rows: status says whether the
     rows both hold are equal so far (bit-exact resume says they are); a rerun that passed them says nothing."""

@@ -312,6 +312,7 @@ class SeedStatus:
     state: str  # done | running | stopped | elsewhere (only collected rows here: restarts from 0) | new
     made_on: str | None = None  # the CPU kind its config.json records (XLA's last bits depend on it)
     rerun: str = ""  # a rerun from 0 behind the collected rows: whether the rows both hold are equal
+    assumed: float | None = None  # no rate of its own yet: the rate its time left assumes (``status``)
 
     @property
     def steps_left(self) -> int:
@@ -323,7 +324,8 @@ class SeedStatus:
     def seconds_left(self) -> float | None:
         if self.state == "done":
             return 0.0
-        return None if not self.rate else self.steps_left / self.rate
+        rate = self.rate or self.assumed
+        return None if not rate else self.steps_left / rate
 
 
 def learning_rate(timing: list[dict], warmup: int, last: int = 10) -> float | None:
@@ -384,9 +386,9 @@ def seed_status(job, runs: str, results: str) -> SeedStatus:
 
 
 def status(jobs: list, workers: int, runs: str, results: str) -> tuple[list[SeedStatus], float | None]:
-    """Every job's :func:`seed_status`, and the campaign's time left on ``workers`` parallel jobs (each
-    unstarted job at the median rate of its method and variant, else of all). Returns (per seed, seconds
-    left or None when no rate is known yet)."""
+    """Every job's :func:`seed_status`, and the campaign's time left on ``workers`` parallel jobs; a seed with
+    no rate of its own yet is ``assumed`` to run at the median rate of its method and variant, else of all.
+    Returns (per seed, seconds left or None when no rate is known yet)."""
     out = [seed_status(job, runs, results) for job in jobs]
     known = [s.rate for s in out if s.rate]
     if not known:
@@ -397,14 +399,13 @@ def status(jobs: list, workers: int, runs: str, results: str) -> tuple[list[Seed
     for job, s in zip(jobs, out):
         if s.rate:
             by_kind.setdefault((job.cfg.algo, job.cfg.coop), []).append(s.rate)
-    loads = []
     for job, s in zip(jobs, out):
-        rate = s.rate or float(np.median(by_kind.get((job.cfg.algo, job.cfg.coop), known)))
-        loads.append(s.steps_left / rate)
+        if not s.rate:
+            s.assumed = float(np.median(by_kind.get((job.cfg.algo, job.cfg.coop), known)))
     # greedy schedule of the remaining jobs in run order on `workers` workers (what the local runner does)
     free = [0.0] * max(1, workers)
-    for load in loads:
-        free[free.index(min(free))] += load
+    for s in out:
+        free[free.index(min(free))] += s.seconds_left or 0.0
     return out, max(free)
 
 
@@ -430,14 +431,15 @@ def status_text(rows: list[SeedStatus], total: float | None, workers: int, here:
     for s in rows:
         last = "" if s.last_return is None else f"{s.last_return:.1f}"
         rate = "" if not s.rate else f"{s.rate:.1f}"
-        lines.append(
-            f"{s.job:<44} {s.state:<9} {s.done:>9,} {s.steps:>9,} {last:>10} {rate:>8} {_hours(s.seconds_left):>8}"
-        )
+        left = ("~" if s.assumed and s.state != "done" else "") + _hours(s.seconds_left)
+        lines.append(f"{s.job:<44} {s.state:<9} {s.done:>9,} {s.steps:>9,} {last:>10} {rate:>8} {left:>8}")
     counts = {k: sum(s.state == k for s in rows) for k in ("done", "running", "stopped", "elsewhere", "new")}
     lines.append(
         ", ".join(f"{v} {k}" for k, v in counts.items() if v or k != "elsewhere")
         + f"; time left on {workers} worker(s): {_hours(total)}"
     )
+    if any(s.assumed and s.state != "done" for s in rows):
+        lines.append("~: no rate of its own yet; at the median rate of its method and variant (else of all seeds)")
     if counts["elsewhere"]:
         lines.append("elsewhere: rows collected from another machine, no checkpoint here: the seed restarts from 0")
         lines += other_kind_lines(rows, here or rundir.cpu_kind())
