@@ -10,7 +10,7 @@ import sys
 import pytest
 from conftest import TINY_RUN, small_flags
 
-from coopac import reproduce
+from coopac import reproduce, rundir
 from coopac.config import Config
 from coopac.errors import UserError
 
@@ -106,6 +106,26 @@ def test_collect_keeps_evidence_and_no_machine_path(tmp_path):
     _seed(runs + "3", "E/sw/seed1", [(10, 5.5)])
     reproduce.collect(runs + "3", results, notes)
     assert "DIFFERS" in notes[1] and "step 10" in notes[1] and open(d1).read().endswith("20,6.0\n")
+    assert not os.path.exists(os.path.join(results, "E", "sw", "seed1", "replaced.json"))
+    # a rerun that differs and has passed the evidence replaces it, and says what it replaced: the steps both
+    # hold are 10-20, their final window (the last 10 steps) the evaluation at 20: 6.0 replaced, 7.0 now
+    _seed(runs + "4", "E/sw/seed1", [(10, 5.5), (20, 7.0), (30, 8.0)])
+    open(os.path.join(runs + "4", "E/sw/seed1", "segments.jsonl"), "w").write('{"first_step": 0}\n')
+    reproduce.collect(runs + "4", results, notes)
+    assert "replaced" in notes[2] and open(d1).read().endswith("30,8.0\n")
+    seed1 = os.path.join(results, "E", "sw", "seed1")
+    (rep,) = json.load(open(os.path.join(seed1, "replaced.json")))["replacements"]
+    assert rep == {
+        "first_difference": 10,
+        "replaced_evaluations": 2,
+        "replaced_cpu": None,
+        "common_horizon": 20,
+        "window": [20, 20],
+        "replaced_window_mean": 6.0,
+        "new_window_mean": 7.0,
+        "derived": False,
+    }
+    assert open(os.path.join(seed1, "segments.jsonl")).read() == '{"first_step": 0}\n'  # collected with the rows
 
 
 def test_collect_from_a_missing_run_root_is_an_error(capsys, tmp_path):
@@ -229,3 +249,34 @@ def test_reproduce_runs_a_tiny_cell(tmp_path, backend):
     assert "HalfCheetah-v5__sw__s0" in status.stdout and "1 done" in status.stdout
     again = _cli("run", "paper", *TINY, cwd=tmp_path)  # nothing left to do
     assert again.returncode == 0 and "0 to run" in again.stdout
+
+
+def test_status_sums_each_cells_core_hours_and_says_which_segments_reproduce_here(tmp_path):
+    """timing.csv's wall_time restarts with every process: a seed's seconds are the sum of each segment's
+    last wall_time; a cell's core-hours the sum over its seeds (one core per job). A segment reproduces here
+    bit for bit where its recorded CPU kind and count are this machine's."""
+    from coopac.sweep import Job
+
+    assert reproduce.timed_seconds([{"wall_time": w} for w in ("100", "200", "50", "150", "x")]) == 350.0
+    assert reproduce.timed_seconds([]) == 0.0
+    runs, results = str(tmp_path / "runs"), str(tmp_path / "results")
+    for seed, walls in ((0, (1800, 3600)), (1, (900, 1800, 900))):
+        d = _seed(runs, f"E/sw/seed{seed}", [(10, 1.0)])
+        open(os.path.join(d, "timing.csv"), "a").write(
+            "".join(f"{10 * (k + 1)},1.0,0.0,{w}\n" for k, w in enumerate(walls))
+        )
+    seg = lambda cpu, cpus=2: {"versions": {"cpu": cpu, "cpus": cpus}}  # noqa: E731
+    rundir.write_segments(os.path.join(runs, "E/sw/seed0"), [seg("x86_64-avx512"), seg("x86_64-avx2")])
+    rundir.write_segments(os.path.join(runs, "E/sw/seed1"), [seg("x86_64-avx512"), {"versions": {}}])
+    jobs = [Job(Config(env="E", algo="sw", seeds=[s], steps=30, warmup=0, eval_every=10, out=runs)) for s in (0, 1)]
+    rows, total = reproduce.status(jobs, 1, runs, results)
+    assert [r.seconds for r in rows] == [3600.0, 2700.0]  # 3600; 1800 + 900
+    here = [reproduce.reproducible_here(r.segments, "x86_64-avx512", 2) for r in rows]
+    assert here == ["1 of 2", "1 of 2?"]
+    assert reproduce.reproducible_here([seg("x86_64-avx512")], "x86_64-avx512", 2) == "all"
+    assert reproduce.reproducible_here([seg("x86_64-avx512")], "x86_64-avx512", 1) == "none"  # another count
+    text = reproduce.status_text(rows, total, 1, here="x86_64-avx512", cpus=2).splitlines()
+    assert "core-hours so far (timing.csv, one core per job): 1.8 in all" in text
+    assert any(line.split() == ["E", "sw", "1.8", "over", "2", "seed(s)"] for line in text)
+    assert text[1].split()[-6:-2] == ["1.00", "1", "of", "2"] and text[2].split()[-6:-2] == ["0.75", "1", "of", "2?"]
+    assert text[1].split()[-2:] == text[2].split()[-2:] == ["0", "min"]  # stopped at 10 of 30 steps, 20 left

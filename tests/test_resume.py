@@ -15,6 +15,7 @@ import pytest
 from conftest import small_flags
 
 from coopac import checkpoint as ckpt
+from coopac import rundir
 from coopac.cli import main
 
 
@@ -233,7 +234,7 @@ def test_a_run_in_chunks_with_stop_at_equals_one_run(tmp_path):
     rc, _, err = coopac(ARGS + ["--out", ref_out])
     assert rc == 0, err
     seed_dir = os.path.join(run_out, "Pendulum-v1", "td3", "seed0")
-    rc, out, err = coopac(ARGS + ["--out", run_out, "--stop-at", "600"])
+    rc, out, err = coopac(ARGS + ["--out", run_out, "--stop-at", "600"], env={"COOPAC_CPUS": "0"})  # bound
     assert rc == 0 and f"stopped at step 600 of 1400; continue with: coopac train --resume {seed_dir}" in out, err
     assert not os.path.exists(os.path.join(seed_dir, "done.json"))
     rc, _, err = coopac(["train", "--resume", seed_dir, "--stop-at", "1000", "--no-progress", "--no-tensorboard"])
@@ -245,6 +246,17 @@ def test_a_run_in_chunks_with_stop_at_equals_one_run(tmp_path):
     got, want = final_arrays(seed_dir), final_arrays(ref_dir)
     for name in want:
         assert np.array_equal(got[name], want[name]), name
+    # every process that trained the seed left one segment: its steps, how it ended, its machine and pinning
+    segments = rundir.read_segments(seed_dir)
+    assert [(g["first_step"], g["last_step"], g["end"]) for g in segments] == [
+        (0, 600, "stopped"),
+        (600, 1000, "stopped"),
+        (1000, 1400, "finished"),
+    ]
+    assert segments[0]["pinning"]["mode"] == "bind" and segments[0]["pinning"]["bound"] == "0"
+    assert segments[1]["pinning"]["mode"] != "bind" and segments[1]["pinning"]["bound"] is None
+    assert {g["versions"]["cpu"] for g in segments} == {rundir.cpu_kind()}
+    assert [g["first_step"] for g in rundir.read_segments(ref_dir)] == [0]
     rc, _, err = coopac(ARGS + ["--out", str(tmp_path / "x"), "--stop-at", "500"])
     assert rc == 2 and "must be a multiple of the checkpoint period (200)" in err
 

@@ -34,7 +34,8 @@ from coopac.config import Config, parse_seeds
 from coopac.errors import UserError
 from coopac.flags import Parser, add_command, add_config_flags, add_stop_by_flag, config_from_args
 
-KEPT_FILES = ("config.json", "metrics.csv", "timing.csv", "done.json")
+KEPT_FILES = ("config.json", "metrics.csv", "timing.csv", "done.json", rundir.SEGMENTS)
+REPLACED = "replaced.json"  # what collect replaced: the evidence's rows that a rerun from zero differed from
 ENV_IDS = {"HalfCheetah": "HalfCheetah-v5", "Hopper": "Hopper-v5", "Walker2d": "Walker2d-v5", "Ant": "Ant-v5"}
 TABLE_VARIANTS = {1: ("none", "II", "I"), 2: ("I", "actor", "critic")}
 
@@ -268,6 +269,8 @@ def collect(runs: str, results: str, notes: list | None = None) -> list[tuple[st
         if behind:
             continue
         os.makedirs(dest, exist_ok=True)
+        if note:  # the rerun differs from the evidence's rows and has passed them: say what it replaces
+            record_replacement(dest, here)
         for name in KEPT_FILES:
             src = os.path.join(here, name)
             if not os.path.exists(src):
@@ -282,6 +285,35 @@ def collect(runs: str, results: str, notes: list | None = None) -> list[tuple[st
         finished = os.path.exists(os.path.join(here, "done.json"))
         copied.append((rel, finished))
     return copied
+
+
+def replacement(old_dir: str, new_dir: str) -> dict:
+    """What replacing ``old_dir``'s rows by ``new_dir``'s changes: the first step where they differ, and the
+    mean evaluation return of each over the final window (the last 10%) of the steps both hold."""
+    old, new = (rundir.read_csv(os.path.join(d, "metrics.csv")) for d in (old_dir, new_dir))
+    old_at = {int(r["step"]): float(r["return_mean"]) for r in old}
+    new_at = {int(r["step"]): float(r["return_mean"]) for r in new}
+    both = sorted(set(old_at) & set(new_at))
+    cfg = rundir.read_json(os.path.join(new_dir, "config.json"))["config"]
+    horizon = both[-1] if both else 0
+    window = [s for s in both if s > horizon - rundir.final_window(horizon, int(cfg["eval_every"]))]
+    kind = lambda d: rundir.read_json(os.path.join(d, "config.json")).get("versions", {}).get("cpu")  # noqa: E731
+    return {
+        "first_difference": next((s for s in both if old_at[s] != new_at[s]), None),
+        "replaced_evaluations": len(old),
+        "replaced_cpu": kind(old_dir) if os.path.exists(os.path.join(old_dir, "config.json")) else None,
+        "common_horizon": horizon,
+        "window": [window[0], window[-1]] if window else None,
+        "replaced_window_mean": sum(old_at[s] for s in window) / len(window) if window else None,
+        "new_window_mean": sum(new_at[s] for s in window) / len(window) if window else None,
+    }
+
+
+def record_replacement(dest: str, new_dir: str) -> None:
+    """Append to ``dest/replaced.json`` what the rows of ``new_dir`` replace there (``replacement``)."""
+    path = os.path.join(dest, REPLACED)
+    history = rundir.read_json(path).get("replacements", []) if os.path.exists(path) else []
+    rundir.write_json(path, {"replacements": history + [{**replacement(dest, new_dir), "derived": False}]})
 
 
 def compare_rows(collected_path: str, run_path: str) -> tuple[bool, str]:
@@ -313,6 +345,9 @@ class SeedStatus:
     made_on: str | None = None  # the CPU kind its config.json records (XLA's last bits depend on it)
     rerun: str = ""  # a rerun from 0 behind the collected rows: whether the rows both hold are equal
     assumed: float | None = None  # no rate of its own yet: the rate its time left assumes (``status``)
+    seconds: float = 0.0  # wall-clock seconds its timing.csv records, every segment summed
+    segments: list = dataclasses.field(default_factory=list)  # segments.jsonl (rundir.read_segments)
+    cell: str = ""  # env and method label, e.g. "HalfCheetah-v5 sw-II"
 
     @property
     def steps_left(self) -> int:
@@ -382,7 +417,42 @@ def seed_status(job, runs: str, results: str) -> SeedStatus:
     else:  # a stopped run resumes from its checkpoint; rows collected from another machine start over
         state = "stopped" if here else "elsewhere"
     rate = learning_rate(timing, job.cfg.warmup)
-    return SeedStatus(job.name, job.cfg.steps, reached, last, rate, state, made_on, rerun)
+    out = SeedStatus(job.name, job.cfg.steps, reached, last, rate, state, made_on, rerun)
+    out.seconds, out.segments = timed_seconds(timing), rundir.read_segments(d)
+    out.cell = f"{job.cfg.env} {rundir.method_label(job.cfg.algo, job.cfg.coop, job.cfg.pairs)}"
+    return out
+
+
+def timed_seconds(timing: list[dict]) -> float:
+    """Wall-clock seconds of a seed's training so far: each process restarts timing.csv's ``wall_time``
+    clock, so the seconds are the sum of each segment's last ``wall_time``."""
+    total, prev = 0.0, None
+    for row in timing:
+        try:
+            wall = float(row["wall_time"])
+        except (KeyError, TypeError, ValueError):
+            continue
+        if prev is not None and wall < prev:
+            total += prev
+        prev = wall
+    return total + (prev or 0.0)
+
+
+def reproducible_here(segments: list[dict], kind: str, cpus: int) -> str:
+    """Which of a seed's segments this machine can rerun bit for bit (same CPU kind and XLA CPU count):
+    "all", "none", "k of n", with "?" for segments whose machine was not recorded; "" without a record."""
+    if not segments:
+        return ""
+    known = [g for g in segments if (g.get("versions") or {}).get("cpu")]
+    same = sum((g["versions"]["cpu"], g["versions"].get("cpus")) == (kind, cpus) for g in known)
+    text = (
+        "all"
+        if same == len(segments)
+        else "none"
+        if not same and len(known) == len(segments)
+        else f"{same} of {len(segments)}"
+    )
+    return text + ("?" if len(known) < len(segments) else "")
 
 
 def status(jobs: list, workers: int, runs: str, results: str) -> tuple[list[SeedStatus], float | None]:
@@ -426,23 +496,55 @@ def other_kind_lines(rows: list[SeedStatus], here: str) -> list[str]:
     ]
 
 
-def status_text(rows: list[SeedStatus], total: float | None, workers: int, here: str | None = None) -> str:
-    lines = [f"{'job':<44} {'state':<9} {'steps':>9} {'of':>9} {'last eval':>10} {'steps/s':>8} {'left':>8}"]
+def core_hours_lines(rows: list[SeedStatus]) -> list[str]:
+    """Per cell: the core-hours its seeds' timing.csv records so far (one core per job: --threads 1)."""
+    cells: dict = {}
+    for s in rows:
+        spent, seeds = cells.get(s.cell, (0.0, 0))
+        cells[s.cell] = (spent + s.seconds, seeds + bool(s.seconds))
+    total = sum(v[0] for v in cells.values())
+    lines = [f"core-hours so far (timing.csv, one core per job): {total / 3600:.1f} in all"]
+    lines += [f"  {cell:<40} {spent / 3600:6.1f} over {seeds} seed(s)" for cell, (spent, seeds) in cells.items()]
+    return lines
+
+
+def status_text(
+    rows: list[SeedStatus], total: float | None, workers: int, here: str | None = None, cpus: int | None = None
+) -> str:
+    here = here or rundir.cpu_kind()
+    if cpus is None:
+        from coopac.resources import allowed_cpus
+
+        cpus = len(allowed_cpus())
+    lines = [
+        f"{'job':<44} {'state':<9} {'steps':>9} {'of':>9} {'last eval':>10} {'steps/s':>8} {'core-h':>7}"
+        f" {'bit-exact here':>14} {'left':>8}"
+    ]
     for s in rows:
         last = "" if s.last_return is None else f"{s.last_return:.1f}"
         rate = "" if not s.rate else f"{s.rate:.1f}"
         left = ("~" if s.assumed and s.state != "done" else "") + _hours(s.seconds_left)
-        lines.append(f"{s.job:<44} {s.state:<9} {s.done:>9,} {s.steps:>9,} {last:>10} {rate:>8} {left:>8}")
+        spent = f"{s.seconds / 3600:.2f}" if s.seconds else ""
+        exact = reproducible_here(s.segments, here, cpus)
+        lines.append(
+            f"{s.job:<44} {s.state:<9} {s.done:>9,} {s.steps:>9,} {last:>10} {rate:>8} {spent:>7} {exact:>14} {left:>8}"
+        )
     counts = {k: sum(s.state == k for s in rows) for k in ("done", "running", "stopped", "elsewhere", "new")}
     lines.append(
         ", ".join(f"{v} {k}" for k, v in counts.items() if v or k != "elsewhere")
         + f"; time left on {workers} worker(s): {_hours(total)}"
     )
+    lines += core_hours_lines(rows)
     if any(s.assumed and s.state != "done" for s in rows):
         lines.append("~: no rate of its own yet; at the median rate of its method and variant (else of all seeds)")
+    if any(s.segments for s in rows):
+        lines.append(
+            f"bit-exact here: the seed's segments (segments.jsonl) made on this machine's CPU kind ({here}) and "
+            f"count ({cpus}), which a rerun here reproduces to the last bit; ?: some segments' machine unrecorded"
+        )
     if counts["elsewhere"]:
         lines.append("elsewhere: rows collected from another machine, no checkpoint here: the seed restarts from 0")
-        lines += other_kind_lines(rows, here or rundir.cpu_kind())
+        lines += other_kind_lines(rows, here)
     lines += [f"{s.job}: {s.rerun}" for s in rows if s.rerun]
     return "\n".join(lines)
 

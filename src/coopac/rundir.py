@@ -4,6 +4,7 @@
   config.json   resolved config, seed, versions (coopac, jax, gymnasium, mujoco, numpy, git, CPU kind and count)
   metrics.csv   one row per evaluation (deterministic: same seed, same file)
   timing.csv    steps/s and wall-clock time per evaluation (not deterministic, so kept apart)
+  segments.jsonl one line per start or resume: its steps, commit, CPU kind and count, pinning, versions, times
   tb/           TensorBoard events
   checkpoint/   written atomically (temp dir + rename), loadable without pickle
   done.json     written last, with the final return
@@ -22,6 +23,11 @@ import subprocess
 import tempfile
 
 from coopac.errors import UserError, storage_error
+
+
+def final_window(steps: int, eval_every: int) -> int:
+    """Final return = mean of the evaluations in the last 10% of training (the last 100k of 1M, spec A23)."""
+    return max(steps // 10, eval_every)
 
 
 def method_label(algo: str, coop: str, pairs: int | None) -> str:
@@ -103,6 +109,70 @@ def versions() -> dict:
         "cpu": cpu_kind(),
         "cpus": resources.xla_cpus(),
     }
+
+
+SEGMENTS = "segments.jsonl"
+
+
+def pinning() -> dict:
+    """How this process's threads sit on the CPUs: ``bind`` (``COOPAC_CPUS``: bound after JAX started, XLA
+    sized for every CPU), ``isolate`` (started on fewer CPUs than the machine has: XLA sized for those) or
+    ``off``; with the CPU lists. A run's last bits depend on the CPUs XLA was sized for (``cpus``)."""
+    from coopac import resources
+
+    bound = resources.job_cpus()
+    xla = resources.xla_cpus()
+    mode = "bind" if bound else "isolate" if xla < (os.cpu_count() or xla) else "off"
+    return {"mode": mode, "bound": resources.cpu_list(bound) if bound else None, "machine_cpus": os.cpu_count()}
+
+
+def read_segments(seed_dir: str) -> list[dict]:
+    """The seed's segments (``segments.jsonl``), oldest first; lines that do not parse are left out."""
+    path = os.path.join(seed_dir, SEGMENTS)
+    if not os.path.exists(path):
+        return []
+    out = []
+    with open(path) as f:
+        for line in f:
+            try:
+                record = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if isinstance(record, dict):
+                out.append(record)
+    return out
+
+
+def write_segments(seed_dir: str, records: list[dict]) -> None:
+    atomic_write_text(os.path.join(seed_dir, SEGMENTS), "".join(json.dumps(r, sort_keys=True) + "\n" for r in records))
+
+
+def open_segment(seed_dir: str, first_step: int) -> None:
+    """Append this process's segment of the seed (it continues from ``first_step``; 0: from zero), its end
+    still open: a process killed outright leaves it so, and the next segment's start says where it ended."""
+    import time as _time
+
+    record = {
+        "first_step": first_step,
+        "last_step": None,
+        "started": _time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "ended": None,
+        "end": None,
+        "versions": versions(),
+        "pinning": pinning(),
+    }
+    write_segments(seed_dir, read_segments(seed_dir) + [record])
+
+
+def close_segment(seed_dir: str, last_step: int, end: str) -> None:
+    """Close the seed's newest segment at ``last_step`` (``end``: finished, stopped, error)."""
+    import time as _time
+
+    records = read_segments(seed_dir)
+    if not records or records[-1].get("ended") is not None:
+        return
+    records[-1].update(last_step=last_step, ended=_time.strftime("%Y-%m-%dT%H:%M:%S%z"), end=end)
+    write_segments(seed_dir, records)
 
 
 def git_revision() -> str | None:

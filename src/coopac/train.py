@@ -8,6 +8,7 @@ which seeds share the process.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import sys
@@ -28,11 +29,7 @@ from coopac.config import Config
 from coopac.errors import NumericalError, UserError
 from coopac.learner import Learner
 from coopac.methods.constants import resolve as resolve_constants
-
-
-def final_window(steps: int, eval_every: int) -> int:
-    """Final return = mean of the evaluations in the last 10% of training (the last 100k of 1M, spec A23)."""
-    return max(steps // 10, eval_every)
+from coopac.rundir import final_window
 
 
 class Trainer:
@@ -197,6 +194,9 @@ class Trainer:
                 file=sys.stderr,
                 desc=f"{cfg.env} {rundir.method_label(cfg.algo, cfg.coop, cfg.pairs)} x{self.S}",
             )
+        for d in self.dirs:
+            rundir.open_segment(d, self.t)
+        end = "error"
         self.wall0 = time.time()
         self.mark = (self.t, time.time())
         last = cfg.steps if self.stop_at is None else min(cfg.steps, self.stop_at)
@@ -209,10 +209,14 @@ class Trainer:
                     self._step(t, bar)
                 if stop.reason is not None and self.t < last:
                     self._stopped(stop.reason)
+            end = "finished" if self.t >= cfg.steps else "stopped"
         finally:
             if bar is not None:
                 bar.close()
             self._close()
+            for d in self.dirs:
+                with contextlib.suppress(UserError, OSError):  # the run's own error is the one to show
+                    rundir.close_segment(d, self.t, end)
         if self.t < cfg.steps:
             return []
         return self._finish()

@@ -12,7 +12,6 @@ import numpy as np
 from coopac import rundir
 from coopac.config import RECORDED_BEFORE_FIELD, Config
 from coopac.errors import UserError
-from coopac.train import final_window
 
 VARIANT_NAMES = {
     "none": "{X}",
@@ -57,6 +56,8 @@ class Run:
     settings: dict = field(default_factory=dict)  # the config keys that define the experiment (SETTING_KEYS)
     tag: str = ""  # what sets this run's experiment apart from the others of its method (label_settings)
     coop_tag: str = ""  # likewise among the collaborative-loss settings of its variant
+    segments: list[dict] = field(default_factory=list)  # segments.jsonl, else one derived from config.json
+    replaced: list[dict] = field(default_factory=list)  # replaced.json: rows a rerun from zero replaced
 
     @property
     def name(self) -> str:
@@ -73,7 +74,7 @@ class Run:
 
     def window_values(self) -> list[float]:
         horizon = self.steps if not self.partial else self.reached
-        window = final_window(horizon, self.eval_every)
+        window = rundir.final_window(horizon, self.eval_every)
         return [r for s, r in self.evals if s > horizon - window]
 
     @property
@@ -221,6 +222,14 @@ def scan(root: str, skipped: list | None = None) -> list[Run]:
             skipped.append((os.path.join(dirpath, "config.json"), "unreadable config.json; run left out"))
             continue
         run.done = os.path.exists(os.path.join(dirpath, "done.json"))
+        run.segments = rundir.read_segments(dirpath) or [
+            {"first_step": 0, "versions": record.get("versions", {}), "derived": True}
+        ]
+        if os.path.exists(os.path.join(dirpath, "replaced.json")):
+            try:
+                run.replaced = list(rundir.read_json(os.path.join(dirpath, "replaced.json"))["replacements"])
+            except (UserError, KeyError, TypeError):
+                skipped.append((os.path.join(dirpath, "replaced.json"), "unreadable; its disclosure left out"))
         metrics_path = os.path.join(dirpath, "metrics.csv")
         if not os.path.exists(metrics_path):
             if run.done:
