@@ -515,7 +515,102 @@ def test_a_finished_run_without_metrics_is_damaged(tmp_path):
     assert report.scan(root, skipped) == [] and "damaged" in skipped[0][1]
 
 
-def test_profile_range_covers_scores_above_the_base():
+def test_profile_range_is_where_the_scores_are_and_holds_the_base():
     taus = report.profile_taus({"none": np.array([[0.9, 1.1]]), "I": np.array([[1.6, 2.0]])})
-    assert taus[0] < 0.0 and taus[-1] > 2.0
-    assert report.profile_taus({"none": np.array([[0.2, 0.5]])})[-1] > 1.0  # never narrower than [0, 1]
+    assert (taus[0], taus[-1]) == pytest.approx((0.9 - 0.055, 2.0 + 0.055))  # the scores' range, 5% of it either side
+    taus = report.profile_taus({"none": np.array([[1.02, 1.05]])})  # above the base's 1: widened to hold it
+    assert (taus[0], taus[-1]) == pytest.approx((1.0 - 0.05 * 0.05, 1.05 + 0.05 * 0.05))
+    taus = report.profile_taus({"none": np.array([[10.0, 20.0]])}, anchor=None)  # raw returns: no anchor
+    assert (taus[0], taus[-1]) == pytest.approx((9.5, 20.5))
+
+
+def _cell(root, env, coop, finals, steps=1000, eval_every=50, algo="darc"):
+    """Seeds whose final window (the last 100 steps: two evaluations) averages ``finals[seed]``."""
+    label = algo if coop == "none" else f"{algo}-{coop}"
+    for seed, final in enumerate(finals):
+        write_run(
+            root, env, label, algo, coop, seed, steps, eval_every, [0.0] * (steps // eval_every - 2) + [final] * 2
+        )
+
+
+def test_report_writes_welch_holm_and_readings(tmp_path):
+    """Two comparisons form the family: Welch's p by scipy, Holm's adjustment by hand, the readings
+    generated from them; --interval bootstrap keeps the same p and changes only the interval."""
+    from scipy import stats as st
+
+    from coopac import stats
+
+    root = str(tmp_path / "runs")
+    base, up, same = [10.0, 11.0, 12.0, 13.0, 14.0], [20.0, 21.0, 22.0, 23.0, 24.0], [10.5, 11.0, 12.5, 13.0, 13.0]
+    _cell(root, "HalfCheetah-v5", "none", base)
+    _cell(root, "HalfCheetah-v5", "I", up)
+    _cell(root, "HalfCheetah-v5", "II", same)
+    written = report.make_report(root, str(tmp_path / "out"), reps=200, normalise="none")
+    p_up, p_same = (st.ttest_ind(v, base, equal_var=False).pvalue for v in (up, same))
+    holm = [min(1.0, 2 * min(p_up, p_same)), max(min(1.0, 2 * min(p_up, p_same)), max(p_up, p_same))]
+    rows = list(csv.DictReader(open(written["table1.csv"])))
+    by = {r["coop"]: r for r in rows}
+    assert float(by["I"]["p_welch"]) == pytest.approx(p_up) and float(by["II"]["p_welch"]) == pytest.approx(p_same)
+    assert float(by["I"]["p_holm"]) == pytest.approx(holm[0]) and float(by["II"]["p_holm"]) == pytest.approx(holm[1])
+    assert by["I"]["interval"] == "welch" and by["I"]["bold"] == "1" and by["II"]["bold"] == "0"
+    ci = st.ttest_ind(up, base, equal_var=False).confidence_interval()
+    assert (float(by["I"]["diff_ci_low"]), float(by["I"]["diff_ci_high"])) == pytest.approx(tuple(ci))
+    assert by["I"]["paper_claim"] == ""  # 1000 steps: not the paper's budget, no claim to test
+    need = stats.seeds_needed(10.0, np.std(up, ddof=1), np.std(base, ddof=1))
+    assert int(by["I"]["seeds_needed_observed"]) == need
+    readings = open(written["readings.md"]).read()
+    assert "of which 1 survive(s) at 5%" in readings and "2 tested comparison(s)" in readings
+    assert "- Our DARC (I), HalfCheetah-v5: improvement: interval above 0 (Holm: survives): +10.0 [" in readings
+    assert "- Our DARC (II), HalfCheetah-v5: no difference established: " in readings
+    assert readings in open(written["report.md"]).read()
+    boot = report.make_report(root, str(tmp_path / "boot"), reps=200, normalise="none", interval="bootstrap")
+    brow = {r["coop"]: r for r in csv.DictReader(open(boot["table1.csv"]))}
+    assert brow["I"]["interval"] == "bootstrap" and brow["I"]["p_welch"] == by["I"]["p_welch"]
+    lo, hi = stats.bootstrap_difference(up, base, reps=200)[1:]
+    assert (float(brow["I"]["diff_ci_low"]), float(brow["I"]["diff_ci_high"])) == (lo, hi)
+    assert "95% bootstrap interval" in open(boot["table1.md"]).read()
+
+
+def test_a_1m_cell_is_tested_against_the_papers_claim(tmp_path):
+    """At the paper's budget the reading says whether its claimed difference (Our SW (II) minus SW on
+    HalfCheetah, Table 1) lies inside the interval, and how many seeds would detect it."""
+    from coopac import paper, stats
+
+    root = str(tmp_path / "runs")
+    claim = paper.TABLE1[("sw", "II")]["HalfCheetah"][0] - paper.TABLE1[("sw", "none")]["HalfCheetah"][0]
+    base = [11000.0, 11500.0, 10500.0, 11200.0, 10800.0]
+    _cell(root, "HalfCheetah-v5", "none", base, steps=1_000_000, eval_every=100_000, algo="sw")
+    _cell(root, "HalfCheetah-v5", "II", [b + 100 for b in base], steps=1_000_000, eval_every=100_000, algo="sw")
+    written = report.make_report(root, str(tmp_path / "out"), reps=200, normalise="none")
+    row = next(r for r in csv.DictReader(open(written["table1.csv"])) if r["coop"] == "II")
+    assert float(row["paper_claim"]) == pytest.approx(claim, abs=0.01)
+    sd = np.std(base, ddof=1)
+    assert int(row["seeds_needed_claimed"]) == stats.seeds_needed(round(claim, 2), sd, sd)
+    line = open(written["readings.md"]).read().splitlines()[-1]
+    # +100 with sd 383 over 5 seeds: an interval about +-560 wide holds 0 but not the claimed +1040
+    assert line.startswith("- Our SW (II), HalfCheetah-v5: no difference established: +100.0 [")
+    assert f"rules out the paper's claim ({claim:+.1f})" in line
+
+
+def test_a_replaced_seed_is_marked_with_both_window_means(tmp_path):
+    """collect replaced a seed's rows by a rerun from zero that differed: the report marks the seed and
+    gives the replaced and the new means over the final window of the steps both hold."""
+    from coopac import reproduce
+
+    root = str(tmp_path / "runs")
+    _cell(root, "HalfCheetah-v5", "none", [1.0, 2.0, 3.0])
+    seed1 = os.path.join(root, "HalfCheetah-v5", "darc", "seed1")
+    old = write_run(
+        str(tmp_path / "old"), "HalfCheetah-v5", "darc", "darc", "none", 1, 1000, 50, [5.0] * 10, done=False
+    )
+    reproduce.record_replacement(old, seed1)  # what collect writes when it replaces old's rows by seed1's
+    os.replace(os.path.join(old, "replaced.json"), os.path.join(seed1, "replaced.json"))
+    written = report.make_report(root, str(tmp_path / "out"), reps=50, normalise="none")
+    seeds = open(written["seeds.md"]).read()
+    assert "| DARC | HalfCheetah-v5 | 1.0 | 2.0† | 3.0 |" in seeds
+    # the steps both hold are 50..500: their final window (the last 50 steps) is the evaluation at 500, where
+    # the replaced run had 5.0 and the new one 0.0
+    assert (
+        "- DARC, HalfCheetah-v5, seed 1: 10 evaluation(s), first differing at step 50; mean evaluation over "
+        "(450, 500], the final window of the steps both hold: 5.0 replaced, 0.0 now."
+    ) in seeds

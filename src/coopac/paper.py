@@ -74,8 +74,19 @@ def lookup(algo: str, coop: str, family: str):
 CURVE_POINTS = {
     ("td3", "none", "HalfCheetah"): [(100_000, 5514.0, 584.0, "TD3 paper (v1, 10 seeds), eval at 100k")],
 }
-# The same source's mean of each seed's evaluations in [90k, 100k], averaged over seeds (std over seeds).
-TD3_PAPER_100K_WINDOW = {"HalfCheetah": (5403.0, 471.0)}
+# Published statistics of a whole cell at a budget, which a report tests its seeds against where they ran
+# with the source's settings: {(algo, coop, env_family, steps): (settings, [(first, last, mean, std over
+# seeds, seeds, label)])}, the per-seed statistic being the mean of its evaluations at steps first..last
+# (inclusive). The TD3 paper's, as above, with its 400-300 networks and batch 100.
+REFERENCES = {
+    ("td3", "none", "HalfCheetah", 100_000): (
+        {"hidden": [400, 300], "batch_size": 100},
+        [
+            (90_000, 100_000, 5403.0, 471.0, 10, "TD3 paper (v1): each seed's mean evaluation in [90k, 100k]"),
+            (100_000, 100_000, 5514.0, 584.0, 10, "TD3 paper (v1): evaluation at 100k"),
+        ],
+    ),
+}
 
 
 def curve_points(algo: str, coop: str, family: str, budget: int) -> list:

@@ -1,5 +1,7 @@
-"""The statistics of ``coopac report``: normalisation against fixed references, differences with bootstrap
-intervals over seeds, and the random-policy returns that anchor the normalisation.
+"""The statistics of ``coopac report``: normalisation against fixed references, differences of two cells
+over seeds (Welch's t interval and p-value, or a percentile bootstrap), Holm's adjustment of a family of
+p-values, the seeds a cell needs for a given power, and the random-policy returns that anchor the
+normalisation.
 
 Everything here is deterministic (fixed bootstrap seeds), so a report rebuilt from the same runs prints the
 same numbers.
@@ -8,7 +10,9 @@ same numbers.
 from __future__ import annotations
 
 import json
+import math
 import os
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -147,3 +151,101 @@ def bootstrap_mean_band(curves: np.ndarray, reps: int = 1000, seed: int = 0, lev
     alpha = (1.0 - level) / 2.0
     lo, hi = np.quantile(means, [alpha, 1.0 - alpha], axis=0)
     return curves.mean(axis=0), lo, hi
+
+
+INTERVALS = ("welch", "bootstrap")
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """mean(x) - mean(y) over seeds, its interval (``method``: ``welch`` or ``bootstrap``), and Welch's
+    two-sided p-value and degrees of freedom (whatever the interval; None where a group has one seed)."""
+
+    diff: float
+    lo: float
+    hi: float
+    p: float | None
+    df: float | None
+    method: str
+
+
+def welch_from_stats(mx: float, sx: float, nx: int, my: float, sy: float, ny: int, level: float = 0.95) -> Comparison:
+    """Welch's t interval and two-sided p-value of mean x - mean y from each group's mean, standard deviation
+    (ddof 1) and size: what a published mean ± std over seeds can be tested with. Both groups need two
+    values; with no spread at all the interval is the point and p is 0 (a difference) or 1 (none)."""
+    from scipy import stats as st
+
+    if nx < 2 or ny < 2:
+        raise ValueError("a Welch comparison needs at least two values in each group")
+    diff = float(mx - my)
+    vx, vy = sx**2 / nx, sy**2 / ny
+    se = math.sqrt(vx + vy)
+    if se == 0.0:
+        return Comparison(diff, diff, diff, 0.0 if diff else 1.0, float(nx + ny - 2), "welch")
+    df = (vx + vy) ** 2 / (vx**2 / (nx - 1) + vy**2 / (ny - 1))
+    half = float(st.t.ppf(0.5 + level / 2.0, df)) * se
+    p = float(2.0 * st.t.sf(abs(diff) / se, df))
+    return Comparison(diff, diff - half, diff + half, p, float(df), "welch")
+
+
+def welch_difference(x, y, level: float = 0.95) -> Comparison:
+    """mean(x) - mean(y), Welch's t interval (Welch-Satterthwaite degrees of freedom) and its two-sided
+    p-value. Holds its coverage at small n where a percentile bootstrap over seeds does not (Colas et al.
+    2019). Both groups need at least two values."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if x.size < 2 or y.size < 2:
+        raise ValueError("welch_difference needs at least two values in each group")
+    return welch_from_stats(x.mean(), x.std(ddof=1), x.size, y.mean(), y.std(ddof=1), y.size, level)
+
+
+def compare(x, y, method: str = "welch", reps: int = 2000, level: float = 0.95) -> Comparison:
+    """The difference of two cells with the interval ``method`` names; p is Welch's either way."""
+    if method not in INTERVALS:
+        raise UserError(f"unknown --interval {method!r}; choose one of {', '.join(INTERVALS)}")
+    welch = welch_difference(x, y, level)
+    if method == "welch":
+        return welch
+    diff, lo, hi = bootstrap_difference(x, y, reps=reps, level=level)
+    return Comparison(diff, lo, hi, welch.p, welch.df, "bootstrap")
+
+
+def holm(pvalues) -> list[float]:
+    """Holm's step-down adjustment of a family of p-values (controls the family-wise error rate): the i-th
+    smallest of k becomes max over j <= i of min(1, (k - j + 1) p_(j)), returned in the input's order."""
+    p = np.asarray(pvalues, dtype=float)
+    k = p.size
+    order = np.argsort(p, kind="stable")
+    adjusted = np.empty(k)
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (k - rank) * p[i]))
+        adjusted[i] = running
+    return [float(a) for a in adjusted]
+
+
+def welch_power(delta: float, sx: float, sy: float, n: int, alpha: float = 0.05) -> float:
+    """Power of the two-sided Welch test at level ``alpha`` to detect a true difference ``delta`` with ``n``
+    seeds per cell whose standard deviations over seeds are ``sx`` and ``sy`` (noncentral t)."""
+    from scipy import stats as st
+
+    var = sx**2 + sy**2
+    if var == 0.0:
+        return 1.0 if delta else alpha
+    df = (n - 1) * var**2 / (sx**4 + sy**4)
+    ncp = delta / math.sqrt(var / n)
+    crit = float(st.t.ppf(1.0 - alpha / 2.0, df))
+    return float(st.nct.sf(crit, df, ncp) + st.nct.cdf(-crit, df, ncp))
+
+
+def seeds_needed(
+    delta: float, sx: float, sy: float, power: float = 0.8, alpha: float = 0.05, limit: int = 1000
+) -> int | None:
+    """The fewest seeds per cell (both cells the same) at which the two-sided Welch test at ``alpha`` detects
+    ``delta`` with at least ``power``, given the cells' standard deviations over seeds; None for a zero
+    difference or beyond ``limit``."""
+    if delta == 0.0 or not math.isfinite(delta):
+        return None
+    for n in range(2, limit + 1):
+        if welch_power(delta, sx, sy, n, alpha) >= power:
+            return n
+    return None

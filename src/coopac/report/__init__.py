@@ -10,12 +10,31 @@ Definitions (written into every report):
     the last 10% of the steps it has reached), and left out of the differences and the aggregates, which
     compare finished runs only (a run still going is at another point of its learning curve);
   * per seed (seeds.md, seeds.csv): every seed's final return, the steps it reached and whether it finished,
-    and the mean of each cell's finished seeds;
+    and the mean of each cell's finished seeds; a seed whose rows replaced an earlier run's (replaced.json)
+    is marked and its note gives both runs' means over the final window of the steps both hold;
+  * provenance (provenance.md): per cell, the segments (starts and resumes, segments.jsonl) of its seeds
+    and the CPU kinds and commits they span;
   * difference of a coop cell to its base: mean over seeds of the final returns minus the base's, with a 95%
-    percentile-bootstrap interval (the seeds of each cell resampled independently, 2000 times, fixed seed),
-    and the probability of improvement P(X > Y) per env (rliable); only where both cells have at least
-    ``--min-seeds`` seeds. **Bold** marks a coop cell whose interval lies above 0 (``--bold mean``: whose
-    mean is above the base's, the paper's convention);
+    interval, ``--interval``: ``welch`` (default) Welch's t interval with Welch-Satterthwaite degrees of
+    freedom, which keeps its coverage at 5 seeds, or ``bootstrap`` (percentile, the seeds of each cell
+    resampled independently, 2000 times, fixed seed), which is too narrow at so few; Welch's two-sided p
+    either way, and the probability of improvement P(X > Y) per env (rliable's stratified bootstrap, the
+    same estimate as in the aggregates); only where both cells have at least ``--min-seeds`` seeds (and 2).
+    **Bold** marks a coop cell whose interval lies above 0 (``--bold mean``: whose mean is above the
+    base's, the paper's convention);
+  * the family: every tested difference of the report; Holm's step-down adjustment of their p-values, and
+    how many survive at 5%;
+  * summary.md: every cell in one compact table (seeds, final return, the difference with its interval, p
+    and Holm's p, the verdict, the paper's cell and claim), the table the README quotes;
+  * published.md, where a cell has a published reference at its budget (``coopac.paper.REFERENCES``): the
+    same per-seed statistic of its finished seeds against it, Welch's test from the published mean, std and
+    seed count;
+  * readings (readings.md): per compared cell, one line generated from those numbers: "improvement:
+    interval above 0" / "lower than base: interval below 0" (each with whether Holm keeps it) / "no
+    difference established"; "consistent with" / "rules out the paper's claim" (its Our X minus its X, where
+    it has both cells and the runs have its 1M budget: the claim inside or outside the interval); and the
+    seeds per cell a two-sided 5% Welch test needs for 80% power to detect the observed and the claimed
+    difference, from the cells' standard deviations over seeds;
   * normalised score (for the aggregates), ``--normalise``: ``base`` (default) (x - random) / (base -
     random) per (env, method) task, random = the env's uniform-random-policy return (``coopac.stats``), base
     = the mean final return of that task's base method, so the base scores 1 and a score depends on its
@@ -43,9 +62,20 @@ from coopac.report.aggregates import (
     score_matrix,
 )
 from coopac.report.figures import learning_curves, profile_plot
-from coopac.report.render import BOLD_CAPTIONS, latex, markdown, seeds_csv, seeds_markdown, table_csv
+from coopac.report.render import (
+    BOLD_CAPTIONS,
+    latex,
+    markdown,
+    provenance_markdown,
+    published_markdown,
+    readings_markdown,
+    seeds_csv,
+    seeds_markdown,
+    summary_markdown,
+    table_csv,
+)
 from coopac.report.runs import Run, group, scan, settings_of, title, variant_name
-from coopac.report.tables import Cell, Difference, Row, table
+from coopac.report.tables import Cell, Difference, Row, adjust, table
 
 __all__ = [
     "Cell",
@@ -65,6 +95,7 @@ __all__ = [
     "normalised_finals",
     "profile_plot",
     "profile_taus",
+    "readings_markdown",
     "rliable_seeded",
     "scan",
     "score_matrix",
@@ -79,9 +110,16 @@ __all__ = [
 
 
 def make_report(
-    root: str, out: str, reps: int = 2000, min_seeds: int = 3, normalise: str = "base", bold: str = "interval"
+    root: str,
+    out: str,
+    reps: int = 2000,
+    min_seeds: int = 3,
+    normalise: str = "base",
+    bold: str = "interval",
+    interval: str = "welch",
 ) -> dict:
-    """Write report.md, the tables (md, tex, csv), aggregates and figures for the runs below ``root``."""
+    """Write report.md, the tables (md, tex, csv), the readings, aggregates and figures for the runs below
+    ``root``."""
     if not isinstance(reps, int) or reps < 1:
         raise UserError(f"--reps must be a positive integer, got {reps}")
     if not isinstance(min_seeds, int) or min_seeds < 1:
@@ -90,6 +128,8 @@ def make_report(
         raise UserError(f"unknown --normalise {normalise!r}; choose one of {', '.join(stats.NORMALISATIONS)}")
     if bold not in BOLD_CAPTIONS:
         raise UserError(f"unknown --bold {bold!r}; choose one of {', '.join(BOLD_CAPTIONS)}")
+    if interval not in stats.INTERVALS:
+        raise UserError(f"unknown --interval {interval!r}; choose one of {', '.join(stats.INTERVALS)}")
     skipped: list = []
     runs = scan(root, skipped)
     if not runs:
@@ -111,41 +151,63 @@ def make_report(
             "interval, nothing is bold, and no aggregates are computed from one seed).\n",
             "",
         ]
+    built = []
     for name, variants, heading in (
         ("table1", ("none", "I", "II"), "Table 1 (final return)"),
         ("table2", ("I", "actor", "critic"), "Table 2 (ablations, Implementation I)"),
     ):
-        rows, envs = table(runs, variants, variants[0], min_seeds=min_seeds, bold=bold, reps=reps)
-        if not rows:
-            continue
-        md = markdown(rows, envs, heading, runs, with_paper=True, bold=bold, min_seeds=min_seeds)
-        tex = latex(rows, envs, heading, runs, bold=bold)
+        rows, envs = table(runs, variants, variants[0], min_seeds=min_seeds, bold=bold, reps=reps, interval=interval)
+        if rows:
+            built.append((name, heading, rows, envs))
+    family = adjust([rows for _, _, rows, _ in built])
+    tables_md = []
+    for name, heading, rows, envs in built:
+        md = markdown(rows, envs, heading, runs, with_paper=True, bold=bold, min_seeds=min_seeds, interval=interval)
+        tex = latex(rows, envs, heading, runs, bold=bold, interval=interval)
         for ext, text in (("md", md), ("tex", tex), ("csv", table_csv(rows))):
             write(f"{name}.{ext}", text)
-        parts += [md, ""]
+        tables_md += [md, ""]
+    if any(d.tested for _, _, rows, _ in built for row in rows for d in row.diffs.values()):
+        md = readings_markdown([rows for _, _, rows, _ in built], [envs for _, _, _, envs in built], family)
+        write("readings.md", md)
+        tables_md += [md, ""]
+    if built:
+        write("summary.md", summary_markdown([b[2] for b in built], [b[3] for b in built], runs))
+    md = published_markdown(runs)
+    if md:
+        write("published.md", md)
+        tables_md += [md, ""]
     md = seeds_markdown(runs)
     write("seeds.md", md)
     write("seeds.csv", seeds_csv(runs, root))
-    parts += [md, ""]
+    seeds_part = [md, ""]
+    md = provenance_markdown(runs)
+    write("provenance.md", md)
+    seeds_part += [md, ""]
+    agg_part: list[str] = []
     agg = None
     try:
         with warnings.catch_warnings():  # rliable hands arch a RandomState, which arch now deprecates
             warnings.simplefilter("ignore", FutureWarning)
             agg = aggregates(runs, reps=reps, min_seeds=min_seeds, normalise=normalise)
     except ImportError:
-        parts.append("(aggregates need rliable: pip install 'coopac[report]')\n")
+        agg_part.append("(aggregates need rliable: pip install 'coopac[report]')\n")
     if agg is not None and agg["iqm"]:
         md = aggregates_markdown(agg)
-        parts += [md, ""]
+        agg_part += [md, ""]
         lines = [["kind", "name", "point", "ci_low", "ci_high"]]
         lines += [["iqm", k, *v] for k, v in agg["iqm"].items()] + [["poi", k, *v] for k, v in agg["poi"].items()]
         write("aggregates.md", md)
         write("aggregates.csv", "\n".join(",".join(map(str, r)) for r in lines) + "\n")
         if profile_plot(agg, os.path.join(out, "profiles.png")):
-            parts.append("![performance profiles](profiles.png)\n")
+            agg_part.append("![performance profiles](profiles.png)\n")
             written["profiles.png"] = os.path.join(out, "profiles.png")
     elif agg is not None:
-        parts += [no_aggregates_reason(runs, min_seeds), ""]
+        agg_part += [no_aggregates_reason(runs, min_seeds), ""]
+    if agg is not None and len(agg["tasks"]) > 1:  # over several tasks the aggregate is the headline
+        parts += agg_part + tables_md + seeds_part
+    else:
+        parts += tables_md + seeds_part + agg_part
     for algo in sorted({r.algo for r in runs}):
         path = os.path.join(out, f"curves_{algo}.png")
         if learning_curves(runs, path, algo):
@@ -172,6 +234,12 @@ def add_parser(sub) -> None:
         "policy -> 0, the task's base method -> 1), minmax (over the report's runs) or none",
     )
     p.add_argument(
+        "--interval",
+        default="welch",
+        help="interval of a difference between two cells: welch (default; Welch's t, which holds its coverage "
+        "at 5 seeds) or bootstrap (percentile, too narrow at few seeds)",
+    )
+    p.add_argument(
         "--bold",
         default="interval",
         help="bold marks a cell whose difference interval lies above "
@@ -181,7 +249,7 @@ def add_parser(sub) -> None:
 
 
 def cmd_report(args) -> int:
-    written = make_report(args.runs, args.out, args.reps, args.min_seeds, args.normalise, args.bold)
+    written = make_report(args.runs, args.out, args.reps, args.min_seeds, args.normalise, args.bold, args.interval)
     table1 = written.get("table1.md")
     if table1:
         print(open(table1).read())

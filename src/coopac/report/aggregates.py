@@ -28,6 +28,23 @@ def rliable_seeded(seed: int = 0):
         np.random.set_state(state)
 
 
+def probability_of_improvement(x: np.ndarray, y: np.ndarray, reps: int, seed: int = 0) -> tuple[float, float, float]:
+    """P(X > Y) of ``x`` over ``y`` (each [runs, tasks]) and its 95% stratified-bootstrap interval (rliable,
+    a fresh generator seeded ``seed`` per call): the one estimate of a cell's table and of the aggregates,
+    so over one task the two print the same interval."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    with rliable_seeded(seed) as rng:
+        point, ci = rly.get_interval_estimates(
+            {"p": [x, y]},
+            lambda a, b: np.array([metrics.probability_of_improvement(a, b)]),
+            reps=reps,
+            random_state=rng,
+        )
+    return float(point["p"][0]), float(ci["p"][0][0]), float(ci["p"][1][0])
+
+
 def normalised_finals(runs: list[Run], mode: str = "base", min_seeds: int = 1) -> tuple[dict, dict, list]:
     """({(env, algo, coop): per-seed normalised final returns (sorted by seed)}, references, cells left out
     for having fewer than ``min_seeds`` seeds). See ``coopac.stats.normalise`` for ``mode``."""
@@ -89,7 +106,6 @@ def _aggregate(result: dict, norm: dict, matrices: dict, rng, reps: int) -> dict
     )
     for coop in matrices:
         result["iqm"][coop] = (float(point[coop][0]), float(interval[coop][0][0]), float(interval[coop][1][0]))
-    pairs = {}
     for coop in matrices:
         if coop == "none":
             continue
@@ -98,25 +114,22 @@ def _aggregate(result: dict, norm: dict, matrices: dict, rng, reps: int) -> dict
         if x is None or y is None:
             continue
         n = min(len(x), len(y))
-        pairs[f"{coop} > none"] = [x[:n], y[:n]]
-    if pairs:
-        point, interval = rly.get_interval_estimates(
-            pairs, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]), reps=reps, random_state=rng
-        )
-        for name in pairs:
-            result["poi"][name] = (float(point[name][0]), float(interval[name][0][0]), float(interval[name][1][0]))
-    taus = profile_taus(matrices)
+        result["poi"][f"{coop} > none"] = probability_of_improvement(x[:n], y[:n], reps)
+    taus = profile_taus(matrices, anchor=1.0 if result["normalise"] == "base" else None)
     profiles, bands = rly.create_performance_profile(matrices, taus, reps=min(reps, 500))
     result["profiles"] = {"taus": taus, "curves": profiles, "bands": bands}
     return result
 
 
-def profile_taus(matrices: dict, points: int = 101) -> np.ndarray:
-    """The thresholds of a performance profile: from below the lowest score to above the highest (and at least
-    [0, 1]), so that a variant scoring above its base (1 with ``--normalise base``) is in the picture."""
+def profile_taus(matrices: dict, points: int = 101, anchor: float | None = 1.0) -> np.ndarray:
+    """The thresholds of a performance profile: where the scores are (their range, 5% either side), widened
+    to include ``anchor`` (the base method's 1 with ``--normalise base``; None: nothing) so that the base's
+    line is in the picture."""
     scores = np.concatenate([np.ravel(m) for m in matrices.values()])
-    lo, hi = min(0.0, float(scores.min())), max(1.0, float(scores.max()))
-    margin = 0.05 * (hi - lo)
+    lo, hi = float(scores.min()), float(scores.max())
+    if anchor is not None:
+        lo, hi = min(lo, anchor), max(hi, anchor)
+    margin = 0.05 * (hi - lo) if hi > lo else 0.05 * max(abs(hi), 1.0)
     return np.linspace(lo - margin, hi + margin, points)
 
 
@@ -132,8 +145,14 @@ NORMALISE_TEXT = {
 
 def aggregates_markdown(agg: dict) -> str:
     lines = [
-        f"**Aggregates** over (env, base method) tasks; final returns {NORMALISE_TEXT[agg['normalise']]}; "
-        "95% stratified-bootstrap intervals (rliable).",
+        f"**Aggregates** over {len(agg['tasks'])} (env, base method) task(s); final returns "
+        f"{NORMALISE_TEXT[agg['normalise']]}; 95% stratified-bootstrap intervals (rliable). What they resample: "
+        "the runs within each task, one variant at a time, with the normalisation's references held fixed. "
+        "So an IQM interval says how precisely that variant's own score is known, not whether it differs from "
+        "its base (the base's uncertainty is not in it: an IQM interval of a variant that excludes 1 is no "
+        "test); the comparison is the probability of improvement, which resamples both, and over one task "
+        "is the per-cell P(X>Y) of the table. Over several tasks the aggregate is the headline (Agarwal et al. "
+        "2021): one test per cell among many finds an interval that excludes 0 by chance.",
         "",
     ]
     if agg["references"] and agg["normalise"] != "none":

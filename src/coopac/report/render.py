@@ -15,13 +15,28 @@ from coopac.report.runs import VARIANT_NAMES, Run
 from coopac.report.tables import algo_order, budget_note, env_order
 
 BOLD_CAPTIONS = {
-    "interval": "**bold** = the 95% bootstrap interval of the difference to the base method lies above 0",
+    "interval": "**bold** = the 95% {interval} interval of the difference to the base method lies above 0",
     "mean": "**bold** = mean above the base method's (the paper's convention; no statement of significance)",
+}
+INTERVAL_TEXT = {
+    "welch": "Welch's t interval (Welch-Satterthwaite degrees of freedom)",
+    "bootstrap": "percentile bootstrap (the seeds of each cell resampled independently, fixed seed)",
 }
 
 
+def bold_caption(bold: str, interval: str = "welch") -> str:
+    return BOLD_CAPTIONS[bold].format(interval="Welch" if interval == "welch" else "bootstrap")
+
+
 def markdown(
-    rows, envs, title: str, runs: list[Run], with_paper: bool, bold: str = "interval", min_seeds: int = 3
+    rows,
+    envs,
+    title: str,
+    runs: list[Run],
+    with_paper: bool,
+    bold: str = "interval",
+    min_seeds: int = 3,
+    interval: str = "welch",
 ) -> str:
     """A table in Markdown: the cells, the paper's cells beside them (where every run has the paper's 1M
     budget and ``with_paper``), then the differences to the base method."""
@@ -30,7 +45,7 @@ def markdown(
     lines = []
     lines.append(
         f"**{title}** — {budget_note(runs)}. Cells: mean ± std of the pooled final-window "
-        f"evaluations over seeds; {BOLD_CAPTIONS[bold]}."
+        f"evaluations over seeds; {bold_caption(bold, interval)}."
     )
     lines.append("")
     cols = header + ([f"paper {env_family(e)} (-v2)" for e in envs] if paper_ok else [])
@@ -56,8 +71,9 @@ def markdown(
     if diff_rows:
         lines += [
             "",
-            f"Differences to the base method (mean final return over seeds, 95% bootstrap interval, "
-            f"seeds; intervals and P(X>Y) need at least {min_seeds} seeds in both cells):",
+            f"Differences to the base method (mean final return over seeds, 95% {INTERVAL_TEXT[interval]}, "
+            f"seeds, Welch's two-sided p, P(X>Y) with its stratified-bootstrap interval; intervals and P(X>Y) "
+            f"need at least {max(min_seeds, 2)} seeds in both cells):",
             "",
             "| Method | " + " | ".join(envs) + " |",
             "|" + "---|" * (len(envs) + 1),
@@ -67,7 +83,7 @@ def markdown(
     return "\n".join(lines) + "\n"
 
 
-def latex(rows, envs, title: str, runs: list[Run], bold: str = "interval") -> str:
+def latex(rows, envs, title: str, runs: list[Run], bold: str = "interval", interval: str = "welch") -> str:
     """A table in LaTeX (booktabs): each cell with its difference to the base method in parentheses."""
     lines = []
     lines.append("% " + title + " -- " + budget_note(runs))
@@ -93,8 +109,8 @@ def latex(rows, envs, title: str, runs: list[Run], bold: str = "interval") -> st
     lines.append("\\bottomrule")
     lines.append("\\end{tabular}")
     lines.append(
-        "% " + BOLD_CAPTIONS[bold].replace("**", "") + "; in parentheses: difference to the base "
-        "and its 95% bootstrap interval over seeds"
+        "% " + bold_caption(bold, interval).replace("**", "") + "; in parentheses: difference to the base "
+        f"and its 95% {'Welch' if interval == 'welch' else 'bootstrap'} interval over seeds"
     )
     return "\n".join(lines) + "\n"
 
@@ -122,6 +138,12 @@ def table_csv(rows) -> str:
             "diff_to_base",
             "diff_ci_low",
             "diff_ci_high",
+            "interval",
+            "p_welch",
+            "p_holm",
+            "paper_claim",
+            "seeds_needed_observed",
+            "seeds_needed_claimed",
             "base_seeds",
             "poi",
             "poi_ci_low",
@@ -135,7 +157,13 @@ def table_csv(rows) -> str:
         for env, c in row.cells.items():
             ref = paper.lookup(row.algo, row.coop, env_family(env))
             d = row.diffs.get(env)
-            diff = ["", "", "", ""] if d is None else [opt(_finite(d.diff)), opt(d.lo), opt(d.hi), d.base_seeds]
+            if d is None:
+                diff = [""] * 10
+            else:
+                need = d.seeds_needed() if d.tested else {}
+                diff = [opt(_finite(d.diff)), opt(d.lo), opt(d.hi), d.interval if d.tested else "", opt(d.p)]
+                diff += [opt(d.p_holm), opt(d.claim), opt(need.get("observed")), opt(need.get("claimed"))]
+                diff += [d.base_seeds]
             poi = ["", "", ""] if d is None or d.poi is None else [repr(x) for x in d.poi]
             w.writerow(
                 [
@@ -234,8 +262,156 @@ def seeds_markdown(runs: list[Run]) -> str:
             if run is None or not run.window_values():
                 vals.append("—")
             else:
-                vals.append(f"{run.final:.1f}" + ("" if not run.partial else f"* (at {run.reached:,})"))
+                mark = "†" if run.replaced else ""
+                vals.append(f"{run.final:.1f}{mark}" + ("" if not run.partial else f"* (at {run.reached:,})"))
         done = [r.final for r in members if not r.partial and r.window_values()]
         mean = f"{np.mean(done):.1f} ({len(done)})" if done else "—"
         lines.append("| " + " | ".join([name, env, *vals, mean]) + " |")
+    notes = [replacement_note(r) for r in ordered if r.replaced]
+    if notes:
+        lines += ["", "† its rows replaced those of an earlier run of the seed (a rerun from zero that differed):", ""]
+        lines += notes
     return "\n".join(lines) + "\n"
+
+
+def replacement_note(run: Run) -> str:
+    parts = []
+    for rep in run.replaced:
+        derived = " (derived from the git history)" if rep.get("derived") else ""
+        where = f" made on {rep['replaced_cpu']}" if rep.get("replaced_cpu") else ""
+        if rep.get("window") and rep.get("replaced_window_mean") is not None:
+            lo, hi = rep["window"]
+            change = (
+                f"mean evaluation over ({lo - run.eval_every:,}, {hi:,}], the final window of the steps both hold: "
+                f"{rep['replaced_window_mean']:.1f} replaced, {rep['new_window_mean']:.1f} now"
+            )
+        else:
+            change = "no steps in common"
+        first = rep.get("first_difference")
+        parts.append(
+            f"{rep['replaced_evaluations']} evaluation(s){where}, first differing at step "
+            f"{first if first is None else f'{first:,}'}; {change}{derived}"
+        )
+    return f"- {run.name}, {run.env}, seed {run.seed}: " + "; ".join(parts) + "."
+
+
+def provenance_markdown(runs: list[Run]) -> str:
+    """Per cell: the segments its seeds ran in (each start or resume), the CPU kinds and commits they span,
+    and how many of those records were derived (runs made before segments.jsonl) rather than recorded."""
+    lines = [
+        "**Provenance** — the segments (starts and resumes) of each cell's seeds, from each seed's "
+        "`segments.jsonl`; a run made before that record has one segment derived from its `config.json` (the "
+        "first segment's machine; later ones unrecorded). XLA's last bits depend on the CPU kind and count, "
+        "so seeds of several kinds are the same distribution, not the same digits.",
+        "",
+        "| Method | Env | seeds | segments | CPU kinds (seeds) | commits | derived |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    cells: dict = {}
+    for r in by_cell(runs):
+        cells.setdefault((r.name, r.env), []).append(r)
+    for (name, env), members in cells.items():
+        kinds: dict = {}
+        commits, derived, count = set(), 0, 0
+        for r in members:
+            for seg in r.segments:
+                count += 1
+                derived += bool(seg.get("derived"))
+                v = seg.get("versions") or {}
+                kinds.setdefault(v.get("cpu") or "unrecorded", set()).add(r.seed)
+                if v.get("git"):
+                    commits.add(v["git"][:8])
+        kind_text = ", ".join(f"{k} ({len(v)})" for k, v in sorted(kinds.items()))
+        lines.append(
+            f"| {name} | {env} | {len(members)} | {count} | {kind_text} | {len(commits) or 'unrecorded'} | {derived} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def readings_markdown(rows_of_tables: list[list], envs_of_tables: list[list[str]], family: tuple[int, int]) -> str:
+    """The report's reading of every compared cell, one line each, in the fixed vocabulary of
+    ``Difference.verdict``; with the family's Holm count. README.md and docs quote these lines."""
+    survive, k = family
+    lines = [
+        f"**Readings** — generated from the numbers: the verdict follows the 95% interval of the difference; "
+        f"Holm's adjustment is over this report's {k} tested comparison(s), of which {survive} survive(s) at 5%; "
+        "the paper's claim is its Our X minus its X (-v2, 1M steps) where it has both cells and the runs have "
+        "its budget; seeds per cell for 80% power: two-sided 5% Welch test, from the cells' standard "
+        "deviations over seeds.",
+        "",
+    ]
+    for rows, envs in zip(rows_of_tables, envs_of_tables):
+        for row in rows:
+            for env in envs:
+                d = row.diffs.get(env)
+                if d is not None and np.isfinite(d.diff):
+                    lines.append(f"- {row.name}, {env}: {d.reading()}.")
+    return "\n".join(lines) + "\n"
+
+
+def summary_markdown(rows_of_tables: list[list], envs_of_tables: list[list[str]], runs: list[Run]) -> str:
+    """One compact table of the report's cells for a page to quote: seeds, final return, the difference to
+    the base with its interval, Welch's p with Holm's, the verdict and the paper's cell and claim."""
+    paper_ok = all(r.steps == 1_000_000 for r in runs)
+    head = ["Method", "Env", "seeds", "final return", "vs base (95% interval)", "p (Holm)", "reading"]
+    head += ["paper (-v2)", "paper's claim"] if paper_ok else []
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for rows, envs in zip(rows_of_tables, envs_of_tables):
+        for row in rows:
+            for env in envs:
+                c = row.cells.get(env)
+                if c is None:
+                    continue
+                d = row.diffs.get(env)
+                vs = p = reading = ""
+                if d is not None and np.isfinite(d.diff):
+                    vs = f"{d.diff:+.1f}" + ("" if d.lo is None else f" [{d.lo:+.1f}, {d.hi:+.1f}]")
+                    p = "" if d.p is None else f"{d.p:.3f}" + ("" if d.p_holm is None else f" ({d.p_holm:.3f})")
+                    reading = d.verdict().replace(": interval above 0", "").replace(": interval below 0", "")
+                    reading += f"; {d.claim_text().split(' (')[0]}" if d.claim_text() else ""
+                elif d is not None:
+                    reading = d.text()
+                cells = [row.name, env, f"{c.seeds}{c.marks()}", f"{c.mean:.1f} ± {c.std:.1f}", vs, p, reading]
+                if paper_ok:
+                    ref = paper.lookup(row.algo, row.coop, env_family(env))
+                    claim = "" if d is None or d.claim is None else f"{d.claim:+.1f}"
+                    cells += ["—" if ref is None else f"{ref[0]:.1f} ± {ref[1]:.1f}", claim]
+                lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def published_markdown(runs: list[Run]) -> str:
+    """Each cell that has a published reference at its budget and settings (``paper.REFERENCES``) against it: the same
+    per-seed statistic of our finished seeds, mean (std over seeds), and Welch's test from the published mean,
+    std and seed count. Empty where no cell has one."""
+    from coopac import stats
+    from coopac.report.runs import group
+
+    lines = []
+    for key, members in group(runs).items():
+        env, algo, coop, pairs = key[:4]
+        done = [r for r in sorted(members, key=lambda r: r.seed) if not r.partial]
+        settings, refs = paper.REFERENCES.get((algo, coop, env_family(env), members[0].steps), ({}, []))
+        same = all(r.settings.get(k) == v for r in members for k, v in settings.items())
+        if pairs is not None or len(done) < 2 or not refs or not same:
+            continue
+        for first, last, mean, std, seeds, label in refs:
+            ours = np.array([np.mean([v for s, v in r.evals if first <= s <= last]) for r in done])
+            c = stats.welch_from_stats(ours.mean(), ours.std(ddof=1), len(ours), mean, std, seeds)
+            verdict = "above it" if c.lo > 0 else "below it" if c.hi < 0 else "no difference established"
+            lines.append(
+                f"| {members[0].name} | {env} | {label} | {ours.mean():.1f} ({ours.std(ddof=1):.1f}), {len(ours)} "
+                f"| {mean:.1f} ({std:.1f}), {seeds} | {c.diff:+.1f} [{c.lo:+.1f}, {c.hi:+.1f}] | {c.p:.3f} "
+                f"| {verdict} |"
+            )
+    if not lines:
+        return ""
+    head = [
+        "**Against published references** — our finished seeds' statistic, mean (std over seeds), seeds; the "
+        "published one; the difference with its 95% Welch interval and p, from the published mean, std and "
+        "seed count.",
+        "",
+        "| Method | Env | statistic | ours | published | difference | p | reading |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    return "\n".join(head + lines) + "\n"

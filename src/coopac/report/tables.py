@@ -9,7 +9,7 @@ import numpy as np
 
 from coopac import paper, stats
 from coopac.methods.constants import env_family
-from coopac.report.aggregates import rliable_seeded
+from coopac.report.aggregates import probability_of_improvement
 from coopac.report.runs import Run, group, variant_name
 
 
@@ -73,15 +73,25 @@ class Row:
 
 @dataclass
 class Difference:
-    """A coop cell against its base: mean over seeds of the final returns minus the base's."""
+    """A coop cell against its base: mean over seeds of the final returns minus the base's, its interval
+    (Welch's t by default, ``interval``), Welch's p-value, Holm's adjustment over the report's family of
+    comparisons, the paper's claimed difference where the paper has both cells at its budget, and the seeds
+    per cell a two-sided 5% Welch test needs for 80% power to detect the observed and the claimed difference
+    (from the cells' standard deviations over seeds)."""
 
     diff: float
-    lo: float | None  # 95% bootstrap interval; None below --min-seeds
+    lo: float | None  # 95% interval; None below --min-seeds
     hi: float | None
     seeds: int
     base_seeds: int
     poi: tuple[float, float, float] | None = None  # P(X > Y) and its interval, per env
     running: tuple[int, int] = (0, 0)  # seeds still going, of this cell and of the base: not compared
+    p: float | None = None  # Welch's two-sided p-value
+    interval: str = "welch"
+    p_holm: float | None = None  # set once the report's family is known (``adjust``)
+    family: tuple[int, int] = (0, 0)  # (comparisons that survive Holm at 5%, comparisons in the family)
+    claim: float | None = None  # the paper's Our X minus its X (its -v2 means), where comparable
+    sds: tuple[float, float] | None = None  # std over seeds (ddof 1) of the cell's and the base's finals
 
     def text(self) -> str:
         left = self.running_text()
@@ -90,13 +100,71 @@ class Difference:
         n = f"n = {self.seeds} vs {self.base_seeds}" + (f"; {left}" if left else "")
         if self.lo is None:
             return f"{self.diff:+.2f} ({n}; no interval below --min-seeds)"
+        p = "" if self.p is None else f"; p = {self.p:.3f}"
         poi = "" if self.poi is None else f"; P(X>Y) {self.poi[0]:.2f} [{self.poi[1]:.2f}, {self.poi[2]:.2f}]"
-        return f"{self.diff:+.2f} [{self.lo:+.2f}, {self.hi:+.2f}] ({n}{poi})"
+        return f"{self.diff:+.2f} [{self.lo:+.2f}, {self.hi:+.2f}] ({n}{p}{poi})"
 
     def running_text(self) -> str:
         mine, base = self.running
         parts = [f"{k} seed(s) {who}still going" for k, who in ((mine, ""), (base, "of the base ")) if k]
         return " and ".join(parts) + " left out" if parts else ""
+
+    @property
+    def tested(self) -> bool:
+        return self.lo is not None and self.p is not None
+
+    def verdict(self) -> str:
+        """The reading of the numbers, in a fixed vocabulary: "improvement" (interval above 0), "lower than
+        base" (below 0) or "no difference established", with whether Holm's adjustment keeps it."""
+        if not self.tested:
+            return "not tested"
+        assert self.lo is not None and self.hi is not None
+        holm = "" if self.p_holm is None else f" (Holm: {'survives' if self.p_holm < 0.05 else 'does not survive'})"
+        if self.lo > 0:
+            return f"improvement: interval above 0{holm}"
+        if self.hi < 0:
+            return f"lower than base: interval below 0{holm}"
+        return "no difference established"
+
+    def claim_text(self) -> str:
+        """Whether the paper's claimed difference lies inside the interval."""
+        if self.claim is None or not self.tested:
+            return ""
+        assert self.lo is not None and self.hi is not None
+        inside = self.lo <= self.claim <= self.hi
+        return f"{'consistent with' if inside else 'rules out'} the paper's claim ({self.claim:+.1f})"
+
+    def seeds_needed(self) -> dict:
+        """{"observed" / "claimed": seeds per cell for 80% power}; a value None is beyond 1000 or undefined."""
+        if self.sds is None or not np.isfinite(self.diff):
+            return {}
+        need = {"observed": stats.seeds_needed(self.diff, *self.sds)}
+        if self.claim is not None:
+            need["claimed"] = stats.seeds_needed(self.claim, *self.sds)
+        return need
+
+    def reading(self) -> str:
+        """One line a reviewer can quote: the verdict, the numbers behind it, the paper's claim, the power."""
+        if not self.tested:
+            return f"{self.verdict()} ({self.text()})"
+        assert self.lo is not None and self.hi is not None and self.p is not None
+        name = "Welch" if self.interval == "welch" else "bootstrap"
+        holm = "" if self.p_holm is None else f", Holm {self.p_holm:.3f}"
+        parts = [
+            f"{self.verdict()}: {self.diff:+.1f} [{self.lo:+.1f}, {self.hi:+.1f}] (95% {name}, "
+            f"n = {self.seeds} vs {self.base_seeds}; p = {self.p:.3f}{holm})"
+        ]
+        claim = self.claim_text()
+        if claim:
+            parts.append(claim)
+        need = self.seeds_needed()
+        if need:
+            text = lambda n: "over 1000" if n is None else str(n)  # noqa: E731
+            what = [f"{text(need['observed'])} for the observed {self.diff:+.1f}"]
+            if "claimed" in need:
+                what.append(f"{text(need['claimed'])} for the claimed {self.claim:+.1f}")
+            parts.append("seeds per cell for 80% power: " + ", ".join(what))
+        return "; ".join(parts)
 
 
 def seed_finals(runs: list[Run]) -> list[float]:
@@ -104,7 +172,9 @@ def seed_finals(runs: list[Run]) -> list[float]:
     return [r.final for r in sorted(runs, key=lambda r: r.seed) if r.window_values() and not r.partial]
 
 
-def difference(runs: list[Run], base_runs: list[Run], min_seeds: int, reps: int) -> Difference | None:
+def difference(
+    runs: list[Run], base_runs: list[Run], min_seeds: int, reps: int, interval: str = "welch"
+) -> Difference | None:
     """Only finished runs are compared: a seed still going is at another point of its learning curve."""
     x, y = seed_finals(runs), seed_finals(base_runs)
     running = (
@@ -115,22 +185,39 @@ def difference(runs: list[Run], base_runs: list[Run], min_seeds: int, reps: int)
         return None
     if not x or not y:
         return Difference(float("nan"), None, None, len(x), len(y), running=running)
-    if min(len(x), len(y)) < min_seeds:
+    if min(len(x), len(y)) < max(min_seeds, 2):
         return Difference(float(np.mean(x) - np.mean(y)), None, None, len(x), len(y), running=running)
-    d = Difference(*stats.bootstrap_difference(x, y, reps=reps), len(x), len(y), running=running)
+    c = stats.compare(x, y, interval, reps=reps)
+    sds = (float(np.std(x, ddof=1)), float(np.std(y, ddof=1)))
+    d = Difference(c.diff, c.lo, c.hi, len(x), len(y), running=running, p=c.p, interval=interval, sds=sds)
     try:
-        from rliable import library as rly
-        from rliable import metrics
-
-        with rliable_seeded(0) as rng:
-            pair = {"p": [np.array(x)[:, None], np.array(y)[:, None]]}
-            point, ci = rly.get_interval_estimates(
-                pair, lambda a, b: np.array([metrics.probability_of_improvement(a, b)]), reps=reps, random_state=rng
-            )
-        d.poi = (float(point["p"][0]), float(ci["p"][0][0]), float(ci["p"][1][0]))
+        d.poi = probability_of_improvement(np.array(x)[:, None], np.array(y)[:, None], reps)
     except ImportError:
         pass
     return d
+
+
+def adjust(rows_of_tables: list[list[Row]]) -> tuple[int, int]:
+    """Holm's adjustment over every tested difference of a report (its family of comparisons): sets each
+    one's ``p_holm`` and ``family``; returns (how many survive at 5%, how many there are)."""
+    tested = [d for rows in rows_of_tables for row in rows for d in row.diffs.values() if d.tested]
+    adjusted = stats.holm([d.p for d in tested])
+    family = (sum(p < 0.05 for p in adjusted), len(tested))
+    for d, p in zip(tested, adjusted):
+        d.p_holm, d.family = p, family
+    return family
+
+
+def paper_claim(algo: str, coop: str, base: str, env: str, runs: list[Run]) -> float | None:
+    """The paper's cell of ``coop`` minus its cell of ``base`` (Our X minus X in Table 1, an ablation minus
+    Implementation I in Table 2) on ``env``'s family (its -v2 means), where it has both cells and every
+    run compared has the paper's 1M budget (its claim is about the end of that budget); else None."""
+    if any(r.steps != 1_000_000 for r in runs):
+        return None
+    mine, other = paper.lookup(algo, coop, env_family(env)), paper.lookup(algo, base, env_family(env))
+    if mine is None or other is None:
+        return None
+    return round(mine[0] - other[0], 2)
 
 
 def env_order(runs: list[Run]) -> list[str]:
@@ -154,10 +241,12 @@ def table(
     min_seeds: int = 3,
     bold: str = "interval",
     reps: int = 2000,
+    interval: str = "welch",
 ) -> tuple[list[Row], list[str]]:
     """The rows, and the envs in the paper's order. A row is one configuration (``Run.key`` less the env);
     its differences are to the base method with the same non-coop settings. Bold: the difference's interval
-    lies above 0 (``bold="interval"``) or the mean is above the base's (``"mean"``)."""
+    lies above 0 (``bold="interval"``; the interval ``interval`` names) or the mean is above the base's
+    (``"mean"``)."""
     groups = group(runs)
     envs = env_order(runs)
     rows = []
@@ -170,13 +259,15 @@ def table(
             for v in variants:
                 labels = sorted({(k[3], k[5]) for k in mine if k[2] == v}, key=lambda x: (x[0] or -1, x[1]))
                 for pairs, coop_tag in labels:
-                    row = _row(groups, envs, algo, v, pairs, tag, coop_tag, base_variant, min_seeds, bold, reps)
+                    row = _row(
+                        groups, envs, algo, v, pairs, tag, coop_tag, base_variant, min_seeds, bold, reps, interval
+                    )
                     if row is not None:
                         rows.append(row)
     return rows, envs
 
 
-def _row(groups, envs, algo, v, pairs, tag, coop_tag, base_variant, min_seeds, bold, reps) -> Row | None:
+def _row(groups, envs, algo, v, pairs, tag, coop_tag, base_variant, min_seeds, bold, reps, interval) -> Row | None:
     cells = {}
     for env in envs:
         c = cell(groups.get((env, algo, v, pairs, tag, coop_tag), []))
@@ -189,7 +280,13 @@ def _row(groups, envs, algo, v, pairs, tag, coop_tag, base_variant, min_seeds, b
     for env in cells:
         base_runs = groups.get((env, algo, base_variant, None, tag, ""), [])
         mine = groups[(env, algo, v, pairs, tag, coop_tag)]
-        d = None if is_base else difference(mine, base_runs, min_seeds, reps)
+        d = None if is_base else difference(mine, base_runs, min_seeds, reps, interval)
+        if d is not None and d.tested:
+            d.claim = (
+                paper_claim(algo, v, base_variant, env, mine + base_runs)
+                if (pairs, tag, coop_tag) == (None, "", "")
+                else None
+            )
         if d is not None:
             diffs[env] = d
         if bold == "mean":  # the paper's convention, on the finished runs as the difference
