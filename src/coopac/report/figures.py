@@ -1,7 +1,9 @@
-"""A report's figures: learning curves per method and env, performance profiles."""
+"""A report's figures: learning curves per method and env, performance profiles; at print resolution
+(300 dpi, a panel a paper column wide), every line named by its method."""
 
 from __future__ import annotations
 
+import textwrap
 from collections import defaultdict
 
 import numpy as np
@@ -10,6 +12,9 @@ from coopac import paper, stats
 from coopac.methods.constants import env_family
 from coopac.report.runs import VARIANT_NAMES, Run, title, variant_name
 from coopac.report.tables import shown
+
+DPI = 300
+PANEL = (3.4, 2.8)  # inches: one panel per env, a paper column wide
 
 
 def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
@@ -39,12 +44,13 @@ def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
     # one colour per variant in every panel, so a variant missing from one env does not shift the others
     colours = {label: f"C{k % 10}" for k, label in enumerate(sorted({label_of(r) for r in mine}, key=order))}
     published = False
-    fig, axes = plt.subplots(1, len(envs), figsize=(4.2 * len(envs), 3.4), squeeze=False)
+    fig, axes = plt.subplots(1, len(envs), figsize=PANEL, squeeze=False)
     for ax, env in zip(axes[0], envs):
         by_label = defaultdict(list)
         for r in mine:
             if r.env == env:
                 by_label[label_of(r)].append(r)
+        marked: dict = defaultdict(int)  # published points per step so far: each next one moves left
         for label, every in sorted(by_label.items(), key=lambda kv: order(kv[0])):
             coop = label[0]
             members = shown(every)  # as the table's cells
@@ -62,8 +68,10 @@ def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
             budget = max(r.steps for r in members)
             for step, ref_mean, ref_std, text in paper.curve_points(algo, coop, env_family(env), budget):
                 published = True
+                shift = 0.025 * budget * marked[step]  # several variants' points at one step stay apart
+                marked[step] += 1
                 ax.errorbar(
-                    [step],
+                    [step - shift],
                     [ref_mean],
                     yerr=[ref_std],
                     fmt="s",
@@ -73,15 +81,26 @@ def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
                     markerfacecolor="white",
                     label=f"{name}: {text}",
                 )
-        ax.set_title(env)
-        ax.set_xlabel("environment steps")
-        ax.set_ylabel("evaluation return")
+        ax.set_title(env, fontsize=8)
+        ax.set_xlabel("environment steps", fontsize=7)
+        ax.set_ylabel("evaluation return", fontsize=7)
+        ax.tick_params(labelsize=6)
+        ax.xaxis.get_offset_text().set_fontsize(6)
         ax.grid(alpha=0.3)
-    axes[0][0].legend(fontsize=7)
-    squares = "\nsquares: published mean ± std" if published else ""
-    fig.suptitle(f"{title(algo)}: mean over seeds; band: 95% bootstrap interval of the mean{squares}", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    handles: dict = {}
+    for ax in axes[0]:
+        for h, text in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(text, h)
+    ncol = max(1, min(len(envs), len(handles)))
+    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=ncol, fontsize=6, frameon=False)
+    squares = "; squares: published mean ± std (shifted left where several share a step)" if published else ""
+    text = f"{title(algo)}: mean over seeds; band: 95% bootstrap interval of the mean{squares}"
+    fig.suptitle(textwrap.fill(text, 70 * len(envs)), fontsize=6)
+    rows = -(-len(handles) // ncol)
+    height = PANEL[1] + 0.12 * rows + 0.3
+    fig.set_size_inches(PANEL[0] * len(envs), height)
+    fig.tight_layout(rect=(0, (0.12 * rows + 0.05) / height, 1, 1))
+    fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return True
 
@@ -94,25 +113,29 @@ def profile_plot(agg: dict, path: str) -> bool:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5.0, 3.6))
+    fig, ax = plt.subplots(figsize=PANEL)
     taus, bands = agg["profiles"]["taus"], agg["profiles"].get("bands", {})
+    methods = sorted({algo for _, algo in agg["tasks"]})
+    x = title(methods[0]) if len(methods) == 1 else "X"
     for coop, curve in agg["profiles"]["curves"].items():
-        (line,) = ax.plot(taus, curve, label=VARIANT_NAMES.get(coop, coop).format(X="X"))
+        (line,) = ax.plot(taus, curve, label=VARIANT_NAMES.get(coop, "{X} " + coop).format(X=x))
         if coop in bands:
             ax.fill_between(taus, bands[coop][0], bands[coop][1], alpha=0.2, color=line.get_color())
     if agg["normalise"] == "base":
         ax.axvline(1.0, color="grey", lw=0.8, ls="--")
-    ax.set_title("Performance profiles (band: 95% stratified-bootstrap interval)", fontsize=8)
+    over = f"X = {', '.join(title(m) for m in methods)}; " if len(methods) > 1 else ""
+    ax.set_title(f"Performance profiles ({over}band: 95% stratified-bootstrap interval)", fontsize=7)
     xlabel = {
         "base": "score τ (random policy 0, base method 1)",
         "minmax": "score τ (min-max per env)",
         "none": "final return τ",
     }
-    ax.set_xlabel(xlabel.get(agg["normalise"], "score τ"))
-    ax.set_ylabel("fraction of runs with score > τ")
-    ax.legend()
+    ax.set_xlabel(xlabel.get(agg["normalise"], "score τ"), fontsize=7)
+    ax.set_ylabel("fraction of runs with score > τ", fontsize=7)
+    ax.tick_params(labelsize=6)
+    ax.legend(fontsize=6)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return True
