@@ -165,3 +165,47 @@ def test_committed_reports_are_rebuilt_from_the_committed_results(tmp_path, monk
         if not name.endswith(".png"):  # figures: their pixels depend on the fonts and matplotlib installed
             with open(os.path.join(committed, name)) as old, open(written[name]) as new:
                 assert new.read() == old.read(), f"{committed}/{name} is not what the report writes now"
+
+
+def _quote_pages():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("quote_pages", os.path.join(ROOT, "benchmarks", "quote_pages.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+# A number a person typed about the results: a return with its decimals (11012.1), a signed difference
+# (+546), a p-value or probability (0.84). Protocol constants (256-256, 1e-3, 0.2, 10k) are none of these.
+TYPED_RESULT = re.compile(r"\b\d{3,}\.\d|(?<![\w.])[+−]\d{2,}|\b0\.\d{2,}")
+
+
+@pytest.mark.parametrize("page", ["README.md", os.path.join("docs", "results-mujoco.md")])
+def test_the_pages_quote_the_committed_reports_and_type_no_result(page):
+    """Every result README.md and docs/results-mujoco.md show is a block quoted from a committed report
+    (which the slow test above rebuilds from the rows), equal to that file now; outside the quotes (and code
+    blocks) neither page types a result. Refresh with `python benchmarks/quote_pages.py`."""
+    pages = _quote_pages()
+    text = open(os.path.join(ROOT, page)).read()
+    refreshed, stale = pages.refresh(text)
+    assert stale == [] and refreshed == text
+    assert pages.BLOCK.search(text), "the page quotes no report"
+    prose = pages.outside_quotes(text)
+    if page == "README.md":
+        prose = prose.split("## Results", 1)[1].split("\n## ", 1)[0]
+    assert TYPED_RESULT.findall(prose) == []
+
+
+def test_the_typed_result_check_finds_typed_results():
+    found = TYPED_RESULT.findall("SW ends at 11012.1, +546 above, P(X>Y) 0.84 [0.40, 1.00]")
+    assert found == ["11012.1", "+546", "0.84", "0.40"]
+    assert TYPED_RESULT.findall("256-256 networks, Adam 1e-3, noise 0.2, 10k steps, -v5, 5 seeds") == []
+
+
+def test_a_quote_block_that_differs_from_its_file_is_stale(tmp_path):
+    pages = _quote_pages()
+    block = "<!-- quote: docs/mujoco/coop-darc-100k/summary.md -->\n| typed by hand |\n<!-- /quote -->\n"
+    refreshed, stale = pages.refresh("text\n" + block)
+    assert stale == ["docs/mujoco/coop-darc-100k/summary.md"]
+    assert open(os.path.join(ROOT, "docs", "mujoco", "coop-darc-100k", "summary.md")).read().strip() in refreshed
