@@ -58,19 +58,63 @@ def test_no_text_names_an_issue_number():
     assert offenders == []
 
 
-def readme_python_blocks():
-    text = open(os.path.join(ROOT, "README.md")).read()
-    return re.findall(r"```python\n(.*?)```", text, re.S)
+# The setups a page's block names with `<!-- setup: NAME -->` just above it: what the text around it
+# describes (stacked pairs, a trained run), made here so that the block runs as printed.
+SETUPS = {
+    "stacked-pairs": """
+import jax
+from coopac import nets
+n, i, obs_dim, act_dim = 3, 1, 8, 2
+k_actor, k_critic, k_obs = jax.random.split(jax.random.PRNGKey(0), 3)
+actor_params = nets.stacked_init(k_actor, n, nets.actor_sizes(obs_dim, act_dim, (32, 32)))
+critic_params = nets.stacked_init(k_critic, n, nets.critic_sizes(obs_dim, act_dim, (32, 32)))
+obs = jax.random.normal(k_obs, (16, obs_dim))
+""",
+    "trained-run": """
+from coopac.config import Config
+from coopac.train import Trainer
+Trainer(Config(algo="td3", coop="II", env="HalfCheetah-v5", steps=300, warmup=100, eval_every=100,
+               eval_episodes=1, batch_size=16, buffer_size=1000, hidden=[16, 16], out="runs"),
+        progress=False, tensorboard=False).run()
+""",
+}
+DOC_PAGES = ["README.md"] + sorted(
+    os.path.join("docs", f) for f in os.listdir(os.path.join(ROOT, "docs")) if f.endswith(".md")
+)
+BLOCK = re.compile(r"(?:<!-- setup: ([\w-]+) -->\n)?```python\n(.*?)```", re.S)
 
 
-@pytest.mark.slow
-def test_the_readmes_first_python_snippet_runs_as_written(tmp_path):
+def python_blocks():
+    """(page, index, setup name or None, code) of every Python block of README.md and docs/."""
+    for page in DOC_PAGES:
+        for k, (setup, code) in enumerate(BLOCK.findall(open(os.path.join(ROOT, page)).read())):
+            yield page, k, setup or None, code
+
+
+BLOCKS = list(python_blocks())
+TRAINS = {("README.md", 0), (os.path.join("docs", "getting-started.md"), 0)}  # they train a run: slow
+
+
+@pytest.mark.parametrize(
+    "page, k, setup, code",
+    [pytest.param(*b, marks=[pytest.mark.slow] if b[:2] in TRAINS else []) for b in BLOCKS],
+    ids=[f"{b[0]}:{b[1]}" for b in BLOCKS],
+)
+def test_every_python_block_of_the_docs_runs_as_printed(tmp_path, page, k, setup, code):
+    """Each Python block of README.md and docs/ runs in a fresh interpreter, after the named setup its page
+    describes where it has one; a block that names something its text never made fails here."""
     import sys
 
-    code = readme_python_blocks()[0]
-    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=900)
+    assert setup is None or setup in SETUPS, f"{page} names an unknown setup {setup!r}"
+    program = (SETUPS[setup] if setup else "") + code
+    proc = subprocess.run([sys.executable, "-c", program], cwd=tmp_path, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert (tmp_path / "runs" / "Pendulum-v1" / "td3-II" / "seed0" / "done.json").exists()
+    if (page, k) == ("README.md", 0):
+        assert (tmp_path / "runs" / "Pendulum-v1" / "td3-II" / "seed0" / "done.json").exists()
+
+
+def test_the_docs_have_python_blocks_to_run():
+    assert len(BLOCKS) >= 5 and {b[2] for b in BLOCKS} >= {None, "stacked-pairs", "trained-run"}
 
 
 @pytest.mark.parametrize(
