@@ -40,9 +40,21 @@ class UnboundedEnv(ConstantRewardEnv):
         self.action_space = gym.spaces.Box(-np.inf, np.inf, (1,), np.float32)
 
 
+def jax_cache_dir() -> str:
+    """The tests' persistent JAX compilation cache: one per JAX version, CPU kind and CPU count (an
+    executable is reused only where it would compile the same), kept between runs for the edit-test loop."""
+    from coopac import rundir
+
+    key = f"jax{jax.__version__}-{rundir.cpu_kind()}-{len(os.sched_getaffinity(0))}cpus"
+    return os.path.join(tempfile.gettempdir(), "coopac-test-jax-cache", key)
+
+
 def pytest_configure(config):
-    # Many tests compile the same small learners: share compiled executables within the session.
-    jax.config.update("jax_compilation_cache_dir", os.path.join(tempfile.gettempdir(), "coopac-test-jax-cache"))
+    # Many tests compile the same small learners: share compiled executables across tests, xdist workers and
+    # the `coopac` subprocesses the tests start (JAX reads the variables), within a run and between runs.
+    cache = os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", jax_cache_dir())
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+    jax.config.update("jax_compilation_cache_dir", cache)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     if "coopac-test/ConstantReward-v0" not in gym.envs.registry:
         gym.register("coopac-test/ConstantReward-v0", entry_point=ConstantRewardEnv, max_episode_steps=20)

@@ -1,4 +1,8 @@
-"""Every method x every coop variant trains a few hundred steps on Hopper-v5 and writes its run directory."""
+"""Every method x every coop variant trains a few hundred steps on Hopper-v5 and writes its run directory.
+
+Actor and targets update on every iteration (``actor_delay=1``, ``target_period=1``): one compiled step per
+configuration, the one that holds every part of the update (the critic-only step of a delayed schedule is
+that step less its actor and target parts, run by the learner, resume and reference tests)."""
 
 import csv
 import os
@@ -25,6 +29,8 @@ def test_method_with_coop_variant_on_hopper(make_config, algo, coop):
         batch_size=16,
         hidden=[16, 16],
         value_hidden=[16, 16],
+        actor_delay=1,
+        target_period=1,
     )
     trainer = Trainer(cfg, progress=False, tensorboard=False)
     records = trainer.run()

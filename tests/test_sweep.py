@@ -202,11 +202,14 @@ def test_bound_run_keeps_the_numbers_and_its_core(tmp_path):
 
 
 @pytest.mark.parametrize("pin, xla_cpus", [("bind", "all"), ("isolate", 1)])
-def test_pin_modes_place_the_job_and_record_xla_s_cpus(tmp_path, pin, xla_cpus):
+def test_pin_modes_place_the_job_and_record_xla_s_cpus(tmp_path, monkeypatch, pin, xla_cpus):
     """bind: the job starts with every CPU (XLA's pool, recorded as versions.cpus, as unbound) and binds
     later; isolate: it starts on its CPU, so XLA sees one."""
     from coopac import sweep
     from coopac.resources import allowed_cpus
+
+    if pin == "isolate":  # compiled for another CPU count: not from the tests' cache (conftest.jax_cache_dir)
+        monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR")
 
     cpu = str(max(allowed_cpus()))
     cfg = Config(env="Pendulum-v1", steps=300, warmup=100, eval_every=100, eval_episodes=1, batch_size=32)
