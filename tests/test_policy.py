@@ -250,6 +250,14 @@ def test_policy_checks_its_input_and_has_a_short_repr(trained):
     assert np.isnan(pol(np.array([np.nan, 0, 0]), check=False)).all()  # the opt-out for speed
 
 
+def tree_bytes(root) -> dict:
+    return {
+        os.path.relpath(os.path.join(here, n), root): open(os.path.join(here, n), "rb").read()
+        for here, _, files in os.walk(root)
+        for n in files
+    }
+
+
 def test_export_never_replaces_a_run_and_writes_both_files_or_neither(trained, tmp_path, capsys):
     d = trained["td3"]
     before = {
@@ -257,10 +265,20 @@ def test_export_never_replaces_a_run_and_writes_both_files_or_neither(trained, t
         for name in os.listdir(d)
         if os.path.isfile(os.path.join(d, name))
     }
-    for target in ("config.npz", "done.npz", "metrics.npz", "x.npz"):  # into the run directory: refused
-        assert main(["export", d, "--out", os.path.join(d, target)]) == 2
+    step = sorted(os.listdir(os.path.join(d, "checkpoint")))[0]
+    link = tmp_path / "link-to-run"
+    link.symlink_to(d)
+    deep = [os.path.join(d, t) for t in ("config.npz", "done.npz", "metrics.npz", "x.npz")]  # the run directory
+    deep += [os.path.join(d, "checkpoint", step, "state.npz"), os.path.join(d, "checkpoint", "best", "state.npz")]
+    deep += [os.path.join(d, "replay", "a", "b", "p.npz"), str(link / "checkpoint" / "x.npz")]  # any depth, links
+    checkpoint = tree_bytes(os.path.join(d, "checkpoint"))
+    for target in deep:
+        assert main(["export", d, "--out", target, "--overwrite"]) == 2, target
         assert "inside a run directory" in capsys.readouterr().err
     assert {n: open(os.path.join(d, n), "rb").read() for n in before} == before
+    assert tree_bytes(os.path.join(d, "checkpoint")) == checkpoint and not os.path.exists(
+        os.path.join(d, "replay", "a")
+    )
     out = tmp_path / "new" / "dir" / "p.npz"  # the parent is created
     assert main(["export", d, "--out", str(out)]) == 0
     assert out.exists() and (tmp_path / "new" / "dir" / "p.json").exists()

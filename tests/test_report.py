@@ -614,3 +614,14 @@ def test_a_replaced_seed_is_marked_with_both_window_means(tmp_path):
         "- DARC, HalfCheetah-v5, seed 1: 10 evaluation(s), first differing at step 50; mean evaluation over "
         "(450, 500], the final window of the steps both hold: 5.0 replaced, 0.0 now."
     ) in seeds
+
+
+def test_report_never_writes_into_a_run_directory(runs, tmp_path, capsys):
+    from coopac.cli import main
+
+    seed = os.path.join(runs, "Hopper-v5", "darc", "seed0")
+    before = sorted(os.listdir(seed))
+    for out in (seed, os.path.join(seed, "report"), os.path.join(seed, "deep", "er")):
+        assert main(["report", runs, "--out", out]) == 2
+        assert f"is inside the run directory {os.path.realpath(seed)}" in capsys.readouterr().err
+    assert sorted(os.listdir(seed)) == before

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from coopac import checkpoint as ckpt
-from coopac import nets
+from coopac import nets, rundir
 from coopac.errors import UserError, storage_error
 
 EXPORT_FORMAT = 1
@@ -119,13 +119,14 @@ class Policy:
             raise UserError(f"--out must name an .npz file, got {path!r}")
         targets = [path, os.path.splitext(path)[0] + ".json"]
         directory = os.path.dirname(os.path.abspath(path))
+        run = rundir.enclosing_run(path)
         if (
-            os.path.exists(os.path.join(directory, "config.json"))
+            run is not None
             or os.path.basename(directory) in ("checkpoint", "replay", "tb")
             or os.path.basename(targets[1]) in ("config.json", "done.json")
         ):
             raise UserError(
-                f"--out {path!r} is inside a run directory ({directory}); export elsewhere, so that "
+                f"--out {path!r} is inside a run directory ({run or directory}); export elsewhere, so that "
                 "the run's own files are never replaced"
             )
         for target in targets:

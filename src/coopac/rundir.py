@@ -295,6 +295,22 @@ def truncate_csv(path: str, max_step: int) -> None:
     atomic_write_text(path, "".join(keep))
 
 
+def enclosing_run(path: str) -> str | None:
+    """The run directory that ``path`` (a file or directory to be written) lies in, at any depth and through
+    symlinks (real paths), or None: the nearest ancestor holding a ``config.json`` beside a run's own files
+    (``metrics.csv``, ``checkpoint/``, ``replay/``, ``done.json``). Only the run's own writer writes there."""
+    here = os.path.realpath(path)
+    while True:
+        if os.path.isfile(os.path.join(here, "config.json")) and any(
+            os.path.exists(os.path.join(here, name)) for name in ("metrics.csv", "checkpoint", "replay", "done.json")
+        ):
+            return here
+        parent = os.path.dirname(here)
+        if parent == here:
+            return None
+        here = parent
+
+
 def check_out_dir(out: str) -> None:
     """The output root must be a writable directory (created if missing)."""
     if os.path.exists(out) and not os.path.isdir(out):

@@ -134,6 +134,9 @@ def make_report(
     runs = scan(root, skipped)
     if not runs:
         raise UserError(f"no run directories (with config.json) below {root!r}")
+    inside = rundir.enclosing_run(out)
+    if inside is not None:
+        raise UserError(f"--out {out!r} is inside the run directory {inside}; write the report elsewhere")
     rundir.check_out_dir(out)
     os.makedirs(out, exist_ok=True)
     written = {}
