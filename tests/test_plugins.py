@@ -115,3 +115,35 @@ def test_plugin_round_trip_in_fresh_processes(tmp_path):
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env)
     assert proc.returncode == 0 and proc.stdout.strip() == "(1,)", proc.stderr[-2000:]
+
+
+def test_a_plugin_cannot_pass_for_a_built_in_method(tmp_path, monkeypatch):
+    """Registering a taken name (td3) is refused, saying so, unless asked for with replace=True; the method's
+    runs then record the plugin's module, not coopac's TD3."""
+    from coopac.methods import Method, register
+
+    td3 = methods.get("td3")
+    fake = Method(name="td3", title="TD3", actors=1, critics=2, wrapped_pairs=2, target=td3.target)
+    with pytest.raises(ValueError, match="a method named 'td3' is already registered \\(built in\\)"):
+        register(fake)
+    assert methods.get("td3") is td3 and methods.module_of("td3") is None
+    (tmp_path / "shadow_plugin.py").write_text(
+        "from coopac import methods\nfrom coopac.methods import Method, register\n"
+        "register(Method(name='shadow', title='Shadow', actors=1, critics=2, wrapped_pairs=2,"
+        " target=methods.get('td3').target))\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    plugins.load(["shadow_plugin"])
+    assert methods.module_of("shadow") == "shadow_plugin"
+    with pytest.raises(ValueError, match="already registered \\(shadow_plugin\\)"):
+        register(Method(name="shadow", title="Shadow", actors=1, critics=2, wrapped_pairs=2, target=td3.target))
+    monkeypatch.setitem(methods._REGISTRY, "td3", td3)  # put the built-in back whatever happens below
+    monkeypatch.setitem(methods._MODULES, "td3", "")  # undone: the key removed again
+    assert register(fake, replace=True) is fake and methods.module_of("td3") == __name__
+
+
+def test_a_plugin_that_exits_on_import_is_one_line(tmp_path, monkeypatch):
+    (tmp_path / "exiting_plugin.py").write_text("import sys\nsys.exit(3)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(UserError, match=r"^--import exiting_plugin: importing it called sys.exit\(3\)$"):
+        plugins.load(["exiting_plugin"])

@@ -34,6 +34,8 @@ def load(modules=()) -> None:
         except ModuleNotFoundError as exc:
             missing = f" (no module named {exc.name!r})" if exc.name and exc.name != name else ""
             raise UserError(f"--import {name}: module not found{missing}; is it installed or on PYTHONPATH?") from None
+        except SystemExit as exc:  # a module that exits on import must not end coopac without a word
+            raise UserError(f"--import {name}: importing it called sys.exit({exc.code!r})") from None
         except Exception as exc:  # noqa: BLE001 - the user's module: whatever it raised, say it in one line
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
             raise UserError(f"--import {name}: importing it raised {type(exc).__name__}: {first}") from None

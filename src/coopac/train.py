@@ -119,6 +119,7 @@ class Trainer:
             "method": {
                 "name": self.method.name,
                 "title": self.method.title,
+                "module": methods.module_of(self.method.name),  # None: built in
                 "constants": self.consts,
                 "actors": self.learner.n_actors,
                 "critics": self.learner.n_critics,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import sys
 
 from coopac.methods.base import Ctx, Method, min_over_critics_target  # noqa: F401
 
@@ -10,10 +11,26 @@ ALGOS = ("td3", "cal", "darc", "sd3", "gd3", "sw", "mc", "nstep", "osq", "pc")
 _REGISTRY: dict[str, Method] = {}
 
 
-def register(method: Method) -> Method:
-    """Add a user-defined method; afterwards ``--algo NAME`` and every ``--coop`` variant work with it."""
+_MODULES: dict[str, str] = {}  # the module that registered each user-defined method
+
+
+def register(method: Method, replace: bool = False) -> Method:
+    """Add a user-defined method; afterwards ``--algo NAME`` and every ``--coop`` variant work with it. A name
+    that is taken (a built-in such as ``td3``, or another plugin's) is refused unless ``replace=True``; the
+    registering module is recorded with every run of the method (``module_of``)."""
+    if not replace and (method.name in ALGOS or method.name in _REGISTRY):
+        raise ValueError(
+            f"a method named {method.name!r} is already registered ({module_of(method.name) or 'built in'}); "
+            "choose another name, or pass replace=True to replace it (its runs then record your module)"
+        )
+    _MODULES[method.name] = sys._getframe(1).f_globals.get("__name__", "?")
     _REGISTRY[method.name] = method
     return method
+
+
+def module_of(name: str) -> str | None:
+    """The module that registered ``name``, None for a built-in method."""
+    return _MODULES.get(name)
 
 
 def available() -> list[str]:
@@ -26,7 +43,9 @@ def _load(name: str) -> Method | None:
         return _REGISTRY[name]
     if name not in ALGOS:
         return None
-    return register(importlib.import_module(f"coopac.methods.{name}").METHOD)
+    method = importlib.import_module(f"coopac.methods.{name}").METHOD
+    _REGISTRY[name] = method
+    return method
 
 
 def get(name: str) -> Method:
