@@ -121,3 +121,25 @@ def test_seed_ranges():
 
     assert parse_seeds("0-4") == [0, 1, 2, 3, 4]
     assert parse_seeds("0,2-3,7") == [0, 2, 3, 7]
+
+
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--seeds", "0,,1"], "bad --seeds '0,,1'"),
+        (["--hidden", "256,,256"], "expected comma-separated integers, got '256,,256'"),
+        (["--stop-by", "2020-01-01T00:00"], "--stop-by '2020-01-01T00:00' has passed"),
+    ],
+)
+def test_empty_list_entries_and_a_past_deadline_are_refused(capsys, tmp_path, flags, message):
+    rc, err = run_cli(capsys, ["train", "--env", "Pendulum-v1", *SMALL, "--out", str(tmp_path / "runs"), *flags])
+    assert rc == 2 and message in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "runs").exists()
+
+
+def test_no_progress_bar_is_drawn_into_a_file(capsys, tmp_path):
+    """stderr is not a terminal here (captured): the bar stays off without --no-progress."""
+    flags = small_flags(quiet=False, steps=200, warmup=100, eval_every=100, eval_episodes=1, buffer_size=None)
+    assert main(["train", "--env", "Pendulum-v1", *flags, "--no-tensorboard", "--out", str(tmp_path)]) == 0
+    err = capsys.readouterr().err
+    assert "step/s" not in err and "\r" not in err

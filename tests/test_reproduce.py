@@ -12,7 +12,7 @@ from conftest import TINY_RUN, small_flags
 
 from coopac import reproduce, rundir
 from coopac.config import Config
-from coopac.errors import UserError
+from coopac.errors import StorageError, UserError
 
 
 def test_the_paper_campaign_holds_every_cell_of_both_tables():
@@ -280,3 +280,34 @@ def test_status_sums_each_cells_core_hours_and_says_which_segments_reproduce_her
     assert any(line.split() == ["E", "sw", "1.8", "over", "2", "seed(s)"] for line in text)
     assert text[1].split()[-6:-2] == ["1.00", "1", "of", "2"] and text[2].split()[-6:-2] == ["0.75", "1", "of", "2?"]
     assert text[1].split()[-2:] == text[2].split()[-2:] == ["0", "min"]  # stopped at 10 of 30 steps, 20 left
+
+
+def test_status_and_collect_say_one_line_where_they_raised(tmp_path, monkeypatch, capsys):
+    """A metrics.csv whose last row is not numeric is read up to it (as the report reads it); collect into a
+    --results that is a file, or onto a read-only disk, is one line and leaves the evidence as it was."""
+    import errno
+
+    from coopac.sweep import Job
+
+    runs, results = str(tmp_path / "runs"), str(tmp_path / "results")
+    d = _seed(runs, "E/sw/seed0", [(10, 1.0), (20, 2.0)])
+    open(os.path.join(d, "metrics.csv"), "a").write("30,garbage\n")
+    job = Job(Config(env="E", algo="sw", seeds=[0], steps=30, warmup=0, eval_every=10, out=runs))
+    (s,), _ = reproduce.status([job], 1, runs, results)
+    assert (s.done, s.last_return) == (20, 2.0)
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    with pytest.raises(UserError, match="--results .* is a file, not a directory"):
+        reproduce.collect(runs, str(afile))
+    assert afile.read_text() == "x"
+    reproduce.collect(runs, results)
+    before = open(os.path.join(results, "E/sw/seed0/metrics.csv")).read()
+    open(os.path.join(d, "metrics.csv"), "a").write("30,3.0\n")
+
+    def read_only(src, dst):
+        raise OSError(errno.EROFS, "Read-only file system", dst)
+
+    monkeypatch.setattr(reproduce.shutil, "copyfile", read_only)
+    with pytest.raises(StorageError, match="cannot write the evidence to .*metrics.csv.tmp: Read-only file system$"):
+        reproduce.collect(runs, results)
+    assert open(os.path.join(results, "E/sw/seed0/metrics.csv")).read() == before

@@ -46,7 +46,9 @@ def build_parser() -> Parser:
         help="JSON file of config fields (flags given on the command line override it)",
     )
     train.add_argument("--overwrite", action="store_true", help="replace existing run directories")
-    train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.add_argument(
+        "--no-progress", action="store_true", help="no progress bar (there is one only when stderr is a terminal)"
+    )
     train.add_argument(
         "--keep-checkpoints",
         type=strict_int,
@@ -237,7 +239,7 @@ def cmd_train(args) -> int:
         else ("auto" if args.max_memory == "auto" else parse_size(args.max_memory))
     )
     run_flags = dict(
-        progress=not args.no_progress,
+        progress=not args.no_progress and sys.stderr.isatty(),  # a log file gets no bar redrawn in it
         tensorboard=not args.no_tensorboard,
         max_memory=max_memory,
         track=args.track,

@@ -288,8 +288,6 @@ def parse_seeds(text: str) -> list[int]:
     seeds: list[int] = []
     for part in text.split(","):
         part = part.strip()
-        if not part:
-            continue
         try:
             if "-" in part[1:]:
                 lo, hi = part.split("-", 1)

@@ -42,7 +42,7 @@ def add_stop_by_flag(p, what: str) -> None:
 
 def int_list(text: str) -> list[int]:
     try:
-        return [int(x) for x in text.split(",") if x.strip()]
+        return [int(x) for x in text.split(",")]  # an empty entry ("256,,256") is an error, not skipped
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
 

@@ -31,7 +31,7 @@ import shutil
 
 from coopac import paper, rundir
 from coopac.config import Config, parse_seeds
-from coopac.errors import UserError
+from coopac.errors import StorageError, UserError, storage_error
 from coopac.flags import Parser, add_command, add_config_flags, add_stop_by_flag, config_from_args
 
 KEPT_FILES = ("config.json", "metrics.csv", "timing.csv", "done.json", rundir.SEGMENTS)
@@ -257,9 +257,21 @@ def collect(runs: str, results: str, notes: list | None = None) -> list[tuple[st
     another machine), the rows both have are compared (bit-exact resume: they are equal) and the evidence is
     kept until the rerun passes it; ``notes`` gets a line saying what was found. Returns (relative seed
     directory, finished?) of each seed copied."""
-    copied = []
+    copied: list[tuple[str, bool]] = []
     if not os.path.isdir(runs):
         return copied
+    if os.path.exists(results) and not os.path.isdir(results):
+        raise UserError(f"--results {results!r} is a file, not a directory")
+    try:
+        _collect_into(runs, results, notes, copied)
+    except StorageError:
+        raise
+    except OSError as exc:  # a read-only or full disk under the evidence: one line naming it
+        raise storage_error(exc, exc.filename or results, "the evidence") from None
+    return copied
+
+
+def _collect_into(runs: str, results: str, notes: list | None, copied: list) -> None:
     for here in seed_dirs(runs):
         rel = os.path.relpath(here, runs)
         dest = os.path.join(results, rel)
@@ -284,7 +296,6 @@ def collect(runs: str, results: str, notes: list | None = None) -> list[tuple[st
                 os.replace(os.path.join(dest, name) + ".tmp", os.path.join(dest, name))
         finished = os.path.exists(os.path.join(here, "done.json"))
         copied.append((rel, finished))
-    return copied
 
 
 def replacement(old_dir: str, new_dir: str) -> dict:
@@ -406,8 +417,9 @@ def seed_status(job, runs: str, results: str) -> SeedStatus:
     started = os.path.exists(cfg_path)
     metrics, timing = (rundir.read_csv(os.path.join(d, f)) for f in ("metrics.csv", "timing.csv"))
     made_on = rundir.read_json(cfg_path).get("versions", {}).get("cpu") if started else None
-    reached = int(metrics[-1]["step"]) if metrics else 0
-    last = float(metrics[-1]["return_mean"]) if metrics else None
+    evaluations = numeric_rows(metrics)  # a torn or garbage row is left out, as the report leaves it out
+    reached = evaluations[-1][0] if evaluations else 0
+    last = evaluations[-1][1] if evaluations else None
     if os.path.exists(os.path.join(d, "done.json")):
         state = "done"
     elif rundir.lock_holder(job.dirs[0]):
@@ -420,6 +432,17 @@ def seed_status(job, runs: str, results: str) -> SeedStatus:
     out = SeedStatus(job.name, job.cfg.steps, reached, last, rate, state, made_on, rerun)
     out.seconds, out.segments = timed_seconds(timing), rundir.read_segments(d)
     out.cell = f"{job.cfg.env} {rundir.method_label(job.cfg.algo, job.cfg.coop, job.cfg.pairs)}"
+    return out
+
+
+def numeric_rows(metrics: list[dict]) -> list[tuple[int, float]]:
+    """(step, return_mean) of the rows of a metrics.csv that read as numbers, in file order."""
+    out = []
+    for row in metrics:
+        try:
+            out.append((int(row["step"]), float(row["return_mean"])))
+        except (KeyError, TypeError, ValueError):
+            continue
     return out
 
 

@@ -19,6 +19,9 @@ from coopac.errors import UserError
 _DURATION = re.compile(r"^(?:(\d+)h)?(?:(\d+)m)?(?:(\d+)s)?$")
 
 
+PAST_GRACE = 60.0  # seconds an ISO --stop-by may lie in the past: a sweep's job started as the deadline came
+
+
 def parse_deadline(text: str, now: float | None = None) -> float:
     """The deadline ``text`` names, in seconds since the epoch: a duration from ``now`` (``90m``, ``2h30m``,
     ``45s``), a local clock time (``13:25`` or ``13:25:30``: its next occurrence, tomorrow when it has passed
@@ -46,6 +49,8 @@ def parse_deadline(text: str, now: float | None = None) -> float:
             f"--stop-by {text!r}: expected a duration (90m, 2h30m), a clock time (13:25) or an ISO date and "
             "time (2026-12-18T13:25)"
         ) from None
+    if at.timestamp() < now - PAST_GRACE:  # a typo, not a deadline (a job a sweep starts at its deadline: within it)
+        raise UserError(f"--stop-by {text!r} has passed ({iso(at.timestamp())}); give a time to come")
     return at.timestamp()  # a naive time is local
 
 
