@@ -1,6 +1,7 @@
 """``coopac reproduce``: the paper's cells as data, selections, collecting evidence, status, and (slow) a tiny
 cell run locally and on local Ray."""
 
+import dataclasses
 import json
 import os
 import shutil
@@ -69,12 +70,21 @@ def test_campaign_flags_are_the_seed_protocol():
     assert (cfg.lr_actor, cfg.lr_critic, cfg.out) == (1e-3, 1e-3, "runs/x")
 
 
-def _seed(root, rel, rows, done=False, out="/machine/runs"):
+def _job(runs, seed=0, **kw):
+    """A job of a tiny campaign's cell: SW on env "E", 30 steps, an evaluation every 10."""
+    from coopac.sweep import Job
+
+    return Job(
+        Config(**{"env": "E", "algo": "sw", "steps": 30, "warmup": 0, "eval_every": 10, **kw}, seeds=[seed], out=runs)
+    )
+
+
+def _seed(root, rel, rows, done=False, out="/machine/runs", **cfg):
+    """A seed directory as a run of ``_job(**cfg)`` leaves it (config.json, metrics.csv, timing.csv)."""
     d = os.path.join(root, rel)
     os.makedirs(os.path.join(d, "checkpoint", "step-10"))
-    json.dump(
-        {"config": {"out": out, "steps": 30, "eval_every": 10}, "seed": 0}, open(os.path.join(d, "config.json"), "w")
-    )
+    record = _job(out, **cfg).cfg.to_dict()
+    json.dump({"config": {**record, "out": out}, "seed": 0}, open(os.path.join(d, "config.json"), "w"))
     with open(os.path.join(d, "metrics.csv"), "w") as f:
         f.write("step,return_mean\n" + "".join(f"{s},{r}\n" for s, r in rows))
     open(os.path.join(d, "timing.csv"), "w").write("step,sps,eval_seconds,wall_time\n")
@@ -185,7 +195,9 @@ def test_status_assumes_a_new_seed_runs_at_its_variants_median_rate(tmp_path):
 
     runs, results = str(tmp_path / "runs"), str(tmp_path / "results")
     for seed, sps in ((0, 0.01), (1, 0.03), (2, 0.05)):  # seed 2 is another variant (sw-I)
-        d = _seed(runs, f"E/sw{'-I' * (seed == 2)}/seed{seed}", [(10, 1.0)])
+        d = _seed(
+            runs, f"E/sw{'-I' * (seed == 2)}/seed{seed}", [(10, 1.0)], warmup=10, coop="I" if seed == 2 else "none"
+        )
         open(os.path.join(d, "timing.csv"), "a").write(f"10,{sps},0.0,1.0\n20,{sps},0.0,2.0\n")
 
     def job(seed, coop="none"):
@@ -239,15 +251,22 @@ TINY = [*CELL, *small_flags(False, **TINY_RUN), "--workers", "1"]
 def test_reproduce_runs_a_tiny_cell(tmp_path, backend):
     if backend == "ray":
         pytest.importorskip("ray")
-    proc = _cli("run", "paper", *TINY, "--backend", backend, cwd=tmp_path)
+    # overrides of the protocol without a run root and evidence of their own: refused, nothing written
+    refused = _cli("run", "paper", *TINY, "--backend", backend, cwd=tmp_path)
+    assert refused.returncode == 2 and "change campaign 'paper''s protocol" in refused.stderr
+    assert os.listdir(tmp_path) == []
+    proc = _cli("run", "paper", *TINY, "--smoke", "--backend", backend, cwd=tmp_path)  # a smoke test of its own
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    seed = tmp_path / "results" / "paper" / "HalfCheetah-v5" / "sw" / "seed0"
-    assert sorted(os.listdir(seed)) == ["config.json", "done.json", "metrics.csv", "timing.csv"]
+    assert sorted(os.listdir(tmp_path / "results")) == ["paper-smoke"] and os.listdir(tmp_path / "runs") == [
+        "paper-smoke"
+    ]
+    seed = tmp_path / "results" / "paper-smoke" / "HalfCheetah-v5" / "sw" / "seed0"
+    assert sorted(os.listdir(seed)) == ["config.json", "done.json", "metrics.csv", "segments.jsonl", "timing.csv"]
     assert json.loads((seed / "config.json").read_text())["config"]["out"] == "."
     assert len((seed / "metrics.csv").read_text().splitlines()) == 1 + 3
-    status = _cli("status", "paper", "--cells", "sw:HalfCheetah", "--coops", "none", "--seeds", "0", cwd=tmp_path)
-    assert "HalfCheetah-v5__sw__s0" in status.stdout and "1 done" in status.stdout
-    again = _cli("run", "paper", *TINY, cwd=tmp_path)  # nothing left to do
+    status = _cli("status", "paper", *CELL, *small_flags(False, **TINY_RUN), "--smoke", cwd=tmp_path)
+    assert "HalfCheetah-v5__sw__s0" in status.stdout and "1 done" in status.stdout, status.stdout + status.stderr
+    again = _cli("run", "paper", *TINY, "--smoke", cwd=tmp_path)  # nothing left to do
     assert again.returncode == 0 and "0 to run" in again.stdout
 
 
@@ -311,3 +330,72 @@ def test_status_and_collect_say_one_line_where_they_raised(tmp_path, monkeypatch
     with pytest.raises(StorageError, match="cannot write the evidence to .*metrics.csv.tmp: Read-only file system$"):
         reproduce.collect(runs, results)
     assert open(os.path.join(results, "E/sw/seed0/metrics.csv")).read() == before
+
+
+def test_a_seed_of_another_configuration_is_never_the_campaigns(tmp_path, capsys):
+    """A seed trained with overrides (1200 steps) planted in a campaign's run root and evidence: status
+    flags it FOREIGN and counts its whole budget, collect does not file it, and run refuses to start beside
+    it; nothing of the evidence changes. The campaign's own seed is collected as before."""
+    from coopac.cli import main
+
+    runs, results = str(tmp_path / "runs"), str(tmp_path / "results")
+    job, other = _job(runs, 0), _job(runs, 1)
+    _seed(runs, "E/sw/seed0", [(10, 1.0), (20, 2.0), (30, 3.0)], done=True)  # the campaign's own
+    _seed(runs, "E/sw/seed1", [(600, 1.0), (1200, 2.0)], done=True, steps=1200)  # a tiny run's, planted
+    notes: list = []
+    assert reproduce.collect(runs, results, notes, [job, other]) == [("E/sw/seed0", True)]
+    assert notes == ["E/sw/seed1: not collected, another configuration than the campaign's: steps 1200 (campaign: 30)"]
+    assert not os.path.exists(os.path.join(results, "E/sw/seed1"))
+    assert reproduce.finished(job, runs, results) and not reproduce.finished(other, runs, results)
+    rows, _ = reproduce.status([job, other], 1, runs, results)
+    assert [(r.state, r.steps_left) for r in rows] == [("done", 0), ("foreign", 30)]
+    text = reproduce.status_text(rows, None, 1)
+    assert "E__sw__s1: FOREIGN, recorded with another configuration: steps 1200 (campaign: 30)" in text
+    assert "1 done, 0 running, 0 stopped, 1 foreign, 0 new" in text
+    shutil.copytree(os.path.join(runs, "E/sw/seed1"), os.path.join(results, "E/sw/seed1"))  # planted in the evidence
+    assert reproduce.foreign_seeds([other], runs, results) == [
+        f"E__sw__s1 in the {where} ({d}): steps 1200 (campaign: 30)"
+        for where, d in (("run root", other.dirs[0]), ("evidence", os.path.join(results, "E/sw/seed1")))
+    ]
+    # the command line: a protocol override lands nowhere without --runs and --results of its own
+    rc = main(
+        [
+            "reproduce",
+            "run",
+            "coop-td3-100k",
+            "--cells",
+            "td3:Hopper",
+            "--coops",
+            "none",
+            "--seeds",
+            "0",
+            "--steps",
+            "1200",
+            "--runs",
+            runs,
+        ]
+    )
+    assert rc == 2 and "--steps changes campaign 'coop-td3-100k''s protocol" in capsys.readouterr().err
+
+
+def test_run_refuses_to_start_beside_a_seed_of_another_configuration(tmp_path, capsys):
+    from coopac.cli import main
+
+    runs, results = tmp_path / "runs", tmp_path / "results"
+    sel = ["--cells", "td3:Hopper", "--coops", "none", "--seeds", "0", "--runs", str(runs), "--results", str(results)]
+    c = reproduce.campaign("coop-td3-100k")
+    (job,) = reproduce.build_jobs(
+        c, reproduce.select(c, cells="td3:Hopper", coops="none", seeds="0"), reproduce.base_config(c, str(runs))
+    )
+    planted = dataclasses.replace(job.cfg, steps=1200).to_dict()
+    os.makedirs(job.dirs[0])
+    json.dump({"config": planted, "seed": 0}, open(os.path.join(job.dirs[0], "config.json"), "w"))
+    before = open(os.path.join(job.dirs[0], "config.json")).read()
+    assert main(["reproduce", "run", "coop-td3-100k", *sel]) == 2
+    err = capsys.readouterr().err
+    assert "seed directories of another configuration than the campaign's: Hopper-v5__td3__s0 in the run root" in err
+    assert "steps 1200 (campaign: 100000)" in err
+    assert (
+        os.listdir(job.dirs[0]) == ["config.json"] and open(os.path.join(job.dirs[0], "config.json")).read() == before
+    )
+    assert not results.exists()

@@ -107,6 +107,7 @@ def test_sigterm_to_a_campaign_checkpoints_its_job_and_collects_the_rows(tmp_pat
     argv = [sys.executable, "-m", "coopac", "reproduce", "run", "paper", "--cells", "sw:HalfCheetah", "--coops"]
     argv += ["none", "--seeds", "0", "--steps", "2000", "--warmup", "100", "--eval-every", "100"]
     argv += ["--eval-episodes", "1", "--hidden", "16,16", "--batch-size", "16", "--workers", "1"]
+    argv += ["--runs", "runs/paper", "--results", "results"]  # overrides: an experiment of its own
     run_root = tmp_path / "runs" / "paper" / "HalfCheetah-v5" / "sw" / "seed0"
     proc = subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     limit = time.time() + 300
@@ -121,7 +122,7 @@ def test_sigterm_to_a_campaign_checkpoints_its_job_and_collects_the_rows(tmp_pat
     step = int(log.split("stopped at step ")[1].split()[0])
     assert "(SIGTERM)" in log and 300 <= step < 2000 and max(ckpt.steps(str(run_root / "checkpoint"))) == step
     seed = tmp_path / "results" / "paper" / "HalfCheetah-v5" / "sw" / "seed0"
-    assert sorted(os.listdir(seed)) == ["config.json", "metrics.csv", "timing.csv"]  # running: no done.json
+    assert sorted(os.listdir(seed)) == ["config.json", "metrics.csv", "segments.jsonl", "timing.csv"]  # no done.json
     assert len((seed / "metrics.csv").read_text().splitlines()) == 1 + step // 100
     again = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0 and "1/1 jobs done" in again.stdout, again.stdout + again.stderr

@@ -238,6 +238,37 @@ def build_jobs(c: Campaign, selected: list, base: Config) -> list:
     return jobs
 
 
+def config_mismatch(job, seed_dir: str) -> str:
+    """How the configuration recorded in ``seed_dir`` differs from the job's (its experiment-defining settings,
+    as the report compares them), e.g. "steps 1200 (campaign: 1000000)"; "" where it is the same or there is
+    no record. A seed of another configuration is never the campaign's evidence."""
+    path = os.path.join(seed_dir, "config.json")
+    if not os.path.exists(path):
+        return ""
+    from coopac.report.runs import COOP_SETTINGS, settings_of
+
+    try:
+        record = rundir.read_json(path)
+        mine = settings_of(record["config"], record.get("method"))
+    except (UserError, KeyError, TypeError):
+        return "its config.json is unreadable"
+    want = settings_of(job.cfg.to_dict())
+    moot = set(COOP_SETTINGS) - {"coop", "pairs"} if job.cfg.coop == "none" else set()  # no loss to set up
+    keys = sorted(k for k in set(mine) | set(want) if mine.get(k) != want.get(k) and k not in moot)
+    return ", ".join(f"{k} {mine.get(k)!r} (campaign: {want.get(k)!r})" for k in keys)
+
+
+def foreign_seeds(jobs: list, runs: str, results: str) -> list[str]:
+    """A line for each job whose seed directory, in the run root or the evidence, holds another configuration."""
+    lines = []
+    for job in jobs:
+        for where, d in (("run root", job.dirs[0]), ("evidence", collected(job, runs, results))):
+            diff = config_mismatch(job, d)
+            if diff:
+                lines.append(f"{job.name} in the {where} ({d}): {diff}")
+    return lines
+
+
 # -- collect ------------------------------------------------------------------------------------------------
 def seed_dirs(runs: str) -> list[str]:
     """Every seed directory (one with config.json) below ``runs``, sorted."""
@@ -249,21 +280,24 @@ def seed_dirs(runs: str) -> list[str]:
     return found
 
 
-def collect(runs: str, results: str, notes: list | None = None) -> list[tuple[str, bool]]:
+def collect(runs: str, results: str, notes: list | None = None, jobs: list | None = None) -> list[tuple[str, bool]]:
     """Copy the kept files of every seed below ``runs`` (finished or not) into ``results`` in the same layout;
     ``config.json``'s run root is written as ``"."`` (the results directory itself), never a machine's path.
 
     Where the evidence holds more evaluations of a seed than the run root (the seed restarted from zero on
     another machine), the rows both have are compared (bit-exact resume: they are equal) and the evidence is
-    kept until the rerun passes it; ``notes`` gets a line saying what was found. Returns (relative seed
-    directory, finished?) of each seed copied."""
+    kept until the rerun passes it; ``notes`` gets a line saying what was found. With ``jobs`` (a campaign's),
+    only their seed directories are collected, and none whose configuration is not the job's
+    (``config_mismatch``): rows of another experiment never enter a campaign's evidence. Returns (relative
+    seed directory, finished?) of each seed copied."""
     copied: list[tuple[str, bool]] = []
     if not os.path.isdir(runs):
         return copied
     if os.path.exists(results) and not os.path.isdir(results):
         raise UserError(f"--results {results!r} is a file, not a directory")
+    expected = None if jobs is None else {os.path.relpath(j.dirs[0], runs): j for j in jobs}
     try:
-        _collect_into(runs, results, notes, copied)
+        _collect_into(runs, results, notes, copied, expected)
     except StorageError:
         raise
     except OSError as exc:  # a read-only or full disk under the evidence: one line naming it
@@ -271,10 +305,17 @@ def collect(runs: str, results: str, notes: list | None = None) -> list[tuple[st
     return copied
 
 
-def _collect_into(runs: str, results: str, notes: list | None, copied: list) -> None:
+def _collect_into(runs: str, results: str, notes: list | None, copied: list, expected: dict | None) -> None:
     for here in seed_dirs(runs):
         rel = os.path.relpath(here, runs)
         dest = os.path.join(results, rel)
+        if expected is not None:
+            job = expected.get(rel)
+            diff = "" if job is None else config_mismatch(job, here)
+            if job is None or diff:
+                if notes is not None and job is not None:
+                    notes.append(f"{rel}: not collected, another configuration than the campaign's: {diff}")
+                continue
         behind, note = compare_rows(os.path.join(dest, "metrics.csv"), os.path.join(here, "metrics.csv"))
         if note and notes is not None:
             notes.append(f"{rel}: {note}")
@@ -359,12 +400,13 @@ class SeedStatus:
     seconds: float = 0.0  # wall-clock seconds its timing.csv records, every segment summed
     segments: list = dataclasses.field(default_factory=list)  # segments.jsonl (rundir.read_segments)
     cell: str = ""  # env and method label, e.g. "HalfCheetah-v5 sw-II"
+    foreign: str = ""  # its seed directory holds another configuration (``config_mismatch``)
 
     @property
     def steps_left(self) -> int:
         if self.state == "done":
             return 0
-        return self.steps - (0 if self.state == "elsewhere" else self.done)
+        return self.steps - (0 if self.state in ("elsewhere", "foreign") else self.done)
 
     @property
     def seconds_left(self) -> float | None:
@@ -397,8 +439,11 @@ def collected(job, runs: str, results: str) -> str:
 
 
 def finished(job, runs: str, results: str) -> bool:
-    """Done here, or done in the collected evidence (made on another machine)."""
-    return job.status() == "done" or os.path.exists(os.path.join(collected(job, runs, results), "done.json"))
+    """Done here, or done in the collected evidence (made on another machine), with the job's configuration."""
+    evidence = collected(job, runs, results)
+    return (job.status() == "done" and not config_mismatch(job, job.dirs[0])) or (
+        os.path.exists(os.path.join(evidence, "done.json")) and not config_mismatch(job, evidence)
+    )
 
 
 def seed_status(job, runs: str, results: str) -> SeedStatus:
@@ -428,8 +473,12 @@ def seed_status(job, runs: str, results: str) -> SeedStatus:
         state = "new"
     else:  # a stopped run resumes from its checkpoint; rows collected from another machine start over
         state = "stopped" if here else "elsewhere"
+    foreign = config_mismatch(job, d)
+    if foreign:  # another experiment's seed: nothing of it counts for the campaign
+        state, reached = "foreign", 0
     rate = learning_rate(timing, job.cfg.warmup)
     out = SeedStatus(job.name, job.cfg.steps, reached, last, rate, state, made_on, rerun)
+    out.foreign = foreign
     out.seconds, out.segments = timed_seconds(timing), rundir.read_segments(d)
     out.cell = f"{job.cfg.env} {rundir.method_label(job.cfg.algo, job.cfg.coop, job.cfg.pairs)}"
     return out
@@ -552,9 +601,9 @@ def status_text(
         lines.append(
             f"{s.job:<44} {s.state:<9} {s.done:>9,} {s.steps:>9,} {last:>10} {rate:>8} {spent:>7} {exact:>14} {left:>8}"
         )
-    counts = {k: sum(s.state == k for s in rows) for k in ("done", "running", "stopped", "elsewhere", "new")}
+    counts = {k: sum(s.state == k for s in rows) for k in ("done", "running", "stopped", "elsewhere", "foreign", "new")}
     lines.append(
-        ", ".join(f"{v} {k}" for k, v in counts.items() if v or k != "elsewhere")
+        ", ".join(f"{v} {k}" for k, v in counts.items() if v or k not in ("elsewhere", "foreign"))
         + f"; time left on {workers} worker(s): {_hours(total)}"
     )
     lines += core_hours_lines(rows)
@@ -569,6 +618,7 @@ def status_text(
         lines.append("elsewhere: rows collected from another machine, no checkpoint here: the seed restarts from 0")
         lines += other_kind_lines(rows, here)
     lines += [f"{s.job}: {s.rerun}" for s in rows if s.rerun]
+    lines += [f"{s.job}: FOREIGN, recorded with another configuration: {s.foreign}" for s in rows if s.foreign]
     return "\n".join(lines)
 
 
@@ -598,7 +648,16 @@ def add_parser(sub) -> None:
         q.add_argument("--coops", default=None, help="keep these variants, e.g. none,II")
         q.add_argument("--seeds", default=None, help="keep these seeds, e.g. 0-1")
         q.add_argument("--workers", type=int, default=None, help="parallel jobs (default: one per core)")
+        q.add_argument(
+            "--smoke",
+            action="store_true",
+            help="the campaign's protocol scaled down (2000 steps, warm-up 500, an evaluation of 2 episodes every "
+            "500), in runs/<campaign>-smoke and <results>/<campaign>-smoke: a check of the machinery, never evidence",
+        )
         if name == "run":
+            q.add_argument(
+                "--no-progress", action="store_true", help="accepted as train takes it (jobs log to files, no bar)"
+            )
             q.add_argument("--threads", type=int, default=1, help="compute threads per job (default 1)")
             q.add_argument(
                 "--backend",
@@ -617,11 +676,12 @@ def add_parser(sub) -> None:
             )
 
             add_pin_flag(q)
-            g = q.add_argument_group(
-                "overrides",
-                "config flags that replace the campaign's own (a different experiment: give it its own --runs)",
-            )
-            add_config_flags(g, skip=("algo", "env", "coop", "seeds", "out"))
+        g = q.add_argument_group(
+            "overrides",
+            "config flags that replace the campaign's own: a different experiment, which needs --runs and "
+            "--results of its own (status and collect take the same flags to find it)",
+        )
+        add_config_flags(g, skip=("algo", "env", "coop", "seeds", "out"))
     p.set_defaults(handler=cmd_reproduce)
 
 
@@ -630,14 +690,28 @@ def cmd_reproduce(args) -> int:
         print(list_text())
         return 0
     c = campaign(args.campaign)
-    runs = args.runs or os.path.join("runs", c.name)
-    results = os.path.join(args.results or "results", c.name)
+    smoke = getattr(args, "smoke", False)
+    name = c.name + ("-smoke" if smoke else "")
+    from coopac.flags import given_fields
+
+    changed = sorted(given_fields(args) - {"seeds"})  # --seeds selects jobs; the others change the experiment
+    if changed and not smoke and (args.runs is None or args.results is None):
+        flags = ", ".join("--" + k.replace("_", "-") for k in changed)
+        raise UserError(
+            f"{flags} {'changes' if len(changed) == 1 else 'change'} campaign {c.name!r}'s protocol: a different "
+            "experiment, which must not land among its runs or evidence; give it --runs and --results of its "
+            "own, or use --smoke (the protocol scaled down, in runs/ and results/ of its own)"
+        )
+    runs = args.runs or os.path.join("runs", name)
+    results = os.path.join(args.results or "results", name)
     from coopac.sweep import check_counts
 
     check_counts(workers=getattr(args, "workers", None), threads=getattr(args, "threads", None))
     selected = select(c, args.table, args.rows, args.cells, args.envs, args.coops, args.seeds)
     overrides = argparse.Namespace(**{k: v for k, v in vars(args).items() if k != "seeds"})  # --seeds selects
-    base = base_config(c, runs, overrides if args.reproduce_command == "run" else None)
+    if smoke:  # the protocol scaled down, then any flag given on top
+        overrides = _smoke_overrides(overrides)
+    base = base_config(c, runs, overrides)
     jobs = build_jobs(c, selected, base)
     workers = args.workers or os.cpu_count() or 1
     if args.reproduce_command == "status":
@@ -648,7 +722,7 @@ def cmd_reproduce(args) -> int:
         if not os.path.isdir(runs):  # a mistyped --runs would otherwise collect nothing, silently
             raise UserError(f"--runs {runs!r}: no such run root (where `coopac reproduce run` trained the seeds)")
         notes: list = []
-        _print_collected(collect(runs, results, notes), results, notes)
+        _print_collected(collect(runs, results, notes, jobs), results, notes)
         return 0
     return _run(jobs, args, runs, results, workers)
 
@@ -657,6 +731,14 @@ def _run(jobs: list, args, runs: str, results: str, workers: int) -> int:
     from coopac import sweep
 
     rundir.check_out_dir(runs)
+    foreign = foreign_seeds(jobs, runs, results)
+    if foreign:
+        raise UserError(
+            "seed directories of another configuration than the campaign's: "
+            + "; ".join(foreign[:3])
+            + (f"; ... ({len(foreign)} in all)" if len(foreign) > 3 else "")
+            + ". Move them away, or give this experiment --runs and --results of its own"
+        )
     elsewhere = [j for j in jobs if j.status() != "done" and finished(j, runs, results)]
     jobs = [j for j in jobs if j not in elsewhere]
     print(
@@ -675,7 +757,7 @@ def _run(jobs: list, args, runs: str, results: str, workers: int) -> int:
                 args.threads,
                 args.retries,
                 workers=args.workers,
-                on_done=lambda *_: collect(runs, results, notes),
+                on_done=lambda *_: collect(runs, results, notes, jobs),
                 deadline=args.stop_by,
             )
         else:
@@ -684,15 +766,28 @@ def _run(jobs: list, args, runs: str, results: str, workers: int) -> int:
                 workers,
                 args.threads,
                 progress=False,
-                on_done=lambda *_: collect(runs, results, notes),
+                on_done=lambda *_: collect(runs, results, notes, jobs),
                 pin=args.pin,
                 deadline=args.stop_by,
             )
     finally:  # however the run stops, the rows of every seed so far are kept
-        _print_collected(collect(runs, results, notes), results, notes)
+        _print_collected(collect(runs, results, notes, jobs), results, notes)
     failed = [r for r in out if r[1] != 0]
     print(f"coopac reproduce: {sweep.summary(jobs, failed)}", flush=True)
     return 1 if failed else 0
+
+
+# ``--smoke``: the campaign's protocol scaled down consistently (warm-up, evaluation and buffer with the
+# budget), for a minute's check of a campaign's machinery; its runs and evidence go to <campaign>-smoke.
+SMOKE = {"steps": 2000, "warmup": 500, "eval_every": 500, "eval_episodes": 2, "buffer_size": 2000}
+
+
+def _smoke_overrides(args: argparse.Namespace) -> argparse.Namespace:
+    values = vars(args).copy()
+    for key, value in SMOKE.items():
+        if values.get(key) is None:
+            values[key] = value
+    return argparse.Namespace(**values)
 
 
 def _print_collected(copied, results, notes=()) -> None:
