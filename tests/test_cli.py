@@ -129,6 +129,7 @@ def test_seed_ranges():
         (["--seeds", "0,,1"], "bad --seeds '0,,1'"),
         (["--hidden", "256,,256"], "expected comma-separated integers, got '256,,256'"),
         (["--stop-by", "2020-01-01T00:00"], "--stop-by '2020-01-01T00:00' has passed"),
+        (["--stop-at", "99999"], "--stop-at 99999 is past the run's budget (--steps 400)"),
     ],
 )
 def test_empty_list_entries_and_a_past_deadline_are_refused(capsys, tmp_path, flags, message):

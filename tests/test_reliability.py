@@ -255,6 +255,8 @@ BAD_OTHER = [  # (full argv with {out} and {runs}, text)
     (["sweep", "--envs", "Pendulum-v1", "--algos", "td3", "--max-memory", "inf", "--out", "{out}"], "--max-memory"),
     (["reproduce", "run", "paper", "--cells", "sw:Cheetah", "--runs", "{out}"], "METHOD:ENV"),
     (["reproduce", "status", "nope"], "unknown campaign 'nope'"),
+    (["reproduce", "run", "paper", "--cells", "nosuch:HalfCheetah", "--runs", "{out}"], "has no method 'nosuch'"),
+    (["reproduce", "status", "paper", "--runs", "{runs}/seed0/metrics.csv"], "is a file, not a directory"),
     (["reproduce", "status", "coop-darc-100k", "--workers", "0", "--runs", "{out}"], "--workers must be a positive"),
 ]
 

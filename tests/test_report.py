@@ -5,6 +5,7 @@ import io
 import json
 import math
 import os
+import shutil
 
 import numpy as np
 import pytest
@@ -492,6 +493,21 @@ def test_same_configuration_and_seed_twice_is_one_seed(tmp_path):
     runs = report.scan(root, skipped)
     assert len(runs) == 1 and runs[0].path.endswith(os.path.join("a", "td3", "seed0"))
     assert [reason.split(" (")[0] for _, reason in skipped] == [f"duplicate of {runs[0].path}"] * 2
+
+
+def test_of_two_copies_of_a_seed_the_finished_then_the_longer_counts(tmp_path):
+    """A killed copy first in path order must not hide the finished one."""
+    root = str(tmp_path / "runs")
+    write_run(root, "Hopper-v5", "a/td3", "td3", "none", 0, 1000, 50, [1.0] * 8, done=False)  # killed at 400
+    write_run(root, "Hopper-v5", "b/td3", "td3", "none", 0, 1000, 50, [2.0] * 20)  # finished
+    write_run(root, "Hopper-v5", "c/td3", "td3", "none", 0, 1000, 50, [3.0] * 12, done=False)  # longer, going
+    skipped = []
+    (run,) = report.scan(root, skipped)
+    assert run.path.endswith(os.path.join("b", "td3", "seed0")) and run.final == 2.0
+    assert sorted(p.split(os.sep)[-3] for p, _ in skipped) == ["a", "c"]
+    shutil.rmtree(os.path.join(root, "Hopper-v5", "b"))  # none finished: the longer
+    (run,) = report.scan(root)
+    assert run.path.endswith(os.path.join("c", "td3", "seed0"))
 
 
 def test_rows_off_the_evaluation_grid_are_skipped(tmp_path):

@@ -187,6 +187,14 @@ def _parse_cells(text: str) -> set:
 def select(c: Campaign, tables=None, rows=None, cells=None, envs=None, coops=None, seeds=None) -> list:
     """The campaign's jobs (env, algo, coop, seed) that the selections keep, in run order."""
     keep_cells = _parse_cells(cells) if cells else None
+    if keep_cells:
+        have = list(dict.fromkeys(algo for _, algo, _, _ in c.jobs()))
+        unknown = sorted({algo for _, algo in keep_cells} - set(have))
+        if unknown:
+            raise UserError(
+                f"--cells: campaign {c.name!r} has no method {', '.join(map(repr, unknown))} (its methods: "
+                f"{', '.join(have)})"
+            )
     keep_coops = set(_split(coops)) if coops else None
     if tables:
         wanted = {int(t) for t in _split(tables) if t in ("1", "2")}
@@ -704,6 +712,9 @@ def cmd_reproduce(args) -> int:
         )
     runs = args.runs or os.path.join("runs", name)
     results = os.path.join(args.results or "results", name)
+    for flag, path in (("--runs", runs), ("--results", args.results)):
+        if path is not None and os.path.exists(path) and not os.path.isdir(path):
+            raise UserError(f"{flag} {path!r} is a file, not a directory")
     from coopac.sweep import check_counts
 
     check_counts(workers=getattr(args, "workers", None), threads=getattr(args, "threads", None))

@@ -494,6 +494,10 @@ def check_run_options(cfg: Config, stop_at, keep_checkpoints, track, video_every
     """How a run is carried out (not what it computes), checked before it writes anything: one line each."""
     if stop_at is not None and (not isinstance(stop_at, int) or isinstance(stop_at, bool) or stop_at < 1):
         raise UserError(f"--stop-at must be a positive step, got {stop_at!r}")
+    if stop_at is not None and stop_at > cfg.steps:
+        raise UserError(
+            f"--stop-at {stop_at} is past the run's budget (--steps {cfg.steps}); leave it out to train to the end"
+        )
     if not isinstance(keep_checkpoints, int) or isinstance(keep_checkpoints, bool) or keep_checkpoints < 1:
         raise UserError(f"--keep-checkpoints must be a positive integer, got {keep_checkpoints!r}")
     if track not in tracking.TRACKERS:

@@ -260,15 +260,19 @@ def scan(root: str, skipped: list | None = None) -> list[Run]:
             continue
         runs.append(run)
     label_settings(runs)
-    unique: list[Run] = []
-    seen: dict[tuple, Run] = {}
-    for r in runs:  # os.walk order is sorted, so the first copy kept is the same every time
-        first = seen.setdefault(r.key + (r.seed,), r)
-        if first is not r:
-            skipped.append((r.path, f"duplicate of {first.path} (same configuration and seed {r.seed}); counted once"))
-            continue
-        unique.append(r)
-    return unique
+    copies: dict[tuple, list[tuple[int, Run]]] = defaultdict(list)
+    for k, r in enumerate(runs):  # os.walk order is sorted: among equal copies the first counts, every time
+        copies[r.key + (r.seed,)].append((k, r))
+    kept = {}
+    for key, members in copies.items():  # of two copies of a seed, the finished one, then the longer, counts
+        kept[key] = max(members, key=lambda kr: (not kr[1].partial, kr[1].reached, -kr[0]))[1]
+        members = [r for _, r in members]
+        for r in members:
+            if r is not kept[key]:
+                skipped.append(
+                    (r.path, f"duplicate of {kept[key].path} (same configuration and seed {r.seed}); counted once")
+                )
+    return [r for r in runs if kept[r.key + (r.seed,)] is r]
 
 
 def group(runs: list[Run]) -> dict:
