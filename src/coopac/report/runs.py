@@ -264,10 +264,9 @@ def scan(root: str, skipped: list | None = None) -> list[Run]:
     for k, r in enumerate(runs):  # os.walk order is sorted: among equal copies the first counts, every time
         copies[r.key + (r.seed,)].append((k, r))
     kept = {}
-    for key, members in copies.items():  # of two copies of a seed, the finished one, then the longer, counts
-        kept[key] = max(members, key=lambda kr: (not kr[1].partial, kr[1].reached, -kr[0]))[1]
-        members = [r for _, r in members]
-        for r in members:
+    for key, indexed in copies.items():  # of two copies of a seed, the finished one, then the longer, counts
+        kept[key] = max(indexed, key=lambda kr: (not kr[1].partial, kr[1].reached, -kr[0]))[1]
+        for _, r in indexed:
             if r is not kept[key]:
                 skipped.append(
                     (r.path, f"duplicate of {kept[key].path} (same configuration and seed {r.seed}); counted once")
