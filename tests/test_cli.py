@@ -144,3 +144,15 @@ def test_no_progress_bar_is_drawn_into_a_file(capsys, tmp_path):
     assert main(["train", "--env", "Pendulum-v1", *flags, "--no-tensorboard", "--out", str(tmp_path)]) == 0
     err = capsys.readouterr().err
     assert "step/s" not in err and "\r" not in err
+
+
+def test_the_config_and_the_help_load_no_jax():
+    """The plain configuration dataclass and `coopac --help` stay light: JAX (and matplotlib) load only
+    where a command computes."""
+    code = (
+        "import sys; import coopac.config; light = 'jax' not in sys.modules; "
+        "from coopac.cli import build_parser; build_parser().format_help(); "
+        "print(light, sorted(m for m in ('jax', 'matplotlib', 'ray') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "True []"

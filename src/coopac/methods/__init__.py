@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import importlib
 import sys
+from typing import TYPE_CHECKING
 
-from coopac.methods.base import Ctx, Method, min_over_critics_target  # noqa: F401
+if TYPE_CHECKING:
+    from coopac.methods.base import Ctx, Method, min_over_critics_target  # noqa: F401
 
 ALGOS = ("td3", "cal", "darc", "sd3", "gd3", "sw", "mc", "nstep", "osq", "pc")
 _REGISTRY: dict[str, Method] = {}
@@ -53,3 +55,11 @@ def get(name: str) -> Method:
     if method is None:
         raise KeyError(name)
     return method
+
+
+def __getattr__(name: str):  # the names and the registry without JAX; Method and its kin load it when asked for
+    if name in ("Ctx", "Method", "min_over_critics_target"):
+        from coopac.methods import base
+
+        return getattr(base, name)
+    raise AttributeError(f"module 'coopac.methods' has no attribute {name!r}")
