@@ -97,6 +97,11 @@ def test_load_policy_and_export_round_trip(trained, tmp_path, capsys, algo):
     pick = select_pair(policy.critic_params, obs, a, policy.selection)
     expected = np.asarray(a)[np.asarray(pick), np.arange(64)]
     np.testing.assert_array_equal(policy.act(obs)[0], expected)
+    one_action, one_pick = policy.act(obs[5])  # one observation: the same rule as policy(obs[5])
+    row_action, row_pick = policy.act(obs[5:6])  # a batch of one computes the same, to the bit
+    assert one_action.shape == (1,) and np.ndim(one_pick) == 0 and int(one_pick) == int(row_pick[0])
+    np.testing.assert_array_equal(one_action, row_action[0])
+    np.testing.assert_allclose(one_action, expected[5], rtol=1e-6)  # and, to rounding, the batch of 64's row
     batched = policy(obs)
     assert batched.shape == (64, 1) and batched.dtype == np.float32
     np.testing.assert_allclose(batched, 2.0 * np.clip(expected, -1, 1), rtol=1e-6)  # Pendulum: [-2, 2]

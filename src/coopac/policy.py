@@ -82,13 +82,25 @@ class Policy:
             f"{self.env_id}, obs {self.obs_dim}, act {self.act_dim}, step {self.info.get('step')})"
         )
 
-    def act(self, obs, check: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """(action in [-1, 1], shape ``[N, m]``; acting pair ``[N]``) for observations ``obs [N, o]``.
-        ``check`` (default) refuses NaN or infinite observations, which would give NaN actions and an
-        arbitrary pair."""
+    def _observations(self, obs) -> tuple[np.ndarray, bool]:
+        """``obs`` as ``[N, o]`` float32, and whether it was one observation ``[o]``: the one rule of both
+        :meth:`act` and calling the policy."""
         obs = np.asarray(obs, np.float32)
-        if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
-            raise ValueError(f"expected observations of shape [N, {self.obs_dim}], got {tuple(obs.shape)}")
+        if obs.ndim not in (1, 2) or obs.shape[-1] != self.obs_dim:
+            raise ValueError(
+                f"expected an observation of shape [{self.obs_dim}] or [N, {self.obs_dim}], got {tuple(obs.shape)}"
+            )
+        return (obs[None], True) if obs.ndim == 1 else (obs, False)
+
+    def act(self, obs, check: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """(action in [-1, 1], shape ``[N, m]``; acting pair ``[N]``) for observations ``obs [N, o]`` (one
+        observation ``[o]`` gives ``[m]`` and a scalar pair). ``check`` (default) refuses NaN or infinite
+        observations, which would give NaN actions and an arbitrary pair."""
+        obs, single = self._observations(obs)
+        action, pick = self._act_batch(obs, check)
+        return (action[0], pick[0]) if single else (action, pick)
+
+    def _act_batch(self, obs: np.ndarray, check: bool) -> tuple[np.ndarray, np.ndarray]:
         if check and not np.all(np.isfinite(obs)):
             bad = np.argwhere(~np.isfinite(obs))[0]
             raise ValueError(f"observation {bad[0]} holds a non-finite value ({obs[tuple(bad)]}) at index {bad[1]}")
@@ -99,14 +111,8 @@ class Policy:
     def __call__(self, obs, check: bool = True) -> np.ndarray:
         """The action for one observation ``[o]`` or a batch ``[N, o]``, in the env's units (``check``: see
         :meth:`act`)."""
-        obs = np.asarray(obs, np.float32)
-        single = obs.ndim == 1
-        if obs.ndim not in (1, 2) or obs.shape[-1] != self.obs_dim:
-            raise ValueError(
-                f"expected an observation of shape [{self.obs_dim}] or [N, {self.obs_dim}], got {tuple(obs.shape)}"
-            )
-        action, _ = self.act(obs[None] if single else obs, check)
-        action = self.to_env(action)
+        obs, single = self._observations(obs)
+        action = self.to_env(self._act_batch(obs, check)[0])
         return action[0] if single else action
 
     def save(self, path: str, overwrite: bool = False) -> dict:
