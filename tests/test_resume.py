@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from conftest import small_flags
@@ -361,3 +362,61 @@ def test_a_format_1_checkpoint_loads_and_resumes_to_the_end_with_every_array_in_
     assert meta["format"] == ckpt.FORMAT == 2
     with np.load(run / "checkpoint" / "step-600" / "state.npz") as f:
         assert sorted(f.files) == sorted(migrated)
+
+
+class DriftEnv(gym.Env):
+    """A plugin env that keeps its state in attributes of its own (``pos``, ``vel``), no ``.state``."""
+
+    def __init__(self):
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.pos, self.vel = float(self.np_random.uniform(-1, 1)), 0.0
+        return np.array([self.pos, self.vel], np.float32), {}
+
+    def step(self, action):
+        self.vel = 0.9 * self.vel + 0.1 * float(action[0]) + 0.01 * float(self.np_random.normal())
+        self.pos += self.vel
+        return np.array([self.pos, self.vel], np.float32), -(self.pos**2), False, False, {}
+
+
+class HookedDriftEnv(DriftEnv):
+    """The same env with coopac's state hook (envs.STATE_HOOK)."""
+
+    def get_coopac_state(self):
+        return {"pos": np.array(self.pos), "vel": np.array(self.vel)}
+
+    def set_coopac_state(self, state):
+        self.pos, self.vel = float(state["pos"]), float(state["vel"])
+
+
+@pytest.mark.parametrize("hooked", [True, False])
+def test_an_env_with_its_own_state_resumes_bit_exactly_through_the_hook(tmp_path, capsys, hooked):
+    """With get/set_coopac_state a chunked run equals one run (metrics.csv byte for byte); without, coopac
+    says at the first checkpoint that the resume will not be bit-exact, records it in the segment, and it
+    is not (the rows after the resume differ)."""
+    from conftest import small_config
+
+    from coopac.train import Trainer
+
+    env_id = f"coopac-test/{'Hooked' if hooked else ''}Drift-v0"
+    if env_id not in gym.envs.registry:
+        gym.register(env_id, entry_point=HookedDriftEnv if hooked else DriftEnv, max_episode_steps=70)
+    run = dict(env=env_id, steps=400, warmup=100, eval_every=100, eval_episodes=1, batch_size=16, hidden=[16, 16])
+    one = Trainer(small_config(tmp_path / "one", **run), progress=False, tensorboard=False)
+    one.run()
+    cfg = small_config(tmp_path / "chunks", **run)
+    Trainer(cfg, progress=False, tensorboard=False, stop_at=200).run()  # mid-episode: 200 is not a multiple of 70
+    Trainer(small_config(tmp_path / "chunks", **run), resume=True, progress=False, tensorboard=False).run()
+    read = lambda t: open(os.path.join(t, "metrics.csv")).read()  # noqa: E731
+    chunked = os.path.join(str(tmp_path / "chunks" / "runs"), env_id, "td3", "seed0")
+    warned = "keeps its state where coopac cannot save it" in capsys.readouterr().err
+    segments = rundir.read_segments(chunked)
+    if hooked:
+        assert read(chunked) == read(one.dirs[0]) and not warned
+        assert all("env_state" not in g for g in segments)
+    else:
+        assert read(chunked) != read(one.dirs[0]) and warned
+        assert segments[0]["env_state"] == "not saved: resume not bit-exact"

@@ -135,12 +135,28 @@ def dims(env: gym.Env) -> tuple[int, int]:
 
 
 # -- env state snapshot (for bit-exact resume) ----------------------------------------------------------
+# An env that keeps its state in attributes of its own defines both: get returns {name: array} (numbers only,
+# no objects: the checkpoint holds no pickle), set takes the same back. Used before any other rule.
+STATE_HOOK = ("get_coopac_state", "set_coopac_state")
+
+
 def get_env_state(env: gym.Env) -> dict:
-    """Everything needed to continue an episode: MuJoCo qpos/qvel (or a classic-control ``state``), the
-    time-limit counter and the env's RNG. Arrays and JSON-able values only."""
+    """Everything needed to continue an episode: the env's own state hook (``STATE_HOOK``) where it has one,
+    else MuJoCo's data (or a classic-control ``state``); the time-limit counter and the env's RNG. Arrays and
+    JSON-able values only. ``exact`` is False where none of these holds the env's state: its resume will not
+    be bit-exact (``state_saved`` says so)."""
     inner = env.unwrapped
     snap: dict = {"np_random": _rng_state(inner.np_random)}
-    if hasattr(inner, "data") and hasattr(inner.data, "qpos"):
+    if all(callable(getattr(inner, name, None)) for name in STATE_HOOK):
+        state = inner.get_coopac_state()
+        if not isinstance(state, dict) or not all(
+            isinstance(k, str) and np.asarray(v).dtype.kind in "biuf" for k, v in state.items()
+        ):
+            raise UserError(
+                f"{type(inner).__name__}.get_coopac_state must return {{name: numeric array}}, got {state!r:.80}"
+            )
+        snap["hook"] = {k: np.array(v) for k, v in state.items()}
+    elif hasattr(inner, "data") and hasattr(inner.data, "qpos"):
         data = inner.data
         snap["mujoco"] = {name: np.array(getattr(data, name)) for name in MUJOCO_FIELDS if hasattr(data, name)}
     elif hasattr(inner, "state"):
@@ -149,10 +165,17 @@ def get_env_state(env: gym.Env) -> dict:
     return snap
 
 
+def state_saved(snap: dict) -> bool:
+    """Whether a snapshot holds the env's own state (a hook's, MuJoCo's or ``state``), not only its RNG."""
+    return any(k in snap for k in ("hook", "mujoco", "state"))
+
+
 def set_env_state(env: gym.Env, snap: dict) -> None:
     inner = env.unwrapped
     inner.np_random.bit_generator.state = snap["np_random"]
-    if "mujoco" in snap:
+    if "hook" in snap:
+        inner.set_coopac_state({k: np.array(v) for k, v in snap["hook"].items()})
+    elif "mujoco" in snap:
         data = inner.data
         for name, value in snap["mujoco"].items():
             if name == "time":

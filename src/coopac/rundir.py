@@ -164,6 +164,14 @@ def open_segment(seed_dir: str, first_step: int) -> None:
     write_segments(seed_dir, read_segments(seed_dir) + [record])
 
 
+def note_segment(seed_dir: str, **fields) -> None:
+    """Add ``fields`` to the seed's open segment (e.g. that its env's state is not saved)."""
+    records = read_segments(seed_dir)
+    if records and records[-1].get("ended") is None:
+        records[-1].update(fields)
+        write_segments(seed_dir, records)
+
+
 def close_segment(seed_dir: str, last_step: int, end: str) -> None:
     """Close the seed's newest segment at ``last_step`` (``end``: finished, stopped, error)."""
     import time as _time

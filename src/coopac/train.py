@@ -411,7 +411,7 @@ class Trainer:
                 "eval_index": self.eval_index,
                 "rng": self.rngs[s].bit_generator.state,
                 "buffer": self.buffers[s].state(),
-                "env": resume_mod.jsonable(envs_mod.get_env_state(self.envs[s])),
+                "env": resume_mod.jsonable(self._env_state(s, d)),
                 "config": self.cfg.run_key(),
                 "version": coopac.__version__,
             }
@@ -419,6 +419,22 @@ class Trainer:
             ckpt.save(root, self.t, state, host, meta, keep=self.keep_checkpoints)
             self.buffers[s].prune_undo(ckpt.oldest_buffer_added(root))
         self.saved_at = self.t
+
+    def _env_state(self, s: int, seed_dir: str) -> dict:
+        """Seed ``s``'s env snapshot; where it cannot hold the env's own state, said once per run and recorded
+        in the segment: the resume from this checkpoint will not be bit-exact."""
+        snap = envs_mod.get_env_state(self.envs[s])
+        if not envs_mod.state_saved(snap) and not getattr(self, "_said_env_state", False):
+            self._said_env_state = True
+            print(
+                f"coopac: warning: {self.cfg.env} keeps its state where coopac cannot save it (no MuJoCo data, "
+                f"no .state, no {' / '.join(envs_mod.STATE_HOOK)} methods): a resume of this run will not be "
+                "bit-exact (docs/extending.md: the env state hook)",
+                file=sys.stderr,
+            )
+            for d in self.dirs:
+                rundir.note_segment(d, env_state="not saved: resume not bit-exact")
+        return snap
 
     def _restore(self) -> None:
         roots = [os.path.join(d, "checkpoint") for d in self.dirs]
