@@ -342,6 +342,13 @@ def test_the_best_evaluation_is_kept_and_eval_reproduces_it(trained, capsys, alg
     assert main(["eval", d, "--checkpoint", "best", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["step"] == int(best["step"]) and result["return_mean"] == float(best["return_mean"])
+    # best keeps the networks a policy reads, not a third full state (no optimisers, no replay undo)
+    with np.load(os.path.join(d, "checkpoint", "best", "state.npz")) as kept:
+        names = set(kept.files)
+    assert names and all(n.startswith((".actor[", ".critic[")) for n in names)
+    step = max(int(p.split("-")[1]) for p in os.listdir(os.path.join(d, "checkpoint")) if p.startswith("step-"))
+    with np.load(os.path.join(d, "checkpoint", f"step-{step}", "state.npz")) as full:
+        assert names < set(full.files) and any("opt" in n for n in full.files)
 
 
 def test_keep_checkpoints(tmp_path, make_config):

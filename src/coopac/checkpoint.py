@@ -159,6 +159,8 @@ def oldest_buffer_added(root: str) -> int:
 
 
 BEST = "best"
+# The leaves a policy reads (TrainState.actor / .critic): all that checkpoint/best keeps, not a full state.
+POLICY_LEAF = re.compile(r"^\.(actor|critic)\['(\w+)'\]$")
 
 
 def save_best(root: str, state: dict, meta: dict) -> None:

@@ -17,7 +17,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import re
 import zipfile
 from dataclasses import dataclass
 from functools import partial
@@ -32,7 +31,6 @@ from coopac import nets, rundir
 from coopac.errors import UserError, storage_error
 
 EXPORT_FORMAT = 1
-_LEAF = re.compile(r"^\.(actor|critic)\['(\w+)'\]$")  # TrainState.actor / .critic leaves
 
 
 @dataclass
@@ -269,7 +267,7 @@ def load_policy(path: str, checkpoint: str = "latest", seed: int | None = None) 
         arrays, _, meta = ckpt.load(os.path.join(directory, "checkpoint"), step)
     trees: dict = {"actor": {}, "critic": {}}
     for name, value in arrays.items():
-        match = _LEAF.match(name)
+        match = ckpt.POLICY_LEAF.match(name)
         if match:
             trees[match.group(1)][match.group(2)] = value
     if not trees["actor"]:

@@ -382,7 +382,8 @@ class Trainer:
         for s in better:
             self.best[s] = float(returns[s].mean())
             meta = {"step": self.t, "eval_index": self.eval_index, "return_mean": self.best[s]}
-            ckpt.save_best(os.path.join(self.dirs[s], "checkpoint"), ckpt.flatten(trees[s]), meta)
+            policy = {k: v for k, v in ckpt.flatten(trees[s]).items() if ckpt.POLICY_LEAF.match(k)}
+            ckpt.save_best(os.path.join(self.dirs[s], "checkpoint"), policy, meta)
 
     def _kept(self) -> str:
         """What a stop leaves to resume from, for the stop's message."""
