@@ -253,6 +253,10 @@ BAD_OTHER = [  # (full argv with {out} and {runs}, text)
     (["eval", "{runs}", "--env-seed=-5"], "--env-seed must be run or an integer >= 0"),
     (["eval", "{runs}", "--seed", "0", "--video", "/proc/no/such/v.mp4"], "cannot create its directory"),
     (["sweep", "--envs", "Pendulum-v1", "--algos", "td3", "--max-memory", "inf", "--out", "{out}"], "--max-memory"),
+    (
+        ["sweep", "--envs", "Pendulum-v1", "--algos", "td3", "--keep-checkpoints", "0", "--out", "{out}"],
+        "--keep-checkpoints must be a positive integer, got 0",
+    ),
     (["reproduce", "run", "paper", "--cells", "sw:Cheetah", "--runs", "{out}"], "METHOD:ENV"),
     (["reproduce", "status", "nope"], "unknown campaign 'nope'"),
     (["reproduce", "run", "paper", "--cells", "nosuch:HalfCheetah", "--runs", "{out}"], "has no method 'nosuch'"),

@@ -403,6 +403,8 @@ def job_flags(args) -> tuple:
             flags += ["--" + name.replace("_", "-"), str(value)]
     if args.video_every is not None and args.video_every < 0:
         raise UserError(f"--video-every must be an integer >= 0, got {args.video_every}")
+    if args.keep_checkpoints is not None and args.keep_checkpoints < 1:  # once, not as each job's failure
+        raise UserError(f"--keep-checkpoints must be a positive integer, got {args.keep_checkpoints}")
     if args.max_memory not in (None, "auto", "none", "off"):
         from coopac.resources import parse_size
 
