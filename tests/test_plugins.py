@@ -115,6 +115,13 @@ def test_plugin_round_trip_in_fresh_processes(tmp_path):
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env)
     assert proc.returncode == 0 and proc.stdout.strip() == "(1,)", proc.stderr[-2000:]
+    # the exported file carries the plugin imports: a fresh process makes the plugin's env from it alone
+    code = (
+        f"import gymnasium as gym, coopac; p = coopac.load_policy({str(tmp_path / 'p.npz')!r}); "
+        "env = gym.make(p.env_id); obs, _ = env.reset(seed=0); print(p.info['imports'], p(obs).shape)"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env)
+    assert proc.returncode == 0 and proc.stdout.strip() == "['myplug'] (1,)", proc.stderr[-2000:]
 
 
 def test_a_plugin_cannot_pass_for_a_built_in_method(tmp_path, monkeypatch):

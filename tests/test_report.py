@@ -641,3 +641,26 @@ def test_report_never_writes_into_a_run_directory(runs, tmp_path, capsys):
         assert main(["report", runs, "--out", out]) == 2
         assert f"is inside the run directory {os.path.realpath(seed)}" in capsys.readouterr().err
     assert sorted(os.listdir(seed)) == before
+
+
+def test_report_imports_the_plugins_its_runs_recorded(tmp_path, monkeypatch):
+    """A run of a plugin's env records its module; the report imports it, so --normalise base can make the
+    env for its random-policy return (before: unknown env)."""
+    (tmp_path / "report_env_plugin.py").write_text(
+        "import gymnasium as gym\n"
+        "gym.register('coopac-test/ReportPendulum-v0', entry_point="
+        "'gymnasium.envs.classic_control.pendulum:PendulumEnv', max_episode_steps=10)\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    root = str(tmp_path / "runs")
+    env = "coopac-test/ReportPendulum-v0"
+    for coop, finals in (("none", [-100.0, -110.0, -120.0]), ("I", [-90.0, -95.0, -100.0])):
+        label = "td3" if coop == "none" else "td3-I"
+        for seed, final in enumerate(finals):
+            write_run(
+                root, env, label, "td3", coop, seed, 1000, 50, [0.0] * 18 + [final] * 2, imports=["report_env_plugin"]
+            )
+    written = report.make_report(root, str(tmp_path / "out"), reps=50)
+    aggregates = open(written["aggregates.md"]).read()
+    assert f"{env} td3: " in aggregates  # its reference: the plugin env's random return -> the base's mean

@@ -291,6 +291,7 @@ def load_policy(path: str, checkpoint: str = "latest", seed: int | None = None) 
         "hidden": list(cfg.hidden),
         "source": directory,
         "eval_episodes": cfg.eval_episodes,
+        "imports": list(cfg.imports),  # an exported policy imports them again: its method's and env's plugins
     }
     return Policy(trees["actor"], critic, method.selection, cfg.env, low, high, info)
 
@@ -312,6 +313,9 @@ def _load_export(path: str) -> Policy:
         if k
         not in ("format", "env_id", "selection", "n_pairs", "obs_dim", "act_dim", "action_low", "action_high", "shapes")
     }
+    from coopac import plugins
+
+    plugins.load(info.get("imports") or ())  # so that gym.make(policy.env_id) works for a plugin's env
     return Policy(
         actor,
         critic,

@@ -39,6 +39,8 @@ Definitions (written into every report):
     random) per (env, method) task, random = the env's uniform-random-policy return (``coopac.stats``), base
     = the mean final return of that task's base method, so the base scores 1 and a score depends on its
     own task's runs only; ``minmax`` (x - min) / (max - min) over the env's runs in the report; ``none``;
+  * plugins: the modules the runs recorded (``--import`` at train time) are imported, and ``--import`` adds
+    more, so a plugin's method and env are known (its env's random-policy return for ``--normalise base``);
   * aggregates (IQM with 95% stratified-bootstrap intervals, probability of improvement of each coop
     variant over its base, performance profiles; rliable) use only cells with at least ``--min-seeds``
     seeds (default 3: the bootstrap resamples seeds), and are left out, saying why, where none has.
@@ -117,6 +119,7 @@ def make_report(
     normalise: str = "base",
     bold: str = "interval",
     interval: str = "welch",
+    imports: list | tuple = (),
 ) -> dict:
     """Write report.md, the tables (md, tex, csv), the readings, aggregates and figures for the runs below
     ``root``."""
@@ -130,10 +133,18 @@ def make_report(
         raise UserError(f"unknown --bold {bold!r}; choose one of {', '.join(BOLD_CAPTIONS)}")
     if interval not in stats.INTERVALS:
         raise UserError(f"unknown --interval {interval!r}; choose one of {', '.join(stats.INTERVALS)}")
+    from coopac import plugins
+
+    plugins.load(list(imports))  # the plugins that register the runs' methods and envs, before reading them
     skipped: list = []
     runs = scan(root, skipped)
     if not runs:
         raise UserError(f"no run directories (with config.json) below {root!r}")
+    recorded = sorted({m for r in runs for m in r.imports} - set(imports))
+    if recorded:  # what the runs recorded, then the runs read again with their methods known
+        plugins.load(recorded)
+        skipped = []
+        runs = scan(root, skipped)
     inside = rundir.enclosing_run(out)
     if inside is not None:
         raise UserError(f"--out {out!r} is inside the run directory {inside}; write the report elsewhere")
@@ -248,11 +259,16 @@ def add_parser(sub) -> None:
         help="bold marks a cell whose difference interval lies above "
         "0 (interval, default) or whose mean is above the base's (mean, the paper's convention)",
     )
+    from coopac import plugins
+
+    plugins.add_flag(p)
     p.set_defaults(handler=cmd_report)
 
 
 def cmd_report(args) -> int:
-    written = make_report(args.runs, args.out, args.reps, args.min_seeds, args.normalise, args.bold, args.interval)
+    written = make_report(
+        args.runs, args.out, args.reps, args.min_seeds, args.normalise, args.bold, args.interval, args.imports or ()
+    )
     table1 = written.get("table1.md")
     if table1:
         print(open(table1).read())

@@ -56,6 +56,7 @@ class Run:
     settings: dict = field(default_factory=dict)  # the config keys that define the experiment (SETTING_KEYS)
     tag: str = ""  # what sets this run's experiment apart from the others of its method (label_settings)
     coop_tag: str = ""  # likewise among the collaborative-loss settings of its variant
+    imports: list = field(default_factory=list)  # the plugin modules the run recorded (config.json)
     segments: list[dict] = field(default_factory=list)  # segments.jsonl, else one derived from config.json
     replaced: list[dict] = field(default_factory=list)  # replaced.json: rows a rerun from zero replaced
 
@@ -215,6 +216,7 @@ def scan(root: str, skipped: list | None = None) -> list[Run]:
                 int(cfg["steps"]),
                 int(cfg["eval_every"]),
                 settings=settings_of(cfg, record.get("method")),
+                imports=[m for m in cfg.get("imports") or [] if isinstance(m, str)],
             )
             if run.eval_every < 1 or run.steps < 1:
                 raise ValueError
