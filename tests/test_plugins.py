@@ -154,3 +154,32 @@ def test_a_plugin_that_exits_on_import_is_one_line(tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(tmp_path))
     with pytest.raises(UserError, match=r"^--import exiting_plugin: importing it called sys.exit\(3\)$"):
         plugins.load(["exiting_plugin"])
+
+
+def test_an_env_a_plugin_replaces_is_recorded_and_reported_as_the_plugins(tmp_path, monkeypatch):
+    """A plugin re-registering Pendulum-v1 (other episodes) is recorded with its module in config.json, and
+    the report names the env as the plugin's, never as Gymnasium's Pendulum-v1."""
+    import gymnasium as gym
+    from conftest import small_config
+
+    from coopac import report
+    from coopac.train import Trainer
+
+    monkeypatch.setitem(gym.registry, "Pendulum-v1", gym.registry["Pendulum-v1"])  # put back after the test
+    monkeypatch.setattr(plugins, "_ENV_MODULES", {})
+    (tmp_path / "pendulum_override.py").write_text(
+        "import warnings, gymnasium as gym\nwith warnings.catch_warnings():\n    warnings.simplefilter('ignore')\n"
+        "    gym.register('Pendulum-v1', entry_point='gymnasium.envs.classic_control.pendulum:PendulumEnv',"
+        " max_episode_steps=25)\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    plugins.load(["pendulum_override"])
+    assert plugins.env_origin("Pendulum-v1") == {"module": "pendulum_override", "replaced": True}
+    assert plugins.env_origin("CartPole-v1") is None
+    cfg = small_config(tmp_path, steps=200, warmup=100, eval_every=100, eval_episodes=1, imports=["pendulum_override"])
+    trainer = Trainer(cfg, progress=False, tensorboard=False)
+    trainer.run()
+    record = json.load(open(os.path.join(trainer.dirs[0], "config.json")))
+    assert record["env_origin"] == {"module": "pendulum_override", "replaced": True}
+    (run,) = report.scan(str(tmp_path / "runs"))
+    assert run.env == "Pendulum-v1 [pendulum_override]"

@@ -18,6 +18,24 @@ from coopac.errors import UserError
 
 ENTRY_POINT_GROUP = "coopac.plugins"
 _entry_points_loaded = False
+_ENV_MODULES: dict[str, tuple[str, bool]] = {}  # env id -> (the module that registered it, did it replace one?)
+
+
+def _env_specs() -> dict:
+    import gymnasium as gym
+
+    return {
+        k: (repr(v.entry_point), v.max_episode_steps, repr(sorted(v.kwargs.items()))) for k, v in gym.registry.items()
+    }
+
+
+def env_origin(env_id: str) -> dict | None:
+    """``{"module": ..., "replaced": bool}`` for an env id a plugin registered (``replaced``: the id existed
+    before, a built-in or another module's, and the plugin changed it); None for one no plugin touched."""
+    if env_id not in _ENV_MODULES:
+        return None
+    module, replaced = _ENV_MODULES[env_id]
+    return {"module": module, "replaced": replaced}
 
 
 def load(modules=()) -> None:
@@ -29,6 +47,7 @@ def load(modules=()) -> None:
     for name in modules:
         if not isinstance(name, str) or not name.strip():
             raise UserError(f"--import needs a module name, got {name!r}")
+        before = _env_specs()
         try:
             importlib.import_module(name)
         except ModuleNotFoundError as exc:
@@ -39,6 +58,9 @@ def load(modules=()) -> None:
         except Exception as exc:  # noqa: BLE001 - the user's module: whatever it raised, say it in one line
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
             raise UserError(f"--import {name}: importing it raised {type(exc).__name__}: {first}") from None
+        for env_id, spec in _env_specs().items():  # what this module registered or changed
+            if before.get(env_id) != spec:
+                _ENV_MODULES[env_id] = (name, env_id in before)
 
 
 def _load_entry_points() -> None:

@@ -59,7 +59,9 @@ def _cache_path() -> str:
 
 
 def random_return(env_id: str) -> float:
-    """The random-policy return of ``env_id``: the table above, else computed once and cached on disk."""
+    """The random-policy return of ``env_id``: the table above, else computed once and cached on disk. An id
+    a plugin replaced is reported as ``"Pendulum-v1 [module]"``: computed from the env as registered now
+    (the report imports the runs' plugins), cached under that name."""
     if env_id in RANDOM_RETURNS:
         return RANDOM_RETURNS[env_id]
     path = _cache_path()
@@ -72,7 +74,7 @@ def random_return(env_id: str) -> float:
             cache = {}
     if env_id not in cache:
         try:
-            cache[env_id] = random_policy_return(env_id)
+            cache[env_id] = random_policy_return(env_id.split(" [")[0])
         except Exception as exc:  # an env this machine cannot make: say which and why
             raise UserError(
                 f"cannot compute the random-policy return of {env_id!r} for --normalise base "

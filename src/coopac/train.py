@@ -112,9 +112,12 @@ class Trainer:
 
     # -- run directories ----------------------------------------------------------------------------
     def _config_record(self, seed: int) -> dict:
+        from coopac import plugins
+
         return {
             "config": self.cfg.to_dict(),
             "seed": seed,
+            "env_origin": plugins.env_origin(self.cfg.env),  # None: no plugin registered or changed the env id
             "versions": rundir.versions(),
             "method": {
                 "name": self.method.name,

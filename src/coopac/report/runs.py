@@ -206,9 +206,11 @@ def scan(root: str, skipped: list | None = None) -> list[Run]:
         try:
             record = rundir.read_json(os.path.join(dirpath, "config.json"))
             cfg = record["config"]
+            origin = record.get("env_origin") or {}
+            env = cfg["env"] + (f" [{origin['module']}]" if origin.get("replaced") else "")  # not the built-in
             run = Run(
                 dirpath,
-                cfg["env"],
+                env,
                 cfg["algo"],
                 cfg["coop"],
                 cfg.get("pairs"),
