@@ -111,3 +111,30 @@ def test_run_files_follow_the_umask(tmp_path):
     for step in os.listdir(seed / "checkpoint"):
         if step.startswith("step-"):
             assert stat.S_IMODE(os.stat(seed / "checkpoint" / step).st_mode) == 0o755
+
+
+def test_a_run_lock_on_a_full_disk_is_one_storage_error(tmp_path, monkeypatch):
+    """The lock's PID cannot be written, and closing the file fails the same way: one StorageError naming
+    the lock, not an OSError raised while handling the first."""
+    import errno
+
+    from coopac import rundir
+    from coopac.errors import StorageError
+
+    class FullDisk:  # a real file (flock needs its descriptor) whose writes cannot reach the full disk
+        def __init__(self, path):
+            self.real = open(path, "a+")
+
+        def __getattr__(self, name):
+            return getattr(self.real, name)
+
+        def flush(self):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        def close(self):
+            self.real.close()
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(rundir, "open", lambda path, mode: FullDisk(path), raising=False)
+    with pytest.raises(StorageError, match=r"cannot write the run lock to .*\.seed0\.lock: No space left on device"):
+        rundir.RunLock(str(tmp_path / "runs" / "seed0"))

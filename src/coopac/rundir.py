@@ -370,7 +370,8 @@ class RunLock:
             self.file.write(f"{os.getpid()}\n")
             self.file.flush()
         except OSError as exc:
-            self.file.close()
+            with contextlib.suppress(OSError):  # closing flushes the unwritten PID again: a second ENOSPC
+                self.file.close()
             raise storage_error(exc, self.path, "the run lock") from None
 
     def release(self) -> None:
