@@ -145,7 +145,8 @@ def test_a_plugin_cannot_pass_for_a_built_in_method(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="already registered \\(shadow_plugin\\)"):
         register(Method(name="shadow", title="Shadow", actors=1, critics=2, wrapped_pairs=2, target=td3.target))
     monkeypatch.setitem(methods._REGISTRY, "td3", td3)  # put the built-in back whatever happens below
-    monkeypatch.setitem(methods._MODULES, "td3", "")  # undone: the key removed again
+    monkeypatch.setitem(methods._MODULES, "td3", "")  # undone: the keys removed again
+    monkeypatch.setitem(methods._FILES, "td3", None)
     assert register(fake, replace=True) is fake and methods.module_of("td3") == __name__
 
 

@@ -34,7 +34,11 @@ def test_deadline_as_an_iso_time_and_back():
     at = stopping.parse_deadline("2026-12-18T13:25:00+00:00", now=NOON)
     assert at == dt.datetime(2026, 12, 18, 13, 25, tzinfo=dt.timezone.utc).timestamp()
     assert stopping.parse_deadline("2026-12-18T13:25", now=NOON) == NOON + 5100  # naive: local time
-    assert stopping.parse_deadline(stopping.iso(at)) == at  # what a sweep passes on to its jobs
+    assert stopping.parse_deadline(stopping.iso(at), now=NOON) == at  # what a sweep passes on to its jobs
+    # long past is a typo, refused; within the grace a sweep's job started at its deadline still parses it
+    with pytest.raises(UserError, match="has passed"):
+        stopping.parse_deadline(stopping.iso(at), now=at + stopping.PAST_GRACE + 1)
+    assert stopping.parse_deadline(stopping.iso(at), now=at + stopping.PAST_GRACE - 1) == at
 
 
 @pytest.mark.parametrize("text", ["soon", "", "25:00", "12:61", "90", "1d", "2026-13-01T00:00"])
@@ -93,7 +97,7 @@ def test_a_deadline_already_past_does_no_step(make_config, tmp_path):
 def test_a_sweep_past_its_deadline_starts_no_job(tmp_path, capsys):
     rc = main(
         ["sweep", "--envs", "Pendulum-v1", "--algos", "td3", "--coop", "none,II", "--steps", "400", "--warmup", "100"]
-        + ["--out", str(tmp_path), "--no-progress", "--stop-by", "2020-01-01T00:00"]
+        + ["--out", str(tmp_path), "--no-progress", "--stop-by", stopping.iso(time.time() - 5)]
     )
     out = capsys.readouterr().out
     assert rc == 0 and out.count("not started") == 2 and "0/2 jobs done, 0 failed, 2 to resume" in out

@@ -14,18 +14,25 @@ _REGISTRY: dict[str, Method] = {}
 
 
 _MODULES: dict[str, str] = {}  # the module that registered each user-defined method
+_FILES: dict[str, str | None] = {}  # and its file: the same file registering again is the same definition
 
 
 def register(method: Method, replace: bool = False) -> Method:
     """Add a user-defined method; afterwards ``--algo NAME`` and every ``--coop`` variant work with it. A name
     that is taken (a built-in such as ``td3``, or another plugin's) is refused unless ``replace=True``; the
-    registering module is recorded with every run of the method (``module_of``)."""
-    if not replace and (method.name in ALGOS or method.name in _REGISTRY):
+    same file registering it again (a script that its own run imports as a module) is the same definition.
+    The registering module is recorded with every run of the method (``module_of``)."""
+    caller = sys._getframe(1).f_globals
+    again = _FILES.get(method.name) is not None and _FILES.get(method.name) == caller.get("__file__")
+    if not replace and not again and (method.name in ALGOS or method.name in _REGISTRY):
         raise ValueError(
             f"a method named {method.name!r} is already registered ({module_of(method.name) or 'built in'}); "
             "choose another name, or pass replace=True to replace it (its runs then record your module)"
         )
-    _MODULES[method.name] = sys._getframe(1).f_globals.get("__name__", "?")
+    name = caller.get("__name__", "?")
+    if not (again and name == "__main__"):  # a script that its own run imports again: its module's name
+        _MODULES[method.name] = name
+    _FILES[method.name] = caller.get("__file__")
     _REGISTRY[method.name] = method
     return method
 
