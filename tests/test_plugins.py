@@ -37,11 +37,18 @@ def test_a_missing_plugin_is_one_line(capsys):
     assert err == ["coopac: error: --import no_such_module_here: module not found; is it installed or on PYTHONPATH?"]
 
 
-def test_a_plugin_that_raises_is_one_line(tmp_path, monkeypatch):
-    (tmp_path / "broken_plugin.py").write_text("raise RuntimeError('no GPU here\\nsecond line')\n")
+@pytest.mark.parametrize(
+    "name, code, message",
+    [
+        ("broken_plugin", "raise RuntimeError('no GPU here\\nsecond line')\n", "raised RuntimeError: no GPU here"),
+        ("exiting_plugin", "import sys\nsys.exit(3)\n", "called sys.exit\\(3\\)"),  # must not end coopac silently
+    ],
+)
+def test_a_plugin_that_raises_or_exits_is_one_line(tmp_path, monkeypatch, name, code, message):
+    (tmp_path / f"{name}.py").write_text(code)
     monkeypatch.syspath_prepend(str(tmp_path))
-    with pytest.raises(UserError, match=r"^--import broken_plugin: importing it raised RuntimeError: no GPU here$"):
-        plugins.load(["broken_plugin"])
+    with pytest.raises(UserError, match=rf"^--import {name}: importing it {message}$"):
+        plugins.load([name])
 
 
 def test_a_registered_method_declares_its_constants(tmp_path, monkeypatch):
@@ -148,13 +155,6 @@ def test_a_plugin_cannot_pass_for_a_built_in_method(tmp_path, monkeypatch):
     monkeypatch.setitem(methods._MODULES, "td3", "")  # undone: the keys removed again
     monkeypatch.setitem(methods._FILES, "td3", None)
     assert register(fake, replace=True) is fake and methods.module_of("td3") == __name__
-
-
-def test_a_plugin_that_exits_on_import_is_one_line(tmp_path, monkeypatch):
-    (tmp_path / "exiting_plugin.py").write_text("import sys\nsys.exit(3)\n")
-    monkeypatch.syspath_prepend(str(tmp_path))
-    with pytest.raises(UserError, match=r"^--import exiting_plugin: importing it called sys.exit\(3\)$"):
-        plugins.load(["exiting_plugin"])
 
 
 def test_an_env_a_plugin_replaces_is_recorded_and_reported_as_the_plugins(tmp_path, monkeypatch):
