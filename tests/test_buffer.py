@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from coopac.buffer import FIELDS, Layout, ReplayBuffer
+from coopac.errors import UserError
 
 OBS, ACT = 3, 2
 
@@ -69,7 +70,7 @@ def test_memory_mapped_buffer_survives_reopening(tmp_path):
     again.restore(state)
     assert len(again) == 5 and again.pos == 5
     np.testing.assert_array_equal(again.rows, saved)
-    with pytest.raises(ValueError, match="shape"):
+    with pytest.raises(UserError, match="holds 8 rows of 10, but the run's config.json asks for 8 of 12"):
         ReplayBuffer(8, OBS + 1, ACT, directory=d)
 
 

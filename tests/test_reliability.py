@@ -47,18 +47,27 @@ def test_missing_seed_directory_is_refused_and_the_survivor_untouched(tmp_path, 
     assert not (run / "seed1").exists()
 
 
-def test_edited_config_is_refused_not_started_elsewhere(tmp_path, capsys):
+@pytest.mark.parametrize(
+    "key, value, message",
+    [
+        ("algo", "darc", "different config (algo)"),
+        ("buffer_size", 4000, "config.json was edited after the run started"),
+    ],
+)
+def test_edited_config_is_refused_not_started_elsewhere(tmp_path, capsys, key, value, message):
+    """An edited config.json (another method; another buffer, whose replay file no longer fits) is one line,
+    offers no --overwrite for a run that has results, and leaves every file as it was."""
     out = tmp_path / "runs"
-    assert train(out) == 0
+    assert train(out, "--buffer-size", "3000") == 0
     seed_dir = out / "Pendulum-v1" / "td3" / "seed0"
     record = json.load(open(seed_dir / "config.json"))
-    record["config"]["algo"] = "darc"
+    record["config"][key] = value
     json.dump(record, open(seed_dir / "config.json", "w"))
     os.unlink(seed_dir / "done.json")
     before = tree_digest(out)
     rc = main(["train", "--resume", str(seed_dir), "--no-progress", "--no-tensorboard"])
-    err = capsys.readouterr().err
-    assert rc == 2 and "different config" in err
+    err = [line for line in capsys.readouterr().err.splitlines() if not line.startswith("coopac: warning:")]
+    assert rc == 2 and len(err) == 1 and message in err[0] and "--overwrite" not in err[0]
     assert tree_digest(out) == before and not (out / "Pendulum-v1" / "darc").exists()
 
 

@@ -24,7 +24,7 @@ import shutil
 
 import numpy as np
 
-from coopac.errors import StorageError, storage_error
+from coopac.errors import StorageError, UserError, storage_error
 
 FIELDS = ("obs", "action", "reward", "next_obs", "terminated")
 SCALAR_FIELDS = ("reward", "terminated")  # one column each, unpacked without a trailing axis
@@ -70,7 +70,13 @@ class ReplayBuffer:
                 _check_space(directory, path, full)
             self.rows = np.lib.format.open_memmap(path, mode=mode, dtype=np.float32, shape=full)
             if self.rows.shape != full:
-                raise ValueError(f"replay file {path} has shape {self.rows.shape}, expected {full}")
+                shape = self.rows.shape
+                del self.rows
+                raise UserError(
+                    f"replay file {path} holds {shape[0]} rows of {shape[1]}, but the run's config.json asks for "
+                    f"{full[0]} of {full[1]}: config.json was edited after the run started (--buffer-size, the "
+                    "env or the method); put it back to resume. The run is left as it is"
+                )
             _reserve(path, created=mode == "w+")
         self.data: dict[str, np.ndarray] = self.layout.unpack(self.rows)  # writable column views
         # undo record: added (int64), index (int64), the overwritten row (float32)

@@ -137,12 +137,19 @@ def resume_step(seeds: list[int], roots: list[str], intact: list[dict]) -> int |
 
 def check_written_by(meta: dict, run_key: dict, root: str) -> None:
     """The checkpoint's own record of its config and coopac version must match this run's."""
-    if Config.stored_run_key(meta.get("config") or {}) != run_key:
-        raise UserError(f"checkpoint in {root} was written by a different config; use --overwrite")
+    written = Config.stored_run_key(meta.get("config") or {})
+    if written != run_key:
+        keys = set(written or {}) | set(run_key)
+        changed = sorted(k for k in keys if (written or {}).get(k) != run_key.get(k)) if written else ["unrecorded"]
+        raise UserError(
+            f"checkpoint in {root} was written by a different config ({', '.join(changed[:4])}): config.json was "
+            "edited after the run started; put it back to resume. The run is left as it is"
+        )
     if meta.get("version") != coopac.__version__:
         raise UserError(
-            f"checkpoint in {root} was written by coopac {meta.get('version')}, this is "
-            f"{coopac.__version__}; use --overwrite to start again"
+            f"checkpoint in {root} was written by coopac {meta.get('version')}, this is {coopac.__version__}: "
+            "resume it with that version (pip install coopac==" + str(meta.get("version")) + "); the run is left "
+            "as it is"
         )
 
 
