@@ -5,7 +5,7 @@
 
 1. prints the JAX devices;
 2. learning-phase steps/s (trainer's timing.csv, first window dropped) of TD3 and Our DARC (II) on
-   HalfCheetah-v5, 1 seed and 5 seeds with ``--seed-batching vmap`` (per seed and in all);
+   HalfCheetah-v5, 1 seed and 5 seeds (``--seeds``) with ``--seed-batching vmap`` (per seed and in all);
 3. one update of TD3-II and DARC-II on the default device against the same update on the CPU: every
    parameter equal to 1e-4 (absolute, or relative to the value's size);
 4. ``coopac sweep`` of two jobs at once on the same device, neither preallocating the GPU's memory
@@ -118,6 +118,7 @@ def main() -> int:
     ap.add_argument("--learn", type=int, default=1500, help="learning steps per throughput run")
     ap.add_argument("--window", type=int, default=300, help="steps per timing window (--learn: 2 or more)")
     ap.add_argument("--sweep-steps", type=int, default=3000)
+    ap.add_argument("--seeds", type=int, default=5, help="seeds of the batched throughput run (the paper's 5)")
     args = ap.parse_args()
     if args.learn < 2 * args.window:
         ap.error(f"--learn ({args.learn}) must be at least two windows (--window {args.window}): the first is dropped")
@@ -128,7 +129,7 @@ def main() -> int:
     res = {"devices": [str(d) for d in jax.devices()], "backend": jax.default_backend(), "throughput": {}}
     print("devices:", ", ".join(res["devices"]), flush=True)
     for algo, coop in (("td3", "none"), ("darc", "II")):
-        for seeds in ([0], [0, 1, 2, 3, 4]):
+        for seeds in ([0], list(range(args.seeds))):
             name = f"{algo}-{coop} {len(seeds)} seed(s)"
             res["throughput"][name] = r = steps_per_second(algo, coop, seeds, args.learn, args.window)
             print(f"{name}: {r['per_seed']:.1f} steps/s per seed, {r['all_seeds']:.1f} in all", flush=True)

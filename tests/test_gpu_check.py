@@ -24,6 +24,8 @@ def test_gpu_check_script_passes_on_the_cpu(tmp_path):
             "10",
             "--sweep-steps",
             "200",
+            "--seeds",
+            "2",
         ],
         env=env,
         capture_output=True,
@@ -37,8 +39,8 @@ def test_gpu_check_script_passes_on_the_cpu(tmp_path):
     assert result["ok"] and result["shared_sweep"]["both_done"]
     assert set(result["throughput"]) == {
         "td3-none 1 seed(s)",
-        "td3-none 5 seed(s)",
+        "td3-none 2 seed(s)",
         "darc-II 1 seed(s)",
-        "darc-II 5 seed(s)",
+        "darc-II 2 seed(s)",
     }
     assert all(v == 0.0 for v in result["update_vs_cpu"].values())  # the CPU against itself

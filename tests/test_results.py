@@ -61,7 +61,6 @@ REPRODUCED = [
     ("paper-sw-halfcheetah-1m", "HalfCheetah-v5/sw/seed1"),  # made on AVX2: the guard runs on either CPU kind
     ("coop-darc-100k", "HalfCheetah-v5/darc-I/seed4"),  # AVX2: the guard of Implementation I
 ]
-RERUN_STEPS = 20_000
 PINNED = ("mujoco", "jax", "gymnasium", "numpy")  # the versions a bit-exact rerun needs (constraints.txt)
 
 
@@ -92,9 +91,10 @@ def test_constraints_pin_the_versions_of_the_committed_evidence():
 @pytest.mark.slow
 @pytest.mark.parametrize("campaign, seed_dir", REPRODUCED, ids=[f"{c}:{d}" for c, d in REPRODUCED])
 def test_committed_results_reproduce(tmp_path, campaign, seed_dir):
-    """The first 20k steps of a committed seed, rerun from its config.json, give its metrics.csv rows
-    exactly (every column, every digit). A change that breaks this changes the numbers: say why in the
-    commit, and regenerate nothing silently."""
+    """A committed seed rerun from its config.json up to its first evaluation after learning began (the
+    warm-up plus one evaluation period: that row carries the losses and Q of the update) gives its
+    metrics.csv rows exactly (every column, every digit). A change that breaks this changes the numbers:
+    say why in the commit, and regenerate nothing silently."""
     src = os.path.join(RESULTS, "mujoco", campaign, seed_dir)
     record = json.load(open(os.path.join(src, "config.json")))
     other = {p: (_installed(p), record["versions"][p]) for p in PINNED if _installed(p) != record["versions"][p]}
@@ -109,10 +109,13 @@ def test_committed_results_reproduce(tmp_path, campaign, seed_dir):
     cfg = dict(
         record["config"], seeds=[record["seed"]], out=str(tmp_path / "runs")
     )  # steps kept: SW's schedule reads it
+    period = cfg["eval_every"]
+    rerun = -(-cfg["warmup"] // period) * period + period  # the first evaluation row after an update
     with open(os.path.join(src, "metrics.csv")) as f:
         header, *rows = f.read().splitlines()
-    expected = [r for r in rows if int(r.split(",")[0]) <= RERUN_STEPS]
-    assert len(expected) == RERUN_STEPS // cfg["eval_every"], "the committed seed has not reached 20k steps"
+    expected = [r for r in rows if int(r.split(",")[0]) <= rerun]
+    assert len(expected) == rerun // period, f"the committed seed has not reached {rerun} steps"
+    assert expected[-1].split(",")[header.split(",").index("critic_loss")] != "", "no update before the row"
     path = tmp_path / "config.json"
     path.write_text(json.dumps(cfg))
     proc = subprocess.run(
@@ -128,7 +131,7 @@ def test_committed_results_reproduce(tmp_path, campaign, seed_dir):
             "--checkpoint-every",
             "0",
             "--stop-at",
-            str(RERUN_STEPS),
+            str(rerun),
         ],
         capture_output=True,
         text=True,

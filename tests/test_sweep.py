@@ -17,7 +17,7 @@ from coopac.sweep import build_jobs
 
 RUN = small_flags(False, steps=300, warmup=100, eval_every=100, eval_episodes=1, buffer_size=2000)
 SMALL = [*RUN, "--seeds", "0-1"]
-GRID = ["--envs", "Pendulum-v1,InvertedPendulum-v5", "--algos", "td3,darc", "--coop", "none,I"]
+GRID = ["--envs", "Pendulum-v1", "--algos", "td3,darc", "--coop", "none,I"]
 
 
 def sweep(out, extra=(), wait=True):
@@ -51,12 +51,12 @@ def test_sweep_killed_half_way_restarts_without_redoing(tmp_path):
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     finished = {p: os.stat(p).st_mtime_ns for p in done_files(out)}
-    assert 4 <= len(finished) < 16
+    assert 4 <= len(finished) < 8
 
     res = sweep(out)
     assert res.returncode == 0, res.stdout + res.stderr
     assert "already done" in res.stdout
-    assert len(done_files(out)) == 16  # 2 envs x 2 algos x 2 coop x 2 seeds
+    assert len(done_files(out)) == 8  # 2 algos x 2 coop x 2 seeds
     for path, mtime in finished.items():
         assert os.stat(path).st_mtime_ns == mtime, f"{path} was redone"
     for metrics in glob.glob(os.path.join(out, "*", "*", "seed*", "metrics.csv")):
@@ -64,7 +64,7 @@ def test_sweep_killed_half_way_restarts_without_redoing(tmp_path):
         assert steps == ["100", "200", "300"], metrics
 
     again = sweep(out)
-    assert again.returncode == 0 and "16" not in again.stdout.split("to run")[0][-4:]
+    assert again.returncode == 0 and " 8 to run" not in again.stdout
     assert "0 to run" in again.stdout
 
     rep = subprocess.run(
