@@ -2,6 +2,7 @@
 videos are readable MP4s."""
 
 import json
+import warnings
 import os
 
 import numpy as np
@@ -190,7 +191,10 @@ def test_train_films_an_evaluation_episode_every_k_steps(tmp_path, monkeypatch):
     run = small_flags(steps=400, batch_size=16, hidden=[8, 8], buffer_size=None)
     args = ["train", "--env", "InvertedPendulum-v5", *run]
     assert main(args + ["--out", str(tmp_path / "plain")]) == 0
-    assert main(args + ["--out", str(tmp_path / "filmed"), "--video-every", "400"]) == 0
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(args + ["--out", str(tmp_path / "filmed"), "--video-every", "400"]) == 0
+    assert not [w for w in caught if "os.fork()" in str(w.message)]  # ffmpeg's fork + exec is no thread hazard
     seed_dir = tmp_path / "filmed" / "InvertedPendulum-v5" / "td3" / "seed0"
     assert sorted(os.listdir(seed_dir / "videos")) == ["step-400.mp4"]
     last = read_csv(str(seed_dir / "metrics.csv"))[-1]

@@ -15,6 +15,7 @@ from test_resume import ARGS, coopac, final_arrays, train_args
 
 from coopac import checkpoint as ckpt
 from coopac.cli import main
+from coopac.errors import BUSY
 
 SMALL = small_flags(hidden=[16, 16], buffer_size=None)
 
@@ -148,8 +149,8 @@ def test_second_process_on_the_same_run_directory_is_refused(tmp_path):
     try:
         for argv in (["train", "--resume", seed_dir, "--no-progress"], long_args + ["--overwrite"]):
             rc, _, err = coopac(argv)
-            assert rc == 2, err
-            assert f"in use by another coopac process (pid {first.pid})" in err
+            assert rc == BUSY, err  # 75: the input is fine, the run is another process's now
+            assert f"coopac: busy: {seed_dir} is in use by another coopac process (pid {first.pid})" in err
         from coopac import rundir
 
         assert rundir.lock_holder(seed_dir) == str(first.pid)
@@ -159,7 +160,7 @@ def test_second_process_on_the_same_run_directory_is_refused(tmp_path):
     from coopac import rundir
 
     assert rundir.lock_holder(seed_dir) is None  # the kernel dropped the lock with the process
-    rc, _, err = coopac(["train", "--resume", seed_dir, "--no-progress", "--no-tensorboard", "--steps", "1"])
+    rc, _, err = coopac(["train", "--resume", seed_dir, "--no-progress", "--no-tensorboard", "--batch-size", "8"])
     assert rc == 2 and "drop the other flags" in err  # (refused for its flags, not for a stale lock)
 
 
@@ -177,6 +178,32 @@ def test_sweep_leaves_a_busy_job_alone(tmp_path, capsys):
     finally:
         lock.release()
     assert job.status() == "new"
+
+
+def test_a_job_another_process_locks_after_the_check_is_busy_not_failed(tmp_path, capsys, monkeypatch):
+    """Two sweeps (or `reproduce run`s) started at the same moment both find a job new; the one whose
+    `coopac train` loses the run lock reports it busy (exit 75 from train), not FAILED, and exits 0."""
+    from coopac import rundir, sweep
+
+    taken = []
+    original = sweep._todo
+
+    def then_another_takes_it(jobs, backend):
+        todo = original(jobs, backend)
+        taken.extend(rundir.RunLock(d) for j in todo for d in j.dirs)  # the other process, after our check
+        return todo
+
+    monkeypatch.setattr(sweep, "_todo", then_another_takes_it)
+    out = str(tmp_path / "runs")
+    grid = ["--envs", "Pendulum-v1", "--algos", "td3", "--seeds", "0", *SMALL, "--out", out, "--workers", "1"]
+    try:
+        assert main(["sweep", *grid]) == 0
+    finally:
+        for lock in taken:
+            lock.release()
+    printed = capsys.readouterr().out
+    assert "busy   Pendulum-v1__td3__s0: another coopac process took its run directory first; left to it" in printed
+    assert "FAILED" not in printed and "0/1 jobs done, 0 failed, 1 busy elsewhere" in printed
 
 
 # -- one validation layer ---------------------------------------------------------------------------------

@@ -643,6 +643,28 @@ def test_report_never_writes_into_a_run_directory(runs, tmp_path, capsys):
     assert sorted(os.listdir(seed)) == before
 
 
+def test_a_report_that_fails_writes_none_of_its_files(runs, tmp_path, monkeypatch, capsys):
+    """A failure part way (here the curves' figure: a full disk) leaves --out as it was, byte for byte (the
+    last report's files, nothing new, no temporary); the next report writes every file."""
+    from coopac.cli import main
+    from coopac.report import figures
+
+    out = tmp_path / "rep"
+    out.mkdir()
+    (out / "table1.md").write_text("the last report's table\n")
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(report, "learning_curves", full_disk)
+    assert main(["report", runs, "--out", str(out), "--reps", "50"]) == 4
+    assert "coopac: storage error: cannot write the report to " in capsys.readouterr().err
+    assert os.listdir(out) == ["table1.md"] and (out / "table1.md").read_text() == "the last report's table\n"
+    monkeypatch.setattr(report, "learning_curves", figures.learning_curves)
+    written = report.make_report(runs, str(out), reps=50)
+    assert sorted(os.listdir(out)) == sorted(written) and "report.md" in written and "curves_darc.png" in written
+
+
 def test_report_imports_the_plugins_its_runs_recorded(tmp_path, monkeypatch):
     """A run of a plugin's env records its module; the report imports it, so --normalise base can make the
     env for its random-policy return (before: unknown env)."""

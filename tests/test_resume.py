@@ -420,3 +420,47 @@ def test_an_env_with_its_own_state_resumes_bit_exactly_through_the_hook(tmp_path
     else:
         assert read(chunked) != read(one.dirs[0]) and warned
         assert segments[0]["env_state"] == "not saved: resume not bit-exact"
+
+
+def _files(root):
+    return {os.path.join(d, f): open(os.path.join(d, f), "rb").read() for d, _, names in os.walk(root) for f in names}
+
+
+@pytest.mark.parametrize("buffer_size", [5000, 300])  # the replay file grows (5000 > 400) / it had wrapped
+def test_resume_with_steps_extends_the_budget_as_if_trained_to_it(tmp_path, capsys, buffer_size):
+    """--resume RUN --steps N of a finished 400-step run trains on to N: the rows, the checkpoint's arrays and
+    the replay file equal those of a run trained to N from the start; config.json keeps the old budget."""
+    run, ref = str(tmp_path / "run"), str(tmp_path / "ref")
+    assert main(train_args(steps=400, buffer_size=buffer_size) + ["--out", run]) == 0
+    assert main(train_args(steps=800, buffer_size=buffer_size) + ["--out", ref]) == 0
+    seed_dir, ref_dir = (os.path.join(o, "Pendulum-v1", "td3", "seed0") for o in (run, ref))
+    before = _files(seed_dir)
+    for argv, message in [
+        (["--steps", "200"], "--steps 200 is below the run's budget (400): a budget can only grow"),
+        (["--steps", "800", "--batch-size", "8"], "drop the other flags (--steps N alone extends the budget)"),
+    ]:
+        assert main(["train", "--resume", seed_dir, *argv, "--no-progress"]) == 2
+        assert message in capsys.readouterr().err
+        assert _files(seed_dir) == before  # a refusal changes nothing
+    assert main(["train", "--resume", seed_dir, "--steps", "800", "--no-progress", "--no-tensorboard"]) == 0
+    assert open(os.path.join(seed_dir, "metrics.csv")).read() == open(os.path.join(ref_dir, "metrics.csv")).read()
+    got, want = final_arrays(seed_dir), final_arrays(ref_dir)
+    assert set(got) == set(want) and all(np.array_equal(got[k], want[k]) for k in want)
+    replay = [np.load(os.path.join(d, "replay", "transitions.npy")) for d in (seed_dir, ref_dir)]
+    assert replay[0].shape == (min(buffer_size, 800), replay[0].shape[1]) and np.array_equal(*replay)
+    record = rundir.read_json(os.path.join(seed_dir, "config.json"))
+    assert record["config"]["steps"] == 800 and [(e["from"], e["to"]) for e in record["extended"]] == [(400, 800)]
+    assert rundir.read_json(os.path.join(seed_dir, "done.json"))["steps"] == 800
+
+
+def test_a_method_whose_update_reads_the_budget_is_not_extended(tmp_path, capsys):
+    out = str(tmp_path / "runs")
+    args = ["train", "--algo", "sw", "--env", "Pendulum-v1", *small_flags(steps=400, buffer_size=1000)]
+    assert main(args + ["--out", out]) == 0
+    seed_dir = os.path.join(out, "Pendulum-v1", "sw", "seed0")
+    before = _files(seed_dir)
+    assert main(["train", "--resume", seed_dir, "--steps", "800", "--no-progress"]) == 2
+    assert "SW's update reads the budget (--steps 400): an extended run would not be the run trained to 800" in (
+        capsys.readouterr().err
+    )
+    assert _files(seed_dir) == before

@@ -138,3 +138,28 @@ def test_a_run_lock_on_a_full_disk_is_one_storage_error(tmp_path, monkeypatch):
     monkeypatch.setattr(rundir, "open", lambda path, mode: FullDisk(path), raising=False)
     with pytest.raises(StorageError, match=r"cannot write the run lock to .*\.seed0\.lock: No space left on device"):
         rundir.RunLock(str(tmp_path / "runs" / "seed0"))
+
+
+def test_a_full_disk_before_a_seeds_first_checkpoint_advises_what_works(tmp_path, capsys, monkeypatch):
+    """Seed 1's first checkpoint fails (seed 0's was written): a resume would be refused (no step both seeds
+    hold), so the message says --overwrite, and that does train the run."""
+    original = checkpoint._save
+
+    def seed1_fails(root, tmp, step, *rest):
+        if step == 200 and os.sep + "seed1" + os.sep in root + os.sep:
+            raise _full(os.path.join(tmp, "state.npz"))
+        return original(root, tmp, step, *rest)
+
+    monkeypatch.setattr(checkpoint, "_save", seed1_fails)
+    args = [*ARGS, "--seeds", "0,1", "--steps", "400", "--out", str(tmp_path / "run")]
+    assert main(args) == 4
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].endswith(
+        "free space, then: the same command with --overwrite (seed 1 has no checkpoint yet, so the run cannot be "
+        "resumed)"
+    )
+    monkeypatch.setattr(checkpoint, "_save", original)
+    seed0 = tmp_path / "run" / "Pendulum-v1" / "td3" / "seed0"
+    assert main(["train", "--resume", str(seed0), "--no-progress"]) == 2  # what the message did not offer
+    assert "no checkpoint that every seed has intact" in capsys.readouterr().err
+    assert main([*args, "--overwrite"]) == 0

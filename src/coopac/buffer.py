@@ -13,6 +13,11 @@ overwrite, the old row is appended to an undo log (``undo.bin``: records of ``ad
 restoring a checkpoint replays the log backwards down to that checkpoint's ``added``, so the buffer is
 again exactly as it was, and resume stays bit-exact after wrap-around. ``prune_undo`` drops the records
 no kept checkpoint can need.
+
+A run whose budget was extended (``--resume RUN --steps N``) may need more rows than its file holds: with
+``grown_from`` (the capacities of its earlier budgets) the file is grown, its rows kept, and a checkpoint of
+the smaller buffer restores into the larger one. Growth only happens below ``--buffer-size``, where the
+buffer never wrapped, so the grown buffer is exactly the one a run with the new budget from the start holds.
 """
 
 from __future__ import annotations
@@ -53,8 +58,16 @@ class Layout:
 
 
 class ReplayBuffer:
-    def __init__(self, capacity: int, obs_dim: int, act_dim: int, directory: str | None = None):
+    def __init__(
+        self,
+        capacity: int,
+        obs_dim: int,
+        act_dim: int,
+        directory: str | None = None,
+        grown_from: frozenset[int] = frozenset(),
+    ):
         self.capacity, self.size, self.pos, self.added = int(capacity), 0, 0, 0
+        self.grown_from = grown_from
         self.layout = Layout(obs_dim, act_dim)
         full = (self.capacity, self.layout.width)
         self.directory = directory
@@ -65,6 +78,8 @@ class ReplayBuffer:
             path = os.path.join(directory, FILE)
             if not os.path.exists(path) and os.path.exists(os.path.join(directory, "obs.npy")):
                 _migrate_field_files(directory, self.layout, full)
+            if os.path.exists(path):
+                _grow(path, full, grown_from)
             mode = "r+" if os.path.exists(path) else "w+"
             if mode == "w+":
                 _check_space(directory, path, full)
@@ -148,10 +163,12 @@ class ReplayBuffer:
 
     def restore(self, state: dict) -> None:
         """Back to a checkpoint's buffer: its counters, and the rows overwritten since, from the undo log."""
-        if state["capacity"] != self.capacity:
-            raise ValueError(f"buffer capacity {state['capacity']} != {self.capacity}")
         self.size, self.pos = int(state["size"]), int(state["pos"])
         self.added = int(state.get("added", self.size))  # checkpoints from before the log: never wrapped
+        if state["capacity"] != self.capacity:
+            if state["capacity"] not in self.grown_from or self.added > state["capacity"]:
+                raise ValueError(f"buffer capacity {state['capacity']} != {self.capacity}")
+            self.pos = self.added  # a full small buffer wrapped its position to 0; the grown one goes on
         if self.undo is None:
             return
         records = self._undo_records()
@@ -165,6 +182,23 @@ class ReplayBuffer:
     def close(self) -> None:
         if self.undo is not None and not self.undo.closed:
             self.undo.close()
+
+
+def _grow(path: str, full: tuple[int, int], grown_from: frozenset[int]) -> None:
+    """The replay file of an extended run, at an earlier budget's capacity: grown to ``full`` (a copy under a
+    temporary name, so that a kill midway leaves the old file as it was)."""
+    old = np.load(path, mmap_mode="r")
+    if old.shape[0] >= full[0] or old.shape[0] not in grown_from or old.shape[1:] != full[1:]:
+        return
+    tmp = path + ".grown"
+    _check_space(os.path.dirname(path), tmp, full)
+    rows = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float32, shape=full)
+    rows[: old.shape[0]] = old
+    rows.flush()
+    del rows, old
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
 
 
 def _check_space(directory: str, path: str, full: tuple[int, int]) -> None:

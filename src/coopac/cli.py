@@ -12,7 +12,7 @@ import sys
 
 from coopac import plugins
 from coopac.config import Config
-from coopac.errors import NumericalError, StorageError, UserError
+from coopac.errors import BUSY, BusyError, NumericalError, StorageError, UserError
 from coopac.flags import Parser, add_config_flags, add_stop_by_flag, config_from_args, given_fields, strict_int
 
 
@@ -36,8 +36,8 @@ def build_parser() -> Parser:
         metavar="RUN_DIR",
         default=None,
         help="continue the run in RUN_DIR (a seed directory, or the run root <out>/<env>/<method>) from its last "
-        "checkpoint; its "
-        "config.json supplies the configuration",
+        "checkpoint; its config.json supplies the configuration; with --steps N, extend its budget to N (a "
+        "finished run too: the rows so far stay as they are)",
     )
     train.add_argument(
         "--config",
@@ -251,27 +251,38 @@ def cmd_train(args) -> int:
     if args.resume is not None:
         args.resume = resume_seed_dir(args.resume)
         cfg = resume_config(args.resume)
-        if any(getattr(args, f.name, None) is not None for f in dataclasses.fields(Config)):
-            raise UserError("--resume takes the configuration from RUN_DIR/config.json; drop the other flags")
+        if any(getattr(args, f.name, None) is not None for f in dataclasses.fields(Config) if f.name != "steps"):
+            raise UserError(
+                "--resume takes the configuration from RUN_DIR/config.json; drop the other flags "
+                "(--steps N alone extends the budget)"
+            )
+        extend = args.steps is not None and args.steps != cfg.steps
+        if extend:
+            from coopac import resume as resume_mod
+
+            resume_mod.extension_check(cfg, args.steps)
+            cfg = dataclasses.replace(cfg, steps=args.steps)
         run_root = os.path.dirname(os.path.abspath(args.resume))
-        trainer = Trainer(cfg, resume=True, run_root=run_root, **run_flags)
+        trainer = Trainer(cfg, resume=True, run_root=run_root, extend=extend, **run_flags)
     else:
         from coopac import presets
 
         base, file_keys = load_config_file(args.config) if args.config else (None, set())
         cfg = presets.apply(config_from_args(args, base), given_fields(args) | file_keys)
         trainer = Trainer(cfg, overwrite=args.overwrite, **run_flags)
+    from coopac.resume import how_to_continue
+
     try:
         records = trainer.run()
     except KeyboardInterrupt:
         print(
-            f"coopac: interrupted at step {trainer.t}; resume with: coopac train --resume {trainer.dirs[0]}",
+            f"coopac: interrupted at step {trainer.t}; continue with: {how_to_continue(cfg.seeds, trainer.dirs)}",
             file=sys.stderr,
         )
         return 130
     except StorageError as exc:
         print(
-            f"coopac: storage error: {exc.strerror}; free space, then: coopac train --resume {trainer.dirs[0]}",
+            f"coopac: storage error: {exc.strerror}; free space, then: {how_to_continue(cfg.seeds, trainer.dirs)}",
             file=sys.stderr,
         )
         return 4
@@ -345,6 +356,9 @@ def main(argv: list[str] | None = None) -> int:
         plugins.load(getattr(args, "imports", None) or [])
         handler = {"train": cmd_train}.get(args.command) or args.handler
         return handler(args)
+    except BusyError as exc:
+        print(f"coopac: busy: {exc}", file=sys.stderr)
+        return BUSY
     except UserError as exc:
         print(f"coopac: error: {exc}", file=sys.stderr)
         return 2

@@ -1,9 +1,17 @@
 """User-facing errors: the CLI prints each as one line, without a traceback, and exits with status 2 (bad
-input), 3 (a non-finite number) or 4 (the disk refused a write)."""
+input), 3 (a non-finite number), 4 (the disk refused a write) or 75 (``BUSY``: another process holds the run
+directory; try again later, as sysexits' EX_TEMPFAIL)."""
+
+BUSY = 75
 
 
 class UserError(Exception):
     """Bad input from the user (arguments, config files, run directories, checkpoints)."""
+
+
+class BusyError(UserError):
+    """The run directory is locked by another coopac process (``rundir.RunLock``): nothing is wrong with the
+    input, the run is someone else's right now (exit ``BUSY``; a sweep leaves such a job to its holder)."""
 
 
 class NumericalError(RuntimeError):

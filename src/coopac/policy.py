@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import warnings
 import zipfile
 from dataclasses import dataclass
 from functools import partial
@@ -429,9 +430,13 @@ def write_video(path: str, frames: list, fps: int) -> None:
     directory = os.path.dirname(os.path.abspath(path))
     try:
         os.makedirs(directory, exist_ok=True)
-        with imageio.get_writer(path, fps=fps, codec="libx264", macro_block_size=1) as writer:
-            for frame in frames:
-                writer.append_data(frame)
+        with warnings.catch_warnings():
+            # imageio starts ffmpeg through subprocess (fork, then exec at once: no Python runs in the child),
+            # which JAX's at-fork hook warns about as if this process's threads were copied into a live child
+            warnings.filterwarnings("ignore", r"os\.fork\(\) was called", RuntimeWarning)
+            with imageio.get_writer(path, fps=fps, codec="libx264", macro_block_size=1) as writer:
+                for frame in frames:
+                    writer.append_data(frame)
     except OSError as exc:  # a full disk: a partial file is removed, and the run's own files are untouched
         with contextlib.suppress(OSError):
             os.remove(path)

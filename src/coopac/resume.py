@@ -6,6 +6,10 @@ A seed keeps its two newest checkpoints (``checkpoint.save``). A resume loads ev
 it passed over, and continues all seeds from the newest step that each of them has intact; a seed whose own
 newest is later (a kill between two seeds' writes) recomputes those steps bit for bit. Where checkpoints
 exist but no step is common to every seed, nothing is changed and the resume refuses.
+
+``--resume RUN --steps N`` extends the budget (``extend``): every seed's config.json takes the new budget and
+records the old one under ``extended``; the replay file grows at the next open (``grown_from``) and the
+checkpoints written under an earlier budget still load. Rewriting config.json is the one commit point.
 """
 
 from __future__ import annotations
@@ -36,11 +40,19 @@ class RunDirs:
     records: list[dict]
 
 
-def prepare(cfg: Config, resume: bool, overwrite: bool, run_root: str | None, record: Callable[[int], dict]) -> RunDirs:
+def prepare(
+    cfg: Config,
+    resume: bool,
+    overwrite: bool,
+    run_root: str | None,
+    record: Callable[[int], dict],
+    extend: bool = False,
+) -> RunDirs:
     """Lock and check ``cfg``'s seed directories (under ``cfg.out``, or ``run_root/seed<k>`` for a run resumed
     where it now is), then create them with ``record(seed)`` as their config.json. A directory holding a run
     is refused without ``resume`` or ``overwrite``; ``resume`` needs every seed's directory (or none) and the
-    same configuration; ``overwrite`` removes what is there. A refusal leaves every lock file as it was."""
+    same configuration (``extend``: or the same with a smaller ``steps``, which becomes ``cfg.steps``);
+    ``overwrite`` removes what is there. A refusal leaves every lock file as it was."""
     if run_root is None:
         rundir.check_out_dir(cfg.out)
         dirs = [rundir.run_path(cfg.out, cfg.env, cfg.algo, cfg.coop, cfg.pairs, s) for s in cfg.seeds]
@@ -50,7 +62,7 @@ def prepare(cfg: Config, resume: bool, overwrite: bool, run_root: str | None, re
     try:
         for d in dirs:  # before anything in them is read or changed
             locks.append(rundir.RunLock(d))
-        resuming = _check_and_make(cfg, dirs, resume, overwrite, record)
+        resuming = _check_and_make(cfg, dirs, resume, overwrite, record, extend)
         records = [rundir.read_json(os.path.join(d, "config.json")) for d in dirs]
     except BaseException:  # refused: every lock file as it was, none left for seeds never trained
         for lock in locks:
@@ -59,7 +71,7 @@ def prepare(cfg: Config, resume: bool, overwrite: bool, run_root: str | None, re
     return RunDirs(dirs, locks, resuming, records)
 
 
-def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool, record) -> bool:
+def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool, record, extend: bool) -> bool:
     key = cfg.run_key()
     existing = [d for d in dirs if os.path.exists(os.path.join(d, "config.json"))]
     if existing and not (resume or overwrite):
@@ -72,15 +84,20 @@ def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool,
             "or train the missing seed on its own"
         )
     if resume:
+        grow = []
         for d in existing:
             old = rundir.read_json(os.path.join(d, "config.json")).get("config", {})
             old.pop("out", None)
             old = Config.stored_run_key(old) or old  # fields added since the run: their defaults
-            if old != key:
+            if extend and old != key and {**old, "steps": key["steps"]} == key and old["steps"] < key["steps"]:
+                grow.append(d)
+            elif old != key:
                 diff = sorted(k for k in set(old) | set(key) if old.get(k) != key.get(k))
                 raise UserError(
                     f"{d} holds a different run (differs in {', '.join(diff)}); use --overwrite to replace it"
                 )
+        for d in grow:  # after every seed was checked: all of them or none
+            _extend_record(d, cfg.steps)
     if overwrite:
         for d in existing:
             shutil.rmtree(d)
@@ -92,6 +109,56 @@ def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool,
         if not os.path.exists(os.path.join(d, "config.json")):
             rundir.write_json(os.path.join(d, "config.json"), record(seed))
     return resume and len(existing) == len(dirs)
+
+
+def _extend_record(seed_dir: str, steps: int) -> None:
+    """Seed ``seed_dir``'s config.json with the budget ``steps``, its earlier one kept under ``extended``."""
+    import time
+
+    path = os.path.join(seed_dir, "config.json")
+    record = rundir.read_json(path)
+    old = record["config"]["steps"]
+    entry = {"from": old, "to": steps, "date": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    extended = [*record.get("extended", []), entry]
+    record = {**record, "config": {**record["config"], "steps": steps}, "extended": extended}
+    rundir.write_json(path, record)
+    done = os.path.join(seed_dir, "done.json")
+    if os.path.exists(done):
+        os.unlink(done)
+
+
+def earlier_budgets(record: dict) -> set[int]:
+    """The budgets (``steps``) a run had before ``--resume --steps`` extended it (its config.json)."""
+    return {int(e["from"]) for e in record.get("extended", [])}
+
+
+def extension_check(cfg: Config, steps: int) -> None:
+    """``--resume RUN --steps N`` of a run configured by ``cfg``: a longer budget only, and not for a method
+    whose update reads the budget."""
+    from coopac import methods
+
+    method = methods.get(cfg.algo)
+    if steps < cfg.steps:
+        raise UserError(
+            f"--steps {steps} is below the run's budget ({cfg.steps}): a budget can only grow; to stop earlier, "
+            "resume with --stop-at"
+        )
+    if method.reads_budget:
+        raise UserError(
+            f"{method.title}'s update reads the budget (--steps {cfg.steps}): an extended run would not be the run "
+            f"trained to {steps}; train a new run with --steps {steps}"
+        )
+
+
+def how_to_continue(seeds: list[int], dirs: list[str]) -> str:
+    """What continues a run stopped by an error or an interrupt: ``--resume`` where its seeds share a
+    checkpoint (or none has one yet: the resume starts again in place), else a restart with ``--overwrite``."""
+    have = [set(ckpt.steps(os.path.join(d, "checkpoint"))) for d in dirs]
+    if set.intersection(*have) or not any(have):
+        return f"coopac train --resume {dirs[0]}"
+    missing = [str(s) for s, h in zip(seeds, have) if not h]
+    which = f"seed {', '.join(missing)} has no checkpoint yet" if missing else "its seeds share no checkpoint"
+    return f"the same command with --overwrite ({which}, so the run cannot be resumed)"
 
 
 def intact_checkpoints(seeds: list[int], roots: list[str]) -> list[dict]:
@@ -135,9 +202,12 @@ def resume_step(seeds: list[int], roots: list[str], intact: list[dict]) -> int |
     return step
 
 
-def check_written_by(meta: dict, run_key: dict, root: str) -> None:
-    """The checkpoint's own record of its config and coopac version must match this run's."""
+def check_written_by(meta: dict, run_key: dict, root: str, budgets: set[int] = frozenset()) -> None:
+    """The checkpoint's own record of its config and coopac version must match this run's (its ``steps`` may
+    be one of the run's earlier ``budgets``)."""
     written = Config.stored_run_key(meta.get("config") or {})
+    if written is not None and written.get("steps") in budgets:
+        written = {**written, "steps": run_key["steps"]}
     if written != run_key:
         keys = set(written or {}) | set(run_key)
         changed = sorted(k for k in keys if (written or {}).get(k) != run_key.get(k)) if written else ["unrecorded"]

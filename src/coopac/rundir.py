@@ -22,7 +22,7 @@ import re
 import subprocess
 import tempfile
 
-from coopac.errors import UserError, storage_error
+from coopac.errors import BusyError, UserError, storage_error
 
 
 def final_window(steps: int, eval_every: int) -> int:
@@ -359,7 +359,7 @@ class RunLock:
             self.file.seek(0)
             holder = self.file.read().strip() or "unknown"
             self.file.close()
-            raise UserError(
+            raise BusyError(
                 f"{seed_dir} is in use by another coopac process (pid {holder}); wait for it to finish or stop it first"
             ) from None
         self.file.seek(0)

@@ -26,7 +26,7 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 
 from coopac import rundir, stopping
 from coopac.config import Config
-from coopac.errors import UserError
+from coopac.errors import BUSY, UserError
 from coopac.flags import add_command, add_config_flags, add_stop_by_flag, config_from_args, given_fields, strict_int
 
 SWEEP_DIR = ".sweep"
@@ -284,7 +284,7 @@ def run_ray(
         if stopping.passed(deadline):
             return 0, ""
         code, log = run_job_process(job, threads, deadline=deadline)
-        if code not in (0, 2):  # 2 = bad input: retrying cannot help
+        if code not in (0, 2, BUSY):  # bad input, or the run is another process's: retrying cannot help
             raise RuntimeError(f"{job.name} exited with {code}; see {log}")
         return code, log
 
@@ -321,15 +321,27 @@ def _report_job(job: Job, code: int, log: str) -> None:
                 finals.append(json.load(open(path))["final_return"])
         text = ", ".join(f"{x:.1f}" for x in finals)
         print(f"done   {job.name}: final return {text}", flush=True)
+    elif code == BUSY:  # another process locked it between the check and the start: it is theirs
+        print(f"busy   {job.name}: another coopac process took its run directory first; left to it", flush=True)
     else:
         print(f"FAILED {job.name} (exit {code}); log: {log}", flush=True)
 
 
-def summary(jobs: list[Job], failed: list) -> str:
-    """``k/n jobs done, f failed`` (and how many are left to a later run, after a stop)."""
+def failures(results: list[tuple[Job, int, str]]) -> list:
+    """The results of jobs that failed: a job another process trains (exit ``BUSY``) did not."""
+    return [r for r in results if r[1] not in (0, BUSY)]
+
+
+def summary(jobs: list[Job], failed: list, results: list | None = None) -> str:
+    """``k/n jobs done, f failed`` (and how many another process holds, and are left to a later run)."""
     done = sum(j.status() == "done" for j in jobs)
-    left = len(jobs) - done - len(failed)
-    return f"{done}/{len(jobs)} jobs done, {len(failed)} failed" + (f", {left} to resume" if left else "")
+    busy = sum(r[1] == BUSY for r in results or [])
+    left = len(jobs) - done - len(failed) - busy
+    return (
+        f"{done}/{len(jobs)} jobs done, {len(failed)} failed"
+        + (f", {busy} busy elsewhere" if busy else "")
+        + (f", {left} to resume" if left else "")
+    )
 
 
 def parse_list(text: str) -> list[str]:
@@ -439,6 +451,6 @@ def cmd_sweep(args) -> int:
         results = run_ray(jobs, args.ray_address, threads, args.retries, workers=args.workers, deadline=args.stop_by)
     else:
         results = run_local(jobs, workers, threads, progress=not args.no_progress, pin=args.pin, deadline=args.stop_by)
-    failed = [r for r in results if r[1] != 0]
-    print(f"coopac sweep: {summary(jobs, failed)}", flush=True)
+    failed = failures(results)
+    print(f"coopac sweep: {summary(jobs, failed, results)}", flush=True)
     return 1 if failed else 0

@@ -52,6 +52,7 @@ class Trainer:
         stop_at: int | None = None,
         keep_checkpoints: int = 2,
         stop_by: float | None = None,
+        extend: bool = False,
     ):
         cfg.validate()
         self.cfg, self.progress, self.tensorboard = cfg, progress, tensorboard
@@ -107,7 +108,7 @@ class Trainer:
             )
         if stop_by is not None and not self.ckpt_every:
             raise UserError("--stop-by needs checkpoints to resume from; drop --checkpoint-every 0")
-        run = resume_mod.prepare(cfg, resume, overwrite, run_root, self._config_record)
+        run = resume_mod.prepare(cfg, resume, overwrite, run_root, self._config_record, extend)
         self.dirs, self.locks, self.resuming, self.records = run.dirs, run.locks, run.resuming, run.records
 
     # -- run directories ----------------------------------------------------------------------------
@@ -141,9 +142,16 @@ class Trainer:
         self.eval_envs = [[envs_mod.make_env(cfg.env) for _ in range(cfg.eval_episodes)] for _ in cfg.seeds]
         keep = self.ckpt_every > 0
         cap = min(cfg.buffer_size, cfg.steps)
+        self.budgets = [resume_mod.earlier_budgets(r) for r in self.records]  # before an extension
         self.buffers = [
-            ReplayBuffer(cap, self.obs_dim, self.act_dim, os.path.join(d, "replay") if keep else None)
-            for d in self.dirs
+            ReplayBuffer(
+                cap,
+                self.obs_dim,
+                self.act_dim,
+                os.path.join(d, "replay") if keep else None,
+                frozenset(min(cfg.buffer_size, b) for b in budgets),
+            )
+            for d, budgets in zip(self.dirs, self.budgets)
         ]
         self.rngs = [np.random.default_rng(s) for s in cfg.seeds]
         self.states = self.seeds.init(cfg.seeds)
@@ -451,7 +459,7 @@ class Trainer:
         per_seed = []
         for s, r in enumerate(roots):
             arrays, host, meta = intact[s][step]
-            resume_mod.check_written_by(meta, self.cfg.run_key(), r)
+            resume_mod.check_written_by(meta, self.cfg.run_key(), r, self.budgets[s])
             per_seed.append(ckpt.unflatten_like(template, arrays, r))
             self.obs[s] = host["obs"]
             self.pending[s], self.pending_pick[s] = host["pending"], int(host["pending_pick"])

@@ -109,6 +109,7 @@ class Method:
     critics, then all actors, at once; the others update pair by pair (spec 4.3), on a fresh minibatch per
     pair where ``fresh_batch_per_pair``. ``selection`` is ``"own"`` (argmax_i Q_i(s, mu_i(s)), ties to the
     lowest index) or ``"critic_sum"`` (CAL: argmax_i sum_j Q_j(s, mu_i(s)), ties to the highest index).
+    ``reads_budget``: a hook reads ``cfg.steps`` (SW's schedule), so a run's budget cannot be extended.
     """
 
     name: str
@@ -129,6 +130,7 @@ class Method:
     target_update_extra: Callable | None = None  # (extra, tau) -> extra: with the target networks
     episode_rewards: Callable | None = None  # (rewards [T], consts) -> rewards [T]: host side, at episode end
     configure: Callable | None = None  # (method, consts) -> method: layout that depends on a constant
+    reads_budget: bool = False
     confidence: str = "high"
     source: str = ""
     notes: str = ""

@@ -39,6 +39,7 @@ METHOD = Method(
     target=sw_target,
     actor_delay=2,
     configure=configure,
+    reads_budget=True,  # beta_lo falls over --steps
     source="Saglam et al. 2024b (SWTD3), official code baturaysaglam/SWTD3",
     options={
         "beta_high": "upper end of the beta range",

@@ -49,10 +49,12 @@ Definitions (written into every report):
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 import warnings
 
 from coopac import rundir, stats
-from coopac.errors import UserError
+from coopac.errors import StorageError, UserError, storage_error
 from coopac.flags import add_command
 from coopac.report.aggregates import (
     aggregates,
@@ -150,11 +152,29 @@ def make_report(
         raise UserError(f"--out {out!r} is inside the run directory {inside}; write the report elsewhere")
     rundir.check_out_dir(out)
     os.makedirs(out, exist_ok=True)
-    written = {}
+    stage = tempfile.mkdtemp(dir=out, prefix=".tmp-report-")  # every file first here: all of them or none
+    try:
+        staged = _build(root, runs, skipped, stage, reps, min_seeds, normalise, bold, interval)
+        written = {}
+        for name in staged:
+            written[name] = os.path.join(out, name)
+            os.replace(os.path.join(stage, name), written[name])
+    except StorageError:
+        raise
+    except OSError as exc:  # a figure that could not be saved, a move that failed
+        raise storage_error(exc, out, "the report") from None
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return written
+
+
+def _build(root, runs, skipped, stage, reps, min_seeds, normalise, bold, interval) -> list[str]:
+    """Every file of the report written into ``stage``; returns their names."""
+    written: list[str] = []
 
     def write(name: str, text: str) -> None:
-        written[name] = os.path.join(out, name)
-        rundir.atomic_write_text(written[name], text)
+        written.append(name)
+        rundir.atomic_write_text(os.path.join(stage, name), text)
 
     parts = [f"# coopac report: {root}\n", __doc__.split("\n\n", 1)[1], ""]
     most_seeds = max(len(v) for v in group(runs).values())
@@ -213,9 +233,9 @@ def make_report(
         lines += [["iqm", k, *v] for k, v in agg["iqm"].items()] + [["poi", k, *v] for k, v in agg["poi"].items()]
         write("aggregates.md", md)
         write("aggregates.csv", "\n".join(",".join(map(str, r)) for r in lines) + "\n")
-        if profile_plot(agg, os.path.join(out, "profiles.png")):
+        if profile_plot(agg, os.path.join(stage, "profiles.png")):
             agg_part.append("![performance profiles](profiles.png)\n")
-            written["profiles.png"] = os.path.join(out, "profiles.png")
+            written.append("profiles.png")
     elif agg is not None:
         agg_part += [no_aggregates_reason(runs, min_seeds), ""]
     if agg is not None and len(agg["tasks"]) > 1:  # over several tasks the aggregate is the headline
@@ -223,10 +243,9 @@ def make_report(
     else:
         parts += tables_md + seeds_part + agg_part
     for algo in sorted({r.algo for r in runs}):
-        path = os.path.join(out, f"curves_{algo}.png")
-        if learning_curves(runs, path, algo):
+        if learning_curves(runs, os.path.join(stage, f"curves_{algo}.png"), algo):
             parts.append(f"![{algo} learning curves](curves_{algo}.png)\n")
-            written[os.path.basename(path)] = path
+            written.append(f"curves_{algo}.png")
     if skipped:
         parts += ["**Skipped**:", ""] + [f"- `{path}`: {reason}" for path, reason in skipped] + [""]
     write("report.md", "\n".join(parts))
