@@ -316,7 +316,7 @@ def test_collaborative_inputs_are_every_critic_on_every_action(pairs):
     for p in range(pairs):
         partners = [(p + j) % pairs for j in range(1, pairs)]
         got_a, got_q, got_cross = jax.jit(
-            lambda st, p: learner_mod.partner_inputs(st.actor, st.critic, obs, p, pairs, "II")
+            lambda st, p: learner_mod.partner_inputs(st.actor, st.critic, obs, p, pairs, coop_mod.get("II"))
         )(state, jnp.int32(p))
         np.testing.assert_allclose(got_a, np.array(actions)[partners], rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(got_q, self_q[partners], rtol=1e-5, atol=1e-6)

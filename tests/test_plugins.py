@@ -184,3 +184,36 @@ def test_an_env_a_plugin_replaces_is_recorded_and_reported_as_the_plugins(tmp_pa
     assert record["env_origin"] == {"module": "pendulum_override", "replaced": True}
     (run,) = report.scan(str(tmp_path / "runs"))
     assert run.env == "Pendulum-v1 [pendulum_override]"
+
+
+def test_a_plugin_variant_trains_is_recorded_and_reports_under_its_name(tmp_path, monkeypatch):
+    """A module registering a coop variant (coopac.coop.register) makes --coop NAME train with any method;
+    config.json records the variant's module, the report names it "Our TD3 (<name>)", and a taken name is
+    refused."""
+    import numpy as np
+    from conftest import small_config
+
+    from coopac import coop, report, rundir
+    from coopac.train import Trainer
+
+    monkeypatch.setattr(coop, "_REGISTRY", dict(coop._REGISTRY))  # the registry as it was, after the test
+    monkeypatch.setattr(coop, "_MODULES", dict(coop._MODULES))
+    with pytest.raises(ValueError, match="a coop variant named 'II' is already registered \\(built in\\)"):
+        coop.register(coop.Variant("II", lambda t: t.gap))
+    (tmp_path / "half_variant.py").write_text(
+        "from coopac.coop import Variant, register\n"
+        "register(Variant('half', lambda t: 0.5 * t.gate * t.gap))  # Implementation I at half strength\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "half_variant", raising=False)  # imported fresh below, forgotten after
+    cfg = small_config(tmp_path, coop="half", imports=["half_variant"], steps=400, eval_episodes=1)
+    trainer = Trainer(cfg, progress=False, tensorboard=False)
+    (record,) = trainer.run()
+    assert np.isfinite(record["final_return"])
+    config = json.load(open(os.path.join(trainer.dirs[0], "config.json")))
+    assert config["variant"] == {"name": "half", "module": "half_variant"} and config["config"]["coop"] == "half"
+    assert trainer.dirs[0].endswith(os.path.join("Pendulum-v1", "td3-half", "seed0"))
+    coop_losses = [float(r["coop_loss"]) for r in rundir.read_csv(os.path.join(trainer.dirs[0], "metrics.csv"))[1:]]
+    assert coop_losses and all(x >= 0 for x in coop_losses)
+    written = report.make_report(cfg.out, str(tmp_path / "rep"), reps=50)
+    assert "Our TD3 (half)" in open(written["seeds.md"]).read()

@@ -2,8 +2,8 @@
 videos are readable MP4s."""
 
 import json
-import warnings
 import os
+import warnings
 
 import numpy as np
 import pytest

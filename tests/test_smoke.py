@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from coopac import methods
-from coopac.coop import VARIANTS
+from coopac.coop import BUILT_IN
 from coopac.train import Trainer
 
 
-@pytest.mark.parametrize("coop", VARIANTS)
+@pytest.mark.parametrize("coop", BUILT_IN)
 @pytest.mark.parametrize("algo", methods.ALGOS)
 def test_method_with_coop_variant_on_hopper(make_config, algo, coop):
     cfg = make_config(

@@ -40,7 +40,7 @@ class Config:
     coop: str = _f(
         "none",
         "collaborative loss: none (the base method), I (Eq. 7), II (Eqs. 8-10), "
-        "actor or critic (the Table 2 ablations)",
+        "actor or critic (the Table 2 ablations), or a plugin's (coopac.coop.register)",
     )
     coop_reduction: str = _f(
         "sum",
@@ -106,8 +106,7 @@ class Config:
     def validate(self) -> Config:
         """Raise :class:`UserError` naming the first bad value: its flag (or config key) and the value. Runs
         before anything is created on disk, for flags, ``--config`` files and recorded configs alike."""
-        from coopac import methods
-        from coopac.coop import REDUCTIONS, VARIANTS
+        from coopac import coop, methods
 
         self._check_types()
         from coopac import plugins
@@ -123,12 +122,14 @@ class Config:
 
         if self.preset not in PRESETS:
             raise UserError(f"unknown --preset {self.preset!r}; choose one of {', '.join(PRESETS)}")
-        if self.coop not in VARIANTS:
-            raise UserError(f"unknown --coop {self.coop!r}; choose one of {', '.join(VARIANTS)}")
+        if self.coop not in coop.names():
+            raise UserError(f"unknown --coop {self.coop!r}; choose one of {', '.join(coop.names())}")
         if self.value_net not in VALUE_NETS:
             raise UserError(f"unknown --value-net {self.value_net!r}; choose one of {', '.join(VALUE_NETS)}")
-        if self.coop_reduction not in REDUCTIONS:
-            raise UserError(f"unknown --coop-reduction {self.coop_reduction!r}; choose one of {', '.join(REDUCTIONS)}")
+        if self.coop_reduction not in coop.REDUCTIONS:
+            raise UserError(
+                f"unknown --coop-reduction {self.coop_reduction!r}; choose one of {', '.join(coop.REDUCTIONS)}"
+            )
         for name in ("steps", "batch_size", "buffer_size", "target_period", "eval_every", "eval_episodes"):
             _positive_int(name, getattr(self, name))
         if self.warmup < 0:

@@ -1,5 +1,6 @@
 """The paper's contribution: the competition (``select_pair``: which pair acts) and the collaborative loss
-(``coop_loss``, seed Eqs. 7-9, spec section 3).
+(``coop_loss``, seed Eqs. 7-9, spec section 3), whose variants (``--coop``) are registered ``Variant`` objects:
+``none``, ``I``, ``II`` and the Table 2 ablations ``actor`` and ``critic`` here, a plugin's with ``register``.
 
 Everything here is a pure function of one actor's live action and the detached actions and values of all
 pairs, so it can be added to the actor loss of *any* method::
@@ -26,12 +27,16 @@ only where float rounding of the two subtractions flips a near-tie.
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 
 from coopac import nets
 
-VARIANTS = ("none", "I", "II", "actor", "critic")
 REDUCTIONS = ("sum", "mean")
 sg = jax.lax.stop_gradient
 
@@ -50,6 +55,13 @@ def select_pair(critic, obs: jax.Array, actions: jax.Array, selection: str) -> j
     return jnp.argmax(score, axis=0).astype(jnp.int32)
 
 
+def compete(critic, obs: jax.Array, actions: jax.Array, selection: str) -> tuple[jax.Array, jax.Array]:
+    """The acting action of every state, ``action [N, m]``, and its pair, ``pick [N]`` (``select_pair``), of
+    the actors' proposals ``actions [n, N, m]``: what training, evaluation and ``load_policy`` all act by."""
+    pick = select_pair(critic, obs, actions, selection)
+    return jnp.take_along_axis(actions, pick[None, :, None], axis=0)[0], pick
+
+
 def heaviside_half(x: jax.Array) -> jax.Array:
     """Fs(x) = (sgn(x) + 1) / 2: 1 for x > 0, 0 for x < 0, 1/2 at an exact tie (spec A5)."""
     return 0.5 * (jnp.sign(x) + 1.0)
@@ -61,8 +73,104 @@ def _sum_over_others(i, per_k: jax.Array) -> jax.Array:
     return jnp.sum(jnp.where(others, per_k.mean(axis=1), 0.0))
 
 
+class Terms(NamedTuple):
+    """What a variant's loss reads, for actor ``i`` against every pair k (all [n, B]; ``None`` where the
+    variant does not need it). Everything but ``q_live`` is detached."""
+
+    i: jax.Array | int
+    gap: jax.Array  # ||sg[a_k] - a_i||^2 (or / m)
+    gate: jax.Array  # Fs(q_k - q_i)
+    self_values: jax.Array  # q_k = Q_k(s, a_k)
+    cross_values: jax.Array | None  # Q_i(s, a_k) (Variant.cross)
+    value: jax.Array | None  # [B] V(s), the literal advantages of Implementation II
+    q_live: jax.Array | None  # [B] Q_i(s, mu_i(s)) with gradient into actor i (Variant.live_q)
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A collaborative loss, as ``--coop NAME`` names it.
+
+    ``per_partner(terms) -> [n, B]``: the term whose batch mean, summed over the partners k != i, is L_i
+    (``None``: no collaboration, the base method). ``label``: the report's name of "X with it" (``{X}``: the
+    base method's title, ``{name}``: the variant's). ``cross``: it reads critic i on every partner's action
+    (Q_i(s, a_k)); ``live_q``: it reads Q_i(s, mu_i(s)) with gradient; ``value_net``: ``--value-net train``
+    fits V(s) (Eq. 10) beside it."""
+
+    name: str
+    per_partner: Callable | None
+    label: str = "Our {X} ({name})"
+    cross: bool = False
+    live_q: bool = False
+    value_net: bool = False
+
+    def title(self, base: str) -> str:
+        """The report's name of method ``base`` with this variant: "Our TD3 (II)"."""
+        return self.label.format(X=base, name=self.name)
+
+
+def _imitate_better(t: Terms) -> jax.Array:
+    """II (Eqs. 8-9): imitate a_k where critic i rates it above a_i, i.e. A_ik > A_ii (strict, spec A10)."""
+    assert t.cross_values is not None  # Variant.cross: coop_loss checked it
+    advantage = sg(t.cross_values)  # Q_i(s, a_k): A_ik up to the V(s) that both sides share
+    if t.value is not None:
+        advantage = advantage - sg(t.value)[None]  # the literal A_ik = Q_i(s, a_k) - V(s)
+    # else the target is a_i itself, whose squared distance is 0
+    imitate = (advantage > advantage[t.i][None]).astype(t.gap.dtype)
+    return t.gate * imitate * t.gap
+
+
+def _critic_ablation(t: Terms) -> jax.Array:
+    """max(0, sg[q_k] - Q_i(s, a_i)) = gate * (sg[q_k] - q_i), gradient through critic i into actor i."""
+    assert t.q_live is not None  # Variant.live_q: coop_loss checked it
+    return t.gate * (t.self_values - t.q_live[None])
+
+
+_REGISTRY: dict[str, Variant] = {}
+_MODULES: dict[str, str] = {}  # the module that registered each user-defined variant
+
+
+def register(variant: Variant, replace: bool = False) -> Variant:
+    """Add a variant; afterwards ``--coop NAME`` trains every method with it. A taken name is refused unless
+    ``replace=True``; the registering module is recorded with every run of it (``module_of``)."""
+    if not replace and variant.name in _REGISTRY:
+        raise ValueError(
+            f"a coop variant named {variant.name!r} is already registered ({module_of(variant.name) or 'built in'}); "
+            "choose another name, or pass replace=True"
+        )
+    if _BUILT_IN_DONE:
+        _MODULES[variant.name] = sys._getframe(1).f_globals.get("__name__", "?")
+    _REGISTRY[variant.name] = variant
+    return variant
+
+
+def get(name: str) -> Variant:
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise ValueError(f"unknown coop variant {name!r}; choose one of {', '.join(_REGISTRY)}") from None
+
+
+def names() -> tuple[str, ...]:
+    return tuple(_REGISTRY)
+
+
+def module_of(name: str) -> str | None:
+    """The module that registered ``name``, None for a built-in variant."""
+    return _MODULES.get(name)
+
+
+_BUILT_IN_DONE = False
+register(Variant("none", None, label="{X}"))  # the base method alone
+register(Variant("I", lambda t: t.gate * t.gap))  # Eq. 7
+register(Variant("II", _imitate_better, cross=True, value_net=True))  # Eqs. 8-9
+register(Variant("actor", lambda t: t.gap, label="Our Actor ({X})"))  # Table 2: no gate
+register(Variant("critic", _critic_ablation, label="Our Critic ({X})", live_q=True))  # Table 2: via the critic
+_BUILT_IN_DONE = True
+BUILT_IN = names()
+
+
 def coop_loss(
-    variant: str,
+    variant: str | Variant,
     i,
     a_live: jax.Array,
     actions: jax.Array,
@@ -75,46 +183,32 @@ def coop_loss(
     """Collaborative loss L_i of actor ``i``.
 
     Args:
-      variant: ``"none"``, ``"I"`` (Eq. 7), ``"II"`` (Eqs. 8-9), ``"actor"`` or ``"critic"`` (the Table 2
-        ablations, spec 3.4).
+      variant: a registered ``Variant`` or its name: ``"none"``, ``"I"`` (Eq. 7), ``"II"`` (Eqs. 8-9),
+        ``"actor"`` or ``"critic"`` (the Table 2 ablations, spec 3.4), or a plugin's.
       i: index of the actor being trained (may be a traced integer).
       a_live: [B, m] actor i's action mu_i(s), with gradient.
       actions: [n, B, m] every actor's current action (detached here).
       self_values: [n, B] q_k = Q_k(s, a_k) (detached here); they only gate.
-      cross_values: [n, B] Q_i(s, a_k), critic i on every actor's action (``"II"`` only).
+      cross_values: [n, B] Q_i(s, a_k), critic i on every actor's action (``Variant.cross``: ``"II"``).
       value: optional [B] V(s) (``"II"`` only): subtracted from both advantages, it cancels (spec 3.3), so
         by default the indicator is Q_i(s, a_k) > Q_i(s, a_i); given, the literal A_ik > A_ii is used.
-      q_live: [B] Q_i(s, mu_i(s)) with gradient into actor i (``"critic"`` only).
+      q_live: [B] Q_i(s, mu_i(s)) with gradient into actor i (``Variant.live_q``: ``"critic"``).
       reduction: how the squared action gap reduces over the m action dims (spec A6): ``"sum"`` (the
         squared L2 norm, default) or ``"mean"`` (the norm / m, a scale that does not grow with m).
 
     Returns the scalar loss: sum over k != i of the batch mean.
     """
-    if variant == "none":
+    v = get(variant) if isinstance(variant, str) else variant
+    if v.per_partner is None:
         return jnp.zeros((), a_live.dtype)
     if reduction not in REDUCTIONS:
         raise ValueError(f"unknown reduction {reduction!r}; choose one of {', '.join(REDUCTIONS)}")
+    if v.cross and cross_values is None:
+        raise ValueError(f"coop {v.name!r} needs cross_values (Q_i(s, a_k))")
+    if v.live_q and q_live is None:
+        raise ValueError(f"coop {v.name!r} needs q_live (Q_i(s, mu_i(s)) with gradient)")
     actions, self_values = sg(actions), sg(self_values)
     reduce = jnp.sum if reduction == "sum" else jnp.mean
     gap = reduce((actions - a_live[None]) ** 2, axis=-1)  # [n, B] ||sg[a_k] - a_i||^2 (or / m)
     gate = heaviside_half(self_values - self_values[i][None])  # Fs(q_k - q_i), [n, B]
-    if variant == "I":
-        return _sum_over_others(i, gate * gap)
-    if variant == "actor":
-        return _sum_over_others(i, gap)
-    if variant == "II":
-        if cross_values is None:
-            raise ValueError("coop 'II' needs cross_values (Q_i(s, a_k))")
-        advantage = sg(cross_values)  # Q_i(s, a_k): A_ik up to the V(s) that both sides share
-        if value is not None:
-            advantage = advantage - sg(value)[None]  # the literal A_ik = Q_i(s, a_k) - V(s)
-        # Strict '>' (spec A10): imitate a_k only when critic i rates it above a_i; else the target is
-        # a_i itself, whose squared distance is 0.
-        imitate = (advantage > advantage[i][None]).astype(gap.dtype)
-        return _sum_over_others(i, gate * imitate * gap)
-    if variant == "critic":
-        if q_live is None:
-            raise ValueError("coop 'critic' needs q_live (Q_i(s, mu_i(s)) with gradient)")
-        # max(0, sg[q_k] - Q_i(s, a_i)) = gate * (sg[q_k] - q_i), gradient through critic i into actor i.
-        return _sum_over_others(i, gate * (self_values - q_live[None]))
-    raise ValueError(f"unknown coop variant {variant!r}; choose one of {', '.join(VARIANTS)}")
+    return _sum_over_others(i, v.per_partner(Terms(i, gap, gate, self_values, cross_values, value, q_live)))

@@ -8,8 +8,8 @@ This is the one place that knows the update order (spec 4.3). Per training itera
    stacked parameters (Gauss-Seidel, no Python loop at run time; ``pair_step``): pair p's target ->
    ``critic_update`` -> (on actor iterations) ``actor_update`` on ``actor_loss`` = base actor loss +
    collaborative loss -> (on target iterations) ``target_update`` of pair p's targets;
-3. with ``--coop II --value-net train``, Implementation II's value net V (``coopac.value_net``), fitted once on
-   the critic targets step 2 exposed;
+3. with ``--value-net train`` and a variant that has one (``Variant.value_net``: II), its value net V
+   (``coopac.value_net``), fitted once on the critic targets step 2 exposed;
 4. the iteration counter.
 
 The collaborative loss reuses what the actor step computes anyway: pair p's own action and self-value are
@@ -29,14 +29,25 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from coopac import coop as variants
 from coopac import nets, value_net
 from coopac.buffer import Layout
-from coopac.coop import coop_loss, select_pair
+from coopac.coop import Variant, compete, coop_loss
 from coopac.methods.base import Ctx, Method
 from coopac.nets import optimiser_step
 
 sg = jax.lax.stop_gradient
 STAT_KEYS = ("critic_loss", "actor_loss", "coop_loss", "value_loss", "q", "critic_updates", "actor_updates")
+
+
+class PairOut(NamedTuple):
+    """What a pair step (``pair_step``) gives back besides the state: its scalar ``metrics`` (critic_loss, q;
+    actor_loss, coop_loss on actor iterations), its critic target ``y [B]`` (the value net's Q^) and, where V
+    is trained on the minibatch every pair shares, V's target ``v_hat [B]`` (else None)."""
+
+    metrics: dict
+    y: jax.Array
+    v_hat: jax.Array | None
 
 
 class TrainState(NamedTuple):
@@ -62,20 +73,22 @@ def partners(p, n: int):
     return (p + 1 + jnp.arange(n - 1)) % n
 
 
-def partner_inputs(actor, critic, obs, p, n: int, coop: str):
+def partner_inputs(actor, critic, obs, p, n: int, variant: Variant):
     """What pair ``p``'s collaborative loss needs of its n - 1 partners (``partners``, in that order): their
-    actions a_k [n-1, B, m], self-values q_k = Q_k(s, a_k) [n-1, B] and, for II, critic p on their actions
-    [n-1, B] (else None), all detached. Pair p's own a_p and q_p are the actor loss's live values."""
+    actions a_k [n-1, B, m], self-values q_k = Q_k(s, a_k) [n-1, B] and, for a variant that reads them
+    (``Variant.cross``: II), critic p on their actions [n-1, B] (else None), all detached. Pair p's own a_p and
+    q_p are the actor loss's live values."""
     ks = partners(p, n)
     actions = nets.actors_apply(nets.index(actor, ks), obs)
     self_q = nets.critics_apply_paired(nets.index(critic, ks), obs, actions)
-    cross = nets.critic_on_actions(critic, p, obs, actions) if coop == "II" else None
+    cross = nets.critic_on_actions(critic, p, obs, actions) if variant.cross else None
     return sg(actions), sg(self_q), cross
 
 
 def cross_values(critic, obs, actions, self_q, i):
-    """II's Q_i(s, a_k) for every k, [n, B]: critic ``i`` on its n - 1 partners' actions ``actions [n, B, m]``;
-    Q_i(s, a_i) is the self-value ``self_q[i]``, already computed, so n(n - 1) critic passes instead of n^2."""
+    """``Variant.cross``'s Q_i(s, a_k) for every k, [n, B]: critic ``i`` on its n - 1 partners' actions
+    ``actions [n, B, m]``; Q_i(s, a_i) is the self-value ``self_q[i]``, already computed, so n(n - 1) critic
+    passes instead of n^2."""
     n = actions.shape[0]
     ks = partners(i, n)
     q = nets.critic_on_actions(critic, i, obs, actions[ks])
@@ -93,7 +106,7 @@ def critic_update(method: Method, optimiser, ctx: Ctx, p, params, opt_state, y):
     return optimiser_step(optimiser, loss_fn, params, opt_state)
 
 
-def actor_loss(aparams, critic_p, obs, weight, coop: str, reduction: str, partner=None):
+def actor_loss(aparams, critic_p, obs, weight, variant: Variant, reduction: str, partner=None):
     """Pair p's actor loss: base term -weight * mean_s Q_p(s, mu_p(s)) plus, with a ``partner_inputs`` tuple, the
     collaborative loss (``coop_loss``). Returns (total, (base, collaborative))."""
     a = nets.actor_apply(aparams, obs)
@@ -108,23 +121,23 @@ def actor_loss(aparams, critic_p, obs, weight, coop: str, reduction: str, partne
     actions = jnp.concatenate([sg(a)[None], partner_actions])
     self_q = jnp.concatenate([own_q, partner_q])
     cross = None if partner_cross is None else jnp.concatenate([own_q, partner_cross])
-    coop_term = coop_loss(coop, 0, a, actions, self_q, cross, q_live=q, reduction=reduction)
+    coop_term = coop_loss(variant, 0, a, actions, self_q, cross, q_live=q, reduction=reduction)
     return base + coop_term, (base, coop_term)
 
 
-def joint_actor_loss(aparams, own_critics, obs, weights, coop: str, reduction: str):
+def joint_actor_loss(aparams, own_critics, obs, weights, variant: Variant, reduction: str):
     """Every pair's ``actor_loss`` summed, from one live pass of all actors and their critics: the gate's a_k and
     q_k are this pass's values, detached, so no second evaluation. Returns (total, (base, collaborative))."""
     a = nets.actors_apply(aparams, obs)  # [n, B, m]
     q = nets.critics_apply_paired(own_critics, obs, a)  # [n, B]
     base = -jnp.sum(weights * q.mean(axis=1))
-    if coop == "none":
+    if variant.per_partner is None:
         return base, (base, jnp.zeros(()))
     actions, self_q = sg(a), sg(q)
 
     def loss_i(i):
-        cross = cross_values(own_critics, obs, actions, self_q, i) if coop == "II" else None
-        return coop_loss(coop, i, a[i], actions, self_q, cross, q_live=q[i], reduction=reduction)
+        cross = cross_values(own_critics, obs, actions, self_q, i) if variant.cross else None
+        return coop_loss(variant, i, a[i], actions, self_q, cross, q_live=q[i], reduction=reduction)
 
     coop_term = jax.vmap(loss_i)(jnp.arange(a.shape[0])).sum()
     return base + coop_term, (base, coop_term)
@@ -165,7 +178,7 @@ def accumulate(stats: dict, metrics: dict, do_actor: bool) -> dict:
 
 
 def act(st: TrainState, obs: jax.Array, explore: bool, noise_std: float, noise_before_select: bool, selection: str):
-    """Competitive action selection (spec 3.5) for states ``obs [N, o]``: every actor proposes, ``select_pair``
+    """Competitive action selection (spec 3.5) for states ``obs [N, o]``: every actor proposes, ``compete``
     picks by the critics. Returns ``(state, action [N, m], pick [N])``; ``pick`` is the index of the acting
     pair. With ``explore`` Gaussian noise is added after selection (before it with ``noise_before_select``),
     and the state's key advances."""
@@ -176,8 +189,7 @@ def act(st: TrainState, obs: jax.Array, explore: bool, noise_std: float, noise_b
         noise = noise_std * jax.random.normal(k_noise, a.shape[1:])
         if noise_before_select:
             a = jnp.clip(a + noise[None], -1.0, 1.0)
-    pick = select_pair(st.critic, obs, a, selection)
-    action = jnp.take_along_axis(a, pick[None, :, None], axis=0)[0]
+    action, pick = compete(st.critic, obs, a, selection)
     if explore and not noise_before_select:
         action = jnp.clip(action + noise, -1.0, 1.0)
     return st, action, pick
@@ -186,18 +198,20 @@ def act(st: TrainState, obs: jax.Array, explore: bool, noise_std: float, noise_b
 class Learner:
     """n actors x m critics for one method and one coop variant: ``init``, ``update``, ``act`` of one seed.
 
-    ``n_actors``/``n_critics``: the method's own layout when ``coop == "none"`` and ``pairs`` is unset, else
-    ``pairs`` (or the method's ``wrapped_pairs``) of each.
+    ``coop``: a registered ``coopac.coop.Variant`` or its name. ``n_actors``/``n_critics``: the method's own
+    layout for the base method (``"none"``) with ``pairs`` unset, else ``pairs`` (or the method's
+    ``wrapped_pairs``) of each.
     """
 
-    def __init__(self, method: Method, coop: str, cfg, obs_dim: int, act_dim: int, consts: dict):
+    def __init__(self, method: Method, coop: str | Variant, cfg, obs_dim: int, act_dim: int, consts: dict):
         self.method = m = method.resolved(consts)
-        self.coop, self.cfg, self.consts = coop, cfg, consts
-        self.coop_reduction = getattr(cfg, "coop_reduction", "sum")
-        self.train_value = coop == "II" and getattr(cfg, "value_net", "skip") == "train"
+        self.variant = variants.get(coop) if isinstance(coop, str) else coop
+        self.coop, self.cfg, self.consts = self.variant.name, cfg, consts
+        self.coop_reduction = cfg.coop_reduction
+        self.train_value = self.variant.value_net and cfg.value_net == "train"
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.layout = Layout(obs_dim, act_dim)
-        if coop == "none" and cfg.pairs is None:
+        if self.variant.per_partner is None and cfg.pairs is None:
             self.n_actors, self.n_critics = m.actors, m.critics
         else:
             self.n_actors = self.n_critics = cfg.pairs or m.wrapped_pairs
@@ -257,11 +271,10 @@ class Learner:
             st = st._replace(extra=extra)
             metrics.update(extra_metrics)
         if self.joint:
-            st, pair_metrics = self.joint_step(st, first, k_pairs, do_actor, do_target)
+            st, pair_metrics, v_hat = self.joint_step(st, first, k_pairs, do_actor, do_target)
         else:
-            st, pair_metrics = self.sequential_step(st, batch, k_pairs, do_actor, do_target)
+            st, pair_metrics, v_hat = self.sequential_step(st, batch, k_pairs, do_actor, do_target)
         if self.train_value:  # coopac.value_net, on the first minibatch's states
-            v_hat = pair_metrics.pop("v_hat")
             metrics["value_loss"], value, value_opt = value_net.step(
                 self.value_opt, st.value, st.value_opt, batch["obs"][: v_hat.shape[0]], v_hat
             )
@@ -273,7 +286,7 @@ class Learner:
         return st._replace(extra=extra, it=st.it + 1), metrics
 
     def pair_step(self, st: TrainState, batch: dict, p, key, do_actor: bool, do_target: bool):
-        """Pair ``p``'s step: target -> critic update -> actor update -> targets. Returns (state, metrics)."""
+        """Pair ``p``'s step: target -> critic update -> actor update -> targets. Returns (state, ``PairOut``)."""
         m = self.method
         b = nets.index(batch, p if self.n_batches > 1 else 0)
         ctx = self.ctx(st, b)
@@ -281,18 +294,19 @@ class Learner:
         c_loss, cp, copt = critic_update(
             m, self.critic_opt, ctx, p, nets.index(st.critic, p), nets.index(st.critic_opt, p), y
         )
-        out = {"critic_loss": c_loss, "q": y.mean(), "y": y}  # y: the value net's Q^
+        out = {"critic_loss": c_loss, "q": y.mean()}
+        v_hat = None
         if self.train_value and self.n_batches == 1:  # Q~ with the critics this pair's target saw (ctx's)
-            out["v_hat"] = value_net.target(m, ctx, p, key, y)
+            v_hat = value_net.target(m, ctx, p, key, y)
         st = st._replace(critic=nets.set_index(st.critic, p, cp), critic_opt=nets.set_index(st.critic_opt, p, copt))
         if do_actor:
             weight = m.actor_weight(ctx.replace(critic=st.critic), p)
             partner = None
-            if self.coop != "none":
-                partner = partner_inputs(st.actor, st.critic, b["obs"], p, self.n_actors, self.coop)
+            if self.variant.per_partner is not None:
+                partner = partner_inputs(st.actor, st.critic, b["obs"], p, self.n_actors, self.variant)
 
             def loss_fn(aparams):
-                return actor_loss(aparams, cp, b["obs"], weight, self.coop, self.coop_reduction, partner)
+                return actor_loss(aparams, cp, b["obs"], weight, self.variant, self.coop_reduction, partner)
 
             ap, aopt = nets.index(st.actor, p), nets.index(st.actor_opt, p)
             (_, (out["actor_loss"], out["coop_loss"])), ap, aopt = optimiser_step(
@@ -301,38 +315,36 @@ class Learner:
             st = st._replace(actor=nets.set_index(st.actor, p, ap), actor_opt=nets.set_index(st.actor_opt, p, aopt))
         if do_target:
             st = target_update(st, p, self.cfg.tau)
-        return st, out
+        return st, PairOut(out, y, v_hat)
 
     def sequential_step(self, st: TrainState, batch: dict, key, do_actor: bool, do_target: bool):
-        """The pairs in turn (``pair_step`` scanned over p). Metrics are means over pairs; with a trained V,
-        ``v_hat [1, B]`` is its target (``coopac.value_net``: the min over pairs, or pair 0's)."""
+        """The pairs in turn (``pair_step`` scanned over p). Returns (state, metrics: means over pairs,
+        ``v_hat [1, B]``: a trained V's target, ``coopac.value_net``'s min over pairs or pair 0's, else None)."""
         keys = jax.random.split(key, self.n_actors)
         first = st  # pair 0's target saw these critics
 
         def body(st, xs):
             return self.pair_step(st, batch, xs[0], xs[1], do_actor, do_target)
 
-        st, per_pair = jax.lax.scan(body, st, (jnp.arange(self.n_actors), keys))
-        ys = per_pair.pop("y")
-        if "v_hat" in per_pair:  # one shared minibatch: the min over pairs (A13)
-            per_pair["v_hat"] = per_pair["v_hat"].min(axis=0)[None]
+        st, outs = jax.lax.scan(body, st, (jnp.arange(self.n_actors), keys))
+        v_hat = None
+        if outs.v_hat is not None:  # one shared minibatch: the min over pairs (A13)
+            v_hat = outs.v_hat.min(axis=0)[None]
         elif self.train_value:  # each pair its own: pair 0's minibatch and target
             ctx0 = self.ctx(first, nets.index(batch, 0))
-            per_pair["v_hat"] = value_net.target(self.method, ctx0, 0, keys[0], ys[0])[None]
-        v_hat = per_pair.pop("v_hat", None)
-        metrics = jax.tree.map(jnp.mean, per_pair)
-        return st, metrics if v_hat is None else dict(metrics, v_hat=v_hat)
+            v_hat = value_net.target(self.method, ctx0, 0, keys[0], outs.y[0])[None]
+        return st, jax.tree.map(jnp.mean, outs.metrics), v_hat
 
     def joint_step(self, st: TrainState, b: dict, key, do_actor: bool, do_target: bool):
         """Every critic at once on its pair's target, then every actor at once (one live pass of all actors and
-        their critics, which also holds every pair's collaborative-loss inputs), then every target."""
+        their critics, which also holds every pair's collaborative-loss inputs), then every target. Returns
+        (state, metrics, ``v_hat [1, B]``: a trained V's target, else None)."""
         m, n = self.method, self.n_actors
         ctx = self.ctx(st, b)
         pairs = jnp.arange(n)
         ys = sg(jax.vmap(lambda p: m.target(ctx, p, key))(pairs))  # one shared noise draw
         metrics = {"q": ys.mean()}
-        if self.train_value:
-            metrics["v_hat"] = value_net.target(m, ctx, None, key, ys).min(axis=0)[None]
+        v_hat = value_net.target(m, ctx, None, key, ys).min(axis=0)[None] if self.train_value else None
 
         def critic_loss_fn(cparams):
             pred = nets.critics_apply(cparams, b["obs"], b["action"])  # [C, B]
@@ -350,7 +362,7 @@ class Learner:
             (_, (a_loss, co_loss)), actor, actor_opt = optimiser_step(
                 self.actor_opt,
                 lambda ap: joint_actor_loss(
-                    ap, nets.index(st.critic, pairs), b["obs"], weights, self.coop, self.coop_reduction
+                    ap, nets.index(st.critic, pairs), b["obs"], weights, self.variant, self.coop_reduction
                 ),
                 st.actor,
                 st.actor_opt,
@@ -361,7 +373,7 @@ class Learner:
             metrics.update(actor_loss=a_loss / n, coop_loss=co_loss / n)
         if do_target:
             st = targets_update(st, self.cfg.tau)
-        return st, metrics
+        return st, metrics, v_hat
 
     def act(self, st: TrainState, obs: jax.Array, explore: bool):
         """``act`` with this run's exploration noise and the method's selection rule."""

@@ -173,11 +173,9 @@ class Policy:
 
 
 def _greedy(actor, critic, obs, selection):
-    from coopac.coop import select_pair
+    from coopac.coop import compete
 
-    a = nets.actors_apply(actor, obs)  # [n, N, m]
-    pick = select_pair(critic, obs, a, selection)
-    return jnp.take_along_axis(a, pick[None, :, None], axis=0)[0], pick
+    return compete(critic, obs, nets.actors_apply(actor, obs), selection)  # every actor proposes [n, N, m]
 
 
 # -- loading --------------------------------------------------------------------------------------------

@@ -164,12 +164,13 @@ def estimate_memory(learner, cfg, seeds: int, capacity: int, concurrent: int = 1
     if learner.train_value:
         params += 3 * 4 * _mlp_weights(nets.value_sizes(o, list(cfg.value_hidden)))
     width = sum(hid) + m + 1
-    if learner.coop == "none":
+    variant = learner.variant
+    if variant.per_partner is None:
         evaluated = n + c
     elif learner.joint:
-        evaluated = n + c * (n if learner.coop == "II" else 1)
+        evaluated = n + c * (n if variant.cross else 1)
     else:
-        evaluated = 2 * n + (n if learner.coop == "II" else 0)
+        evaluated = 2 * n + (n if variant.cross else 0)
     temporaries = 3 * 4 * cfg.batch_size * learner.n_batches * width * evaluated
     out = {
         "runtime": RUNTIME_BYTES,

@@ -20,6 +20,7 @@ import numpy as np
 
 import coopac
 from coopac import checkpoint as ckpt
+from coopac import coop as variants
 from coopac import envs as envs_mod
 from coopac import methods, resources, rundir, stopping, tracking
 from coopac import resume as resume_mod
@@ -130,6 +131,7 @@ class Trainer:
                 "actor_delay": self.learner.actor_delay,
                 "confidence": self.method.confidence,
             },
+            "variant": {"name": self.learner.variant.name, "module": variants.module_of(self.learner.variant.name)},
         }
 
     # -- setup --------------------------------------------------------------------------------------

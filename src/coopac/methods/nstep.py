@@ -29,6 +29,7 @@ def smooth_rewards(rewards: np.ndarray, consts: dict) -> np.ndarray:
 
 
 def _value_opt(cfg):
+    """V_N's Adam (a description only: its state lives in ``extra["v_opt"]``)."""
     return optax.adam(cfg.lr_value)
 
 
@@ -48,9 +49,8 @@ def update_value(ctx: Ctx, extra, key):
     def loss_fn(vp):
         return jnp.mean((nets.value_apply(vp, b["obs"]) - target) ** 2)
 
-    loss, grads = jax.value_and_grad(loss_fn)(extra["v"])
-    updates, opt = _value_opt(ctx.cfg).update(grads, extra["v_opt"], extra["v"])
-    return dict(extra, v=optax.apply_updates(extra["v"], updates), v_opt=opt), {"vn_loss": loss}
+    loss, v, v_opt = nets.optimiser_step(_value_opt(ctx.cfg), loss_fn, extra["v"], extra["v_opt"])
+    return dict(extra, v=v, v_opt=v_opt), {"vn_loss": loss}
 
 
 def nstep_critic_loss(ctx: Ctx, p, pred, y):

@@ -9,7 +9,7 @@ from collections import defaultdict
 import numpy as np
 
 from coopac import stats
-from coopac.report.runs import VARIANT_NAMES, Run, group
+from coopac.report.runs import Run, group, variant_rank
 
 
 @contextlib.contextmanager
@@ -73,7 +73,7 @@ def aggregates(runs: list[Run], reps: int = 2000, seed: int = 0, min_seeds: int 
     """IQM per coop variant, probability of improvement over the base, performance profiles (rliable), on the
     normalised final returns of the cells with at least ``min_seeds`` seeds; ``left_out`` lists the others."""
     norm, refs, few = normalised_finals(runs, normalise, min_seeds)
-    coops = sorted({k[2] for k in norm}, key=lambda c: list(VARIANT_NAMES).index(c) if c in VARIANT_NAMES else 9)
+    coops = sorted({k[2] for k in norm}, key=variant_rank)
     base_tasks = sorted({(k[0], k[1]) for k in norm if k[2] == "none"})
     result = {
         "iqm": {},

@@ -10,7 +10,7 @@ import numpy as np
 
 from coopac import paper, stats
 from coopac.methods.constants import env_family
-from coopac.report.runs import VARIANT_NAMES, Run, title, variant_name
+from coopac.report.runs import Run, title, variant_label, variant_name, variant_rank
 from coopac.report.tables import shown
 
 DPI = 300
@@ -32,7 +32,7 @@ def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
         coop, pairs, tag, coop_tag = label
         return (
             tag,
-            list(VARIANT_NAMES).index(coop) if coop in VARIANT_NAMES else len(VARIANT_NAMES),
+            variant_rank(coop),
             pairs or 0,
             coop,
             coop_tag,
@@ -118,7 +118,7 @@ def profile_plot(agg: dict, path: str) -> bool:
     methods = sorted({algo for _, algo in agg["tasks"]})
     x = title(methods[0]) if len(methods) == 1 else "X"
     for coop, curve in agg["profiles"]["curves"].items():
-        (line,) = ax.plot(taus, curve, label=VARIANT_NAMES.get(coop, "{X} " + coop).format(X=x))
+        (line,) = ax.plot(taus, curve, label=variant_label(coop, x))
         if coop in bands:
             ax.fill_between(taus, bands[coop][0], bands[coop][1], alpha=0.2, color=line.get_color())
     if agg["normalise"] == "base":

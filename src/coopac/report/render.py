@@ -11,7 +11,7 @@ import numpy as np
 
 from coopac import paper
 from coopac.methods.constants import env_family
-from coopac.report.runs import VARIANT_NAMES, Run
+from coopac.report.runs import Run, variant_rank
 from coopac.report.tables import algo_order, budget_note, env_order
 
 BOLD_CAPTIONS = {
@@ -189,13 +189,13 @@ def table_csv(rows) -> str:
 
 def by_cell(runs: list[Run]) -> list[Run]:
     """The runs in the tables' order (env, method, variant, configuration), then by seed."""
-    envs, algos, variants = env_order(runs), algo_order(runs), list(VARIANT_NAMES)
+    envs, algos = env_order(runs), algo_order(runs)
     return sorted(
         runs,
         key=lambda r: (
             envs.index(r.env),
             algos.index(r.algo),
-            variants.index(r.coop) if r.coop in variants else len(variants),
+            variant_rank(r.coop),
             r.coop,
             r.pairs or -1,
             r.tag,

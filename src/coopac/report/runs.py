@@ -13,14 +13,6 @@ from coopac import rundir
 from coopac.config import RECORDED_BEFORE_FIELD, Config
 from coopac.errors import UserError
 
-VARIANT_NAMES = {
-    "none": "{X}",
-    "I": "Our {X} (I)",
-    "II": "Our {X} (II)",
-    "actor": "Our Actor ({X})",
-    "critic": "Our Critic ({X})",
-}
-
 
 def title(algo: str) -> str:
     """A method's display name, from its registration (``Method.title``); the algo itself if unknown here."""
@@ -32,9 +24,27 @@ def title(algo: str) -> str:
         return algo
 
 
+def variant_rank(coop: str) -> int:
+    """Where a variant sorts: the registry's order (the base method, I, II, the ablations), then plugins'."""
+    from coopac import coop as variants
+
+    names = variants.names()
+    return names.index(coop) if coop in names else len(names)
+
+
+def variant_label(coop: str, base: str) -> str:
+    """ "Our {base} (II)": the registered variant's label (``Variant.label``) for the method title ``base``."""
+    from coopac import coop as variants
+
+    try:
+        return variants.get(coop).title(base)
+    except ValueError:  # a plugin's variant that is not importable here
+        return f"{base} {coop}"
+
+
 def variant_name(algo: str, coop: str, pairs: int | None = None, tag: str = "", coop_tag: str = "") -> str:
     """ "Our DARC (II)", with the pair count and the settings that set the run apart, e.g. "TD3 [batch 100]"."""
-    name = VARIANT_NAMES.get(coop, "{X} " + coop).format(X=title(algo))
+    name = variant_label(coop, title(algo))
     name += "" if pairs is None else f" n={pairs}"
     extra = ", ".join(t for t in (tag, coop_tag) if t)
     return name + (f" [{extra}]" if extra else "")
