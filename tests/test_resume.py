@@ -98,7 +98,6 @@ def test_resume_in_process_with_nstep_staging(make_config, tmp_path):
     ref = Trainer(make_config(out=str(tmp_path / "ref"), **kw), progress=False, tensorboard=False)
     ref.run()
     first = Trainer(make_config(out=str(tmp_path / "cut"), **dict(kw, steps=800)), progress=False, tensorboard=False)
-    first.cfg.steps = 400  # stop early, as if killed right after the step-400 checkpoint
 
     class Stop(Exception):
         pass
@@ -110,8 +109,7 @@ def test_resume_in_process_with_nstep_staging(make_config, tmp_path):
         if first.t == 400:
             raise Stop
 
-    first.save_checkpoint = save_then_stop
-    first.cfg.steps = 800
+    first.save_checkpoint = save_then_stop  # stop early, as if killed right after the step-400 checkpoint
     with pytest.raises(Stop):
         first.run()
     again = Trainer(make_config(out=str(tmp_path / "cut"), **kw), resume=True, progress=False, tensorboard=False)

@@ -346,8 +346,7 @@ def resume_config(run_dir: str) -> Config:
             f"--resume {run_dir!r}: config.json says seed {seed}, so the directory must be named "
             f"seed{seed}; rename it back"
         )
-    cfg.out = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(run_dir))))
-    return cfg
+    return dataclasses.replace(cfg, out=os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(run_dir)))))
 
 
 def main(argv: list[str] | None = None) -> int:

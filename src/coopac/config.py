@@ -27,7 +27,7 @@ def _f(default, help: str, **kw):
     return field(default=default, metadata={"help": help, **kw})
 
 
-@dataclass
+@dataclass(frozen=True)
 class Config:
     algo: str = _f("td3", f"base method: {', '.join(ALGOS)}, or one a plugin registers (--import)")
     preset: str = _f(

@@ -126,12 +126,9 @@ def given_fields(args: argparse.Namespace) -> set:
 
 def config_from_args(args: argparse.Namespace, base: Config | None = None) -> Config:
     """``base`` (default: the defaults) with every Config flag that was given set on it."""
-    cfg = base or Config()
+    changes = {}
     for f in dataclasses.fields(Config):
         value = getattr(args, f.name, None)
-        if value is None:
-            continue
-        if f.name == "method_args":
-            value = dict(value)
-        setattr(cfg, f.name, value)
-    return cfg
+        if value is not None:
+            changes[f.name] = dict(value) if f.name == "method_args" else value
+    return dataclasses.replace(base or Config(), **changes)

@@ -230,8 +230,7 @@ def base_config(c: Campaign, runs: str, overrides: argparse.Namespace | None = N
     cfg = config_from_args(p.parse_args(list(c.flags)))
     if overrides is not None:
         cfg = config_from_args(overrides, cfg)
-    cfg.out = runs
-    return cfg
+    return dataclasses.replace(cfg, out=runs)
 
 
 def build_jobs(c: Campaign, selected: list, base: Config) -> list:

@@ -9,6 +9,7 @@ which seeds share the process.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import os
 import sys
@@ -80,7 +81,7 @@ class Trainer:
             (cfg.coop != "none" and cfg.pairs == layout.wrapped_pairs)
             or (cfg.coop == "none" and cfg.pairs == layout.actors == layout.critics)
         ):
-            cfg.pairs = None
+            self.cfg = cfg = dataclasses.replace(cfg, pairs=None)
         probe = envs_mod.make_env(cfg.env)
         self.obs_dim, self.act_dim = envs_mod.dims(probe)
         self.scaler = envs_mod.ActionScaler(probe.action_space)
