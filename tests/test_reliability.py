@@ -206,6 +206,35 @@ def test_a_job_another_process_locks_after_the_check_is_busy_not_failed(tmp_path
     assert "FAILED" not in printed and "0/1 jobs done, 0 failed, 1 busy elsewhere" in printed
 
 
+def test_a_job_started_again_never_overwrites_work_and_resolves_its_paths_on_the_driver(tmp_path, monkeypatch):
+    """A job's command is decided where and when it runs (a Ray retry after a lost node): a finished job is
+    not started, a checkpointed one resumes, --overwrite only clears a start killed before any checkpoint,
+    and a relative --out is the driver's directory, not the node's."""
+    from coopac import rundir
+    from coopac.config import Config
+    from coopac.sweep import build_jobs, run_job_process
+
+    monkeypatch.chdir(tmp_path)
+    (job,) = build_jobs(Config(env="Pendulum-v1", seeds=[0, 1], out="runs"), ["Pendulum-v1"], ["td3"], ["none"], False)
+    assert job.cfg.out == os.path.join(str(tmp_path), "runs") and all(os.path.isabs(d) for d in job.dirs)
+    assert "--overwrite" not in job.argv()  # new: nothing to clear
+    os.makedirs(job.dirs[0])
+    rundir.write_json(os.path.join(job.dirs[0], "config.json"), {"config": {}})  # killed while creating seeds
+    assert job.status() == "new" and "--overwrite" in job.argv()
+    os.makedirs(os.path.join(job.dirs[0], "checkpoint"))  # ... but with work in it: never overwritten
+    assert "--overwrite" not in job.argv()
+    for d in job.dirs:
+        os.makedirs(d, exist_ok=True)
+        rundir.write_json(os.path.join(d, "config.json"), {"config": {}})
+    assert job.argv()[:3] == ["train", "--resume", job.dirs[0]]
+    for d in job.dirs:
+        rundir.write_json(os.path.join(d, "done.json"), {"final_return": 0.0})
+    before = tree_digest(str(tmp_path / "runs" / "Pendulum-v1"))
+    code, log = run_job_process(job, 1)  # finished meanwhile (elsewhere): left as it is, not trained again
+    assert code == 0 and open(log).read().rstrip().endswith("done: not started")
+    assert tree_digest(str(tmp_path / "runs" / "Pendulum-v1")) == before
+
+
 # -- one validation layer ---------------------------------------------------------------------------------
 def _config_file(tmp_path, **fields):
     path = tmp_path / "cfg.json"

@@ -721,7 +721,7 @@ def cmd_reproduce(args) -> int:
     overrides = argparse.Namespace(**{k: v for k, v in vars(args).items() if k != "seeds"})  # --seeds selects
     if smoke:  # the protocol scaled down, then any flag given on top
         overrides = _smoke_overrides(overrides)
-    base = base_config(c, runs, overrides)
+    base = base_config(c, os.path.abspath(runs), overrides)  # the driver's path, whatever node a job runs on
     jobs = build_jobs(c, selected, base)
     workers = args.workers or os.cpu_count() or 1
     if args.reproduce_command == "status":

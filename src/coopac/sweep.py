@@ -57,14 +57,20 @@ class Job:
             return "resume"
         return "new"
 
-    def argv(self) -> list[str]:
-        """The train command for the job's current status (decided when it starts, so retries resume)."""
-        if self.status() == "resume":
+    def argv(self, status: str | None = None) -> list[str]:
+        """The train command for the job's ``status`` (its current one by default: decided when it starts,
+        so a retry resumes). Work is never overwritten: ``--overwrite`` only replaces what a start killed
+        before its first checkpoint left (some seeds' config.json)."""
+        status = status or self.status()
+        if status == "resume":
             return ["train", "--resume", self.dirs[0], "--no-progress", *self.train_flags]
         path = os.path.join(self.cfg.out, SWEEP_DIR, "configs", f"{self.name}.json")
         os.makedirs(os.path.dirname(path), exist_ok=True)
         rundir.write_json(path, self.cfg.to_dict())
-        return ["train", "--config", path, "--overwrite", "--no-progress", *self.train_flags]
+        started = [d for d in self.dirs if os.path.exists(os.path.join(d, "config.json"))]
+        untrained = not any(os.path.isdir(os.path.join(d, "checkpoint")) for d in started)
+        overwrite = ["--overwrite"] if started and untrained else []
+        return ["train", "--config", path, *overwrite, "--no-progress", *self.train_flags]
 
 
 def build_jobs(
@@ -84,8 +90,14 @@ def build_jobs(
     for env, algo, coop in itertools.product(envs, algos, coops):
         groups = [[s] for s in base.seeds] if split_seeds else [list(base.seeds)]
         for seeds in groups:
-            cfg = dataclasses.replace(
-                base, env=env, algo=algo, coop=coop, seeds=seeds, method_args=dict(base.method_args)
+            cfg = dataclasses.replace(  # out resolved here, on the driver: never a node's working directory
+                base,
+                env=env,
+                algo=algo,
+                coop=coop,
+                seeds=seeds,
+                method_args=dict(base.method_args),
+                out=os.path.abspath(base.out),
             )
             cfg = presets.apply(cfg, set(explicit))
             cfg.validate()
@@ -139,6 +151,11 @@ def run_job_process(
     path)."""
     log = os.path.join(job.cfg.out, SWEEP_DIR, "logs", f"{job.name}.log")
     os.makedirs(os.path.dirname(log), exist_ok=True)
+    status = job.status()  # now, where it runs: a retry after a lost node finds what the first try left
+    if status in ("done", "busy"):
+        with open(log, "a") as f:
+            f.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {status}: not started\n")
+        return (0 if status == "done" else BUSY), log
     env, start = thread_env(threads), None
     if cpus is not None and pin == "bind":
         env["COOPAC_CPUS"] = cpus
@@ -148,9 +165,10 @@ def run_job_process(
         start = functools.partial(os.sched_setaffinity, 0, parse_cpus(cpus))
     with open(log, "a") as f:
         where = "" if cpus is None or pin == "off" else f" ({pin} CPUs {cpus})"
-        f.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')}{where} {' '.join(job.argv())}\n")
+        command = job.argv(status)
+        f.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')}{where} {' '.join(command)}\n")
         f.flush()
-        argv = [sys.executable, "-m", "coopac", *job.argv()]
+        argv = [sys.executable, "-m", "coopac", *command]
         if deadline is not None:
             argv += ["--stop-by", stopping.iso(deadline)]
         with subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, env=env, preexec_fn=start) as child:
