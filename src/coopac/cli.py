@@ -256,14 +256,16 @@ def cmd_train(args) -> int:
                 "--resume takes the configuration from RUN_DIR/config.json; drop the other flags "
                 "(--steps N alone extends the budget)"
             )
-        extend = args.steps is not None and args.steps != cfg.steps
-        if extend:
-            from coopac import resume as resume_mod
-
-            resume_mod.extension_check(cfg, args.steps)
+        extend_from = cfg.steps if args.steps is not None and args.steps != cfg.steps else None
+        if extend_from is not None and args.steps < extend_from:
+            raise UserError(
+                f"--steps {args.steps} is below the run's budget ({extend_from}): a budget can only grow; to stop "
+                "earlier, resume with --stop-at"
+            )
+        if extend_from is not None:
             cfg = dataclasses.replace(cfg, steps=args.steps)
         run_root = os.path.dirname(os.path.abspath(args.resume))
-        trainer = Trainer(cfg, resume=True, run_root=run_root, extend=extend, **run_flags)
+        trainer = Trainer(cfg, resume=True, run_root=run_root, extend_from=extend_from, **run_flags)
     else:
         from coopac import presets
 

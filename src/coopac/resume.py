@@ -132,20 +132,12 @@ def earlier_budgets(record: dict) -> set[int]:
     return {int(e["from"]) for e in record.get("extended", [])}
 
 
-def extension_check(cfg: Config, steps: int) -> None:
-    """``--resume RUN --steps N`` of a run configured by ``cfg``: a longer budget only, and not for a method
-    whose update reads the budget."""
-    from coopac import methods
-
-    method = methods.get(cfg.algo)
-    if steps < cfg.steps:
-        raise UserError(
-            f"--steps {steps} is below the run's budget ({cfg.steps}): a budget can only grow; to stop earlier, "
-            "resume with --stop-at"
-        )
+def check_extension(method, budget: int, steps: int) -> None:
+    """``--resume RUN --steps N`` extending a run of ``budget`` steps: not for a method whose update reads the
+    budget (``Method.reads_budget``)."""
     if method.reads_budget:
         raise UserError(
-            f"{method.title}'s update reads the budget (--steps {cfg.steps}): an extended run would not be the run "
+            f"{method.title}'s update reads the budget (--steps {budget}): an extended run would not be the run "
             f"trained to {steps}; train a new run with --steps {steps}"
         )
 

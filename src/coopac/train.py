@@ -54,7 +54,7 @@ class Trainer:
         stop_at: int | None = None,
         keep_checkpoints: int = 2,
         stop_by: float | None = None,
-        extend: bool = False,
+        extend_from: int | None = None,
     ):
         cfg.validate()
         self.cfg, self.progress, self.tensorboard = cfg, progress, tensorboard
@@ -86,7 +86,8 @@ class Trainer:
         self.obs_dim, self.act_dim = envs_mod.dims(probe)
         self.scaler = envs_mod.ActionScaler(probe.action_space)
         probe.close()
-        self.learner = Learner(self.method, cfg.coop, cfg, self.obs_dim, self.act_dim, self.consts)
+        self.variant = variants.get(cfg.coop)
+        self.learner = Learner(self.method, self.variant, cfg, self.obs_dim, self.act_dim, self.consts)
         self.S = len(cfg.seeds)
         self.seeds = seeds_mod.runner(self.learner, cfg.seed_batching)
         self.memory = resources.estimate_memory(
@@ -110,7 +111,9 @@ class Trainer:
             )
         if stop_by is not None and not self.ckpt_every:
             raise UserError("--stop-by needs checkpoints to resume from; drop --checkpoint-every 0")
-        run = resume_mod.prepare(cfg, resume, overwrite, run_root, self._config_record, extend)
+        if extend_from is not None:  # --resume RUN --steps N: the run's budget was extend_from
+            resume_mod.check_extension(self.method, extend_from, cfg.steps)
+        run = resume_mod.prepare(cfg, resume, overwrite, run_root, self._config_record, extend_from is not None)
         self.dirs, self.locks, self.resuming, self.records = run.dirs, run.locks, run.resuming, run.records
 
     # -- run directories ----------------------------------------------------------------------------
@@ -132,7 +135,7 @@ class Trainer:
                 "actor_delay": self.learner.actor_delay,
                 "confidence": self.method.confidence,
             },
-            "variant": {"name": self.learner.variant.name, "module": variants.module_of(self.learner.variant.name)},
+            "variant": {"name": self.variant.name, "module": variants.module_of(self.variant.name)},
         }
 
     # -- setup --------------------------------------------------------------------------------------
