@@ -256,14 +256,14 @@ def cmd_train(args) -> int:
                 "--resume takes the configuration from RUN_DIR/config.json; drop the other flags "
                 "(--steps N alone extends the budget)"
             )
-        extend_from = cfg.steps if args.steps is not None and args.steps != cfg.steps else None
-        if extend_from is not None and args.steps < extend_from:
-            raise UserError(
-                f"--steps {args.steps} is below the run's budget ({extend_from}): a budget can only grow; to stop "
-                "earlier, resume with --stop-at"
-            )
-        if extend_from is not None:
-            cfg = dataclasses.replace(cfg, steps=args.steps)
+        extend_from = None  # --steps N: the run's budget grows from its recorded one
+        if args.steps is not None and args.steps != cfg.steps:
+            if args.steps < cfg.steps:
+                raise UserError(
+                    f"--steps {args.steps} is below the run's budget ({cfg.steps}): a budget can only grow; to "
+                    "stop earlier, resume with --stop-at"
+                )
+            extend_from, cfg = cfg.steps, dataclasses.replace(cfg, steps=args.steps)
         run_root = os.path.dirname(os.path.abspath(args.resume))
         trainer = Trainer(cfg, resume=True, run_root=run_root, extend_from=extend_from, **run_flags)
     else:

@@ -126,7 +126,7 @@ def _critic_ablation(t: Terms) -> jax.Array:
 
 
 _REGISTRY: dict[str, Variant] = {}
-_MODULES: dict[str, str] = {}  # the module that registered each user-defined variant
+_MODULES: dict[str, str] = {}  # the module that registered each variant (this one for the built-ins)
 
 
 def register(variant: Variant, replace: bool = False) -> Variant:
@@ -137,8 +137,7 @@ def register(variant: Variant, replace: bool = False) -> Variant:
             f"a coop variant named {variant.name!r} is already registered ({module_of(variant.name) or 'built in'}); "
             "choose another name, or pass replace=True"
         )
-    if _BUILT_IN_DONE:
-        _MODULES[variant.name] = sys._getframe(1).f_globals.get("__name__", "?")
+    _MODULES[variant.name] = sys._getframe(1).f_globals.get("__name__", "?")
     _REGISTRY[variant.name] = variant
     return variant
 
@@ -156,16 +155,15 @@ def names() -> tuple[str, ...]:
 
 def module_of(name: str) -> str | None:
     """The module that registered ``name``, None for a built-in variant."""
-    return _MODULES.get(name)
+    module = _MODULES.get(name)
+    return None if module == __name__ else module
 
 
-_BUILT_IN_DONE = False
 register(Variant("none", None, label="{X}"))  # the base method alone
 register(Variant("I", lambda t: t.gate * t.gap))  # Eq. 7
 register(Variant("II", _imitate_better, cross=True, value_net=True))  # Eqs. 8-9
 register(Variant("actor", lambda t: t.gap, label="Our Actor ({X})"))  # Table 2: no gate
 register(Variant("critic", _critic_ablation, label="Our Critic ({X})", live_q=True))  # Table 2: via the critic
-_BUILT_IN_DONE = True
 BUILT_IN = names()
 
 

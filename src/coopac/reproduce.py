@@ -783,7 +783,7 @@ def _run(jobs: list, args, runs: str, results: str, workers: int) -> int:
     finally:  # however the run stops, the rows of every seed so far are kept
         _print_collected(collect(runs, results, notes, jobs), results, notes)
     failed = sweep.failures(out)
-    print(f"coopac reproduce: {sweep.summary(jobs, failed, out)}", flush=True)
+    print(f"coopac reproduce: {sweep.summary(jobs, out)}", flush=True)
     return 1 if failed else 0
 
 

@@ -86,18 +86,19 @@ def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool,
     if resume:
         grow = []
         for d in existing:
-            old = rundir.read_json(os.path.join(d, "config.json")).get("config", {})
+            stored = rundir.read_json(os.path.join(d, "config.json"))
+            old = dict(stored.get("config", {}))
             old.pop("out", None)
             old = Config.stored_run_key(old) or old  # fields added since the run: their defaults
             if extend and old != key and {**old, "steps": key["steps"]} == key and old["steps"] < key["steps"]:
-                grow.append(d)
+                grow.append((d, stored))
             elif old != key:
                 diff = sorted(k for k in set(old) | set(key) if old.get(k) != key.get(k))
                 raise UserError(
                     f"{d} holds a different run (differs in {', '.join(diff)}); use --overwrite to replace it"
                 )
-        for d in grow:  # after every seed was checked: all of them or none
-            _extend_record(d, cfg.steps)
+        for d, stored in grow:  # after every seed was checked: all of them or none
+            _extend_record(d, stored, cfg.steps)
     if overwrite:
         for d in existing:
             shutil.rmtree(d)
@@ -111,17 +112,16 @@ def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool,
     return resume and len(existing) == len(dirs)
 
 
-def _extend_record(seed_dir: str, steps: int) -> None:
-    """Seed ``seed_dir``'s config.json with the budget ``steps``, its earlier one kept under ``extended``."""
+def _extend_record(seed_dir: str, record: dict, steps: int) -> None:
+    """Seed ``seed_dir``'s config.json (``record``) with the budget ``steps``, its earlier one kept under
+    ``extended``; its done.json removed."""
     import time
 
-    path = os.path.join(seed_dir, "config.json")
-    record = rundir.read_json(path)
     old = record["config"]["steps"]
     entry = {"from": old, "to": steps, "date": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     extended = [*record.get("extended", []), entry]
     record = {**record, "config": {**record["config"], "steps": steps}, "extended": extended}
-    rundir.write_json(path, record)
+    rundir.write_json(os.path.join(seed_dir, "config.json"), record)
     done = os.path.join(seed_dir, "done.json")
     if os.path.exists(done):
         os.unlink(done)

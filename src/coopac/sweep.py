@@ -350,10 +350,11 @@ def failures(results: list[tuple[Job, int, str]]) -> list:
     return [r for r in results if r[1] not in (0, BUSY)]
 
 
-def summary(jobs: list[Job], failed: list, results: list | None = None) -> str:
+def summary(jobs: list[Job], results: list[tuple[Job, int, str]]) -> str:
     """``k/n jobs done, f failed`` (and how many another process holds, and are left to a later run)."""
     done = sum(j.status() == "done" for j in jobs)
-    busy = sum(r[1] == BUSY for r in results or [])
+    failed = failures(results)
+    busy = sum(r[1] == BUSY for r in results)
     left = len(jobs) - done - len(failed) - busy
     return (
         f"{done}/{len(jobs)} jobs done, {len(failed)} failed"
@@ -470,5 +471,5 @@ def cmd_sweep(args) -> int:
     else:
         results = run_local(jobs, workers, threads, progress=not args.no_progress, pin=args.pin, deadline=args.stop_by)
     failed = failures(results)
-    print(f"coopac sweep: {summary(jobs, failed, results)}", flush=True)
+    print(f"coopac sweep: {summary(jobs, results)}", flush=True)
     return 1 if failed else 0
