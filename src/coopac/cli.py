@@ -66,6 +66,13 @@ def build_parser() -> Parser:
         "continues bit-exactly: a long run in chunks",
     )
     add_stop_by_flag(train, "checkpoint the step reached and stop at WHEN")
+    train.add_argument(
+        "--mirror",
+        default=None,
+        metavar="URI",
+        help="copy each seed directory to URI/seed<k> (a path or a pyarrow.fs URI: s3://, gs://, ...) at every "
+        "checkpoint and at the end, in an order that keeps the copy resumable (coopac.mirror)",
+    )
     train.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard events")
     train.add_argument(
         "--track",
@@ -247,6 +254,7 @@ def cmd_train(args) -> int:
         stop_at=args.stop_at,
         keep_checkpoints=args.keep_checkpoints,
         stop_by=args.stop_by,
+        mirror=args.mirror,
     )
     if args.resume is not None:
         args.resume = resume_seed_dir(args.resume)

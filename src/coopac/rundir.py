@@ -150,6 +150,7 @@ def write_segments(seed_dir: str, records: list[dict]) -> None:
 def open_segment(seed_dir: str, first_step: int) -> None:
     """Append this process's segment of the seed (it continues from ``first_step``; 0: from zero), its end
     still open: a process killed outright leaves it so, and the next segment's start says where it ended."""
+    import platform
     import time as _time
 
     record = {
@@ -160,6 +161,7 @@ def open_segment(seed_dir: str, first_step: int) -> None:
         "end": None,
         "versions": versions(),
         "pinning": pinning(),
+        "node": os.environ.get("COOPAC_NODE") or platform.node(),  # the machine (a Ray job: its node's id)
     }
     write_segments(seed_dir, read_segments(seed_dir) + [record])
 

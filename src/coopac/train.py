@@ -24,6 +24,7 @@ from coopac import checkpoint as ckpt
 from coopac import coop as variants
 from coopac import envs as envs_mod
 from coopac import methods, resources, rundir, stopping, tracking
+from coopac import mirror as mirror_mod
 from coopac import resume as resume_mod
 from coopac import seeds as seeds_mod
 from coopac.buffer import ReplayBuffer
@@ -32,6 +33,56 @@ from coopac.errors import NumericalError, UserError
 from coopac.learner import Learner
 from coopac.methods.constants import resolve as resolve_constants
 from coopac.rundir import final_window
+
+
+@dataclasses.dataclass(frozen=True)
+class RunPlan:
+    """What a run of ``cfg`` needs, resolved once (``plan``): the method and its constants, the variant,
+    the learner, the env's dimensions and action scaling, the seed runner and the memory estimate. ``cfg``
+    is the config as recorded (``--pairs`` equal to the default layout dropped: one name per run)."""
+
+    cfg: Config
+    method: methods.Method
+    consts: dict
+    variant: variants.Variant
+    learner: Learner
+    obs_dim: int
+    act_dim: int
+    scaler: envs_mod.ActionScaler
+    seeds: seeds_mod.Loop
+    memory: dict
+
+
+def plan(cfg: Config) -> RunPlan:
+    """``cfg``'s run plan; the warnings of the method's constants for this env are printed once, here."""
+    method = methods.get(cfg.algo)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            consts = resolve_constants(method, cfg.env, cfg.method_args)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    for w in caught:
+        print(f"coopac: warning: {w.message}", file=sys.stderr)
+    try:
+        layout = method.resolved(consts)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    if cfg.pairs is not None and (  # --pairs equal to the default layout is the default run
+        (cfg.coop != "none" and cfg.pairs == layout.wrapped_pairs)
+        or (cfg.coop == "none" and cfg.pairs == layout.actors == layout.critics)
+    ):
+        cfg = dataclasses.replace(cfg, pairs=None)
+    probe = envs_mod.make_env(cfg.env)
+    obs_dim, act_dim = envs_mod.dims(probe)
+    scaler = envs_mod.ActionScaler(probe.action_space)
+    probe.close()
+    variant = variants.get(cfg.coop)
+    learner = Learner(method, variant, cfg, obs_dim, act_dim, consts)
+    S = len(cfg.seeds)
+    runner = seeds_mod.runner(learner, cfg.seed_batching)
+    memory = resources.estimate_memory(learner, cfg, S, min(cfg.buffer_size, cfg.steps), runner.concurrent(S))
+    return RunPlan(cfg, method, consts, variant, learner, obs_dim, act_dim, scaler, runner, memory)
 
 
 class Trainer:
@@ -55,44 +106,23 @@ class Trainer:
         keep_checkpoints: int = 2,
         stop_by: float | None = None,
         extend_from: int | None = None,
+        mirror: str | None = None,
     ):
         cfg.validate()
         self.cfg, self.progress, self.tensorboard = cfg, progress, tensorboard
         check_run_options(cfg, stop_at, keep_checkpoints, track, video_every)
+        if mirror is not None and keep_checkpoints < 2:  # storage keeps the previous one while a push runs
+            raise UserError("--mirror needs --keep-checkpoints of at least 2 (the default)")
+        self.mirror = None if mirror is None else mirror_mod.RunMirror(mirror)
         self.stop_at = stop_at  # train up to this step only: the run stays resumable (a chunk of a long run)
         self.stop_by = stop_by  # seconds since the epoch: checkpoint and stop there (coopac.stopping)
         self.stopped: str | None = None  # why the run stopped before its budget: "deadline", "SIGTERM"
         self.keep_checkpoints, self.track, self.video_every = keep_checkpoints, track, video_every
-        self.method = methods.get(cfg.algo)
-        try:
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always")
-                self.consts = resolve_constants(self.method, cfg.env, cfg.method_args)
-        except ValueError as exc:
-            raise UserError(str(exc)) from None
-        for w in caught:
-            print(f"coopac: warning: {w.message}", file=sys.stderr)
-        # --pairs equal to the default layout is the default run: one name, one row in reports
-        try:
-            layout = self.method.resolved(self.consts)
-        except ValueError as exc:
-            raise UserError(str(exc)) from None
-        if cfg.pairs is not None and (
-            (cfg.coop != "none" and cfg.pairs == layout.wrapped_pairs)
-            or (cfg.coop == "none" and cfg.pairs == layout.actors == layout.critics)
-        ):
-            self.cfg = cfg = dataclasses.replace(cfg, pairs=None)
-        probe = envs_mod.make_env(cfg.env)
-        self.obs_dim, self.act_dim = envs_mod.dims(probe)
-        self.scaler = envs_mod.ActionScaler(probe.action_space)
-        probe.close()
-        self.variant = variants.get(cfg.coop)
-        self.learner = Learner(self.method, self.variant, cfg, self.obs_dim, self.act_dim, self.consts)
-        self.S = len(cfg.seeds)
-        self.seeds = seeds_mod.runner(self.learner, cfg.seed_batching)
-        self.memory = resources.estimate_memory(
-            self.learner, cfg, self.S, min(cfg.buffer_size, cfg.steps), self.seeds.concurrent(self.S)
-        )
+        p = plan(cfg)
+        self.cfg = cfg = p.cfg
+        self.method, self.consts, self.variant, self.learner = p.method, p.consts, p.variant, p.learner
+        self.obs_dim, self.act_dim, self.scaler = p.obs_dim, p.act_dim, p.scaler
+        self.S, self.seeds, self.memory = len(cfg.seeds), p.seeds, p.memory
         limit = resources.default_limit() if max_memory == "auto" else max_memory
         resources.check_memory(self.memory, resources.parse_size(limit) if isinstance(limit, str) else limit)
         if self.learner.n_actors > 8 and cfg.coop != "none":  # the cost grows with n^2: say so before compiling
@@ -188,7 +218,16 @@ class Trainer:
         """Train to ``cfg.steps``; returns the ``done.json`` record of every seed (none when ``stop_at``,
         ``stop_by`` or SIGTERM ended the run before its budget: it is resumable from there)."""
         try:
-            return self._run()
+            records = self._run()
+        except BaseException:
+            if self.mirror is not None:  # what the last checkpoint left, for a retry elsewhere
+                with contextlib.suppress(Exception):
+                    self.mirror.push(self.dirs)
+            raise
+        else:
+            if self.mirror is not None:  # the closed segments and done.json
+                self.mirror.push(self.dirs)
+            return records
         finally:
             for lock in self.locks:  # after done.json: nobody else writes the run before it is complete
                 lock.release()
@@ -437,6 +476,8 @@ class Trainer:
             ckpt.save(root, self.t, state, host, meta, keep=self.keep_checkpoints)
             self.buffers[s].prune_undo(ckpt.oldest_buffer_added(root))
         self.saved_at = self.t
+        if self.mirror is not None:
+            self.mirror.push(self.dirs)
 
     def _env_state(self, s: int, seed_dir: str) -> dict:
         """Seed ``s``'s env snapshot; where it cannot hold the env's own state, said once per run and recorded
