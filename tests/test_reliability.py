@@ -173,7 +173,8 @@ def test_sweep_leaves_a_busy_job_alone(tmp_path, capsys):
     job = Job(cfg)
     lock = rundir.RunLock(job.dirs[0])
     try:
-        assert job.status() == "busy" and _todo([job], "local") == []
+        todo, skipped = _todo([job], "local")
+        assert job.status() == "busy" and todo == [] and [out.state for _, out in skipped] == ["busy"]
         assert "busy elsewhere" in capsys.readouterr().out
     finally:
         lock.release()
@@ -189,9 +190,9 @@ def test_a_job_another_process_locks_after_the_check_is_busy_not_failed(tmp_path
     original = sweep._todo
 
     def then_another_takes_it(jobs, backend):
-        todo = original(jobs, backend)
+        todo, skipped = original(jobs, backend)
         taken.extend(rundir.RunLock(d) for j in todo for d in j.dirs)  # the other process, after our check
-        return todo
+        return todo, skipped
 
     monkeypatch.setattr(sweep, "_todo", then_another_takes_it)
     out = str(tmp_path / "runs")
@@ -230,8 +231,8 @@ def test_a_job_started_again_never_overwrites_work_and_resolves_its_paths_on_the
     for d in job.dirs:
         rundir.write_json(os.path.join(d, "done.json"), {"final_return": 0.0})
     before = tree_digest(str(tmp_path / "runs" / "Pendulum-v1"))
-    code, log = run_job_process(job, 1)  # finished meanwhile (elsewhere): left as it is, not trained again
-    assert code == 0 and open(log).read().rstrip().endswith("done: not started")
+    out = run_job_process(job, 1)  # finished meanwhile (elsewhere): left as it is, not trained again
+    assert out.code == 0 and out.state == "done" and open(out.log).read().rstrip().endswith("done: not started")
     assert tree_digest(str(tmp_path / "runs" / "Pendulum-v1")) == before
 
 
@@ -246,6 +247,7 @@ BAD_TRAIN = [  # (extra train argv, text the one line must contain)
     (["--algo", "foo"], "--algo"),
     (["--coop", "III"], "--coop"),
     (["--coop-reduction", "max"], "--coop-reduction"),
+    (["--mirror", "/tmp/m", "--keep-checkpoints", "1"], "--mirror needs --keep-checkpoints of at least 2"),
     (["--value-net", "maybe"], "--value-net"),
     (["--steps", "0"], "--steps"),
     (["--steps", "abc"], "--steps"),
@@ -327,6 +329,10 @@ BAD_OTHER = [  # (full argv with {out} and {runs}, text)
     (["reproduce", "run", "paper", "--cells", "nosuch:HalfCheetah", "--runs", "{out}"], "has no method 'nosuch'"),
     (["reproduce", "status", "paper", "--runs", "{runs}/seed0/metrics.csv"], "is a file, not a directory"),
     (["reproduce", "status", "coop-darc-100k", "--workers", "0", "--runs", "{out}"], "--workers must be a positive"),
+    (["sweep", "--envs", "Pendulum-v1", "--algos", "td3", "--gpus-per-job", "-1", "--out", "{out}"], "--gpus-per-job"),
+    (["sweep", "--envs", "Pendulum-v1", "--algos", "td3", "--storage", "{out}", "--out", "{out}"], "replaces --out"),
+    (["sweep", "--envs", "Pendulum-v1", "--algos", "td3", "--storage", "nosuch://x/y"], "--storage 'nosuch://x/y'"),
+    (["report", "{runs}", "--storage", "{out}", "--out", "{out}"], "the runs' root or --storage URI"),
 ]
 
 

@@ -140,7 +140,7 @@ def test_a_local_ray_instance_gets_the_cpus_of_workers_times_threads(monkeypatch
     seen = {}
     monkeypatch.setattr(ray, "init", lambda **kw: seen.update(kw))
     monkeypatch.setattr(ray, "shutdown", lambda: None)
-    monkeypatch.setattr(sweep, "_todo", lambda jobs, backend: [])
+    monkeypatch.setattr(sweep, "_todo", lambda jobs, backend: ([], []))
     assert sweep.run_ray([], None, threads=1, retries=0, workers=1) == [] and seen["num_cpus"] == 1
     sweep.run_ray([], None, threads=2, retries=0, workers=3)
     assert seen["num_cpus"] == 6
@@ -215,8 +215,24 @@ def test_pin_modes_place_the_job_and_record_xla_s_cpus(tmp_path, monkeypatch, pi
     cfg = Config(env="Pendulum-v1", steps=300, warmup=100, eval_every=100, eval_episodes=1, batch_size=32)
     cfg = dataclasses.replace(cfg, hidden=[32, 32], buffer_size=2000, seeds=[0], out=str(tmp_path))
     job = sweep.Job(cfg, ("--no-tensorboard",))
-    code, log = sweep.run_job_process(job, 1, cpu, pin)
-    assert code == 0, open(log).read()[-2000:]
+    code, log, state, _ = sweep.run_job_process(job, 1, cpu, pin)
+    assert code == 0 and state == "done", open(log).read()[-2000:]
     assert f"({pin} CPUs {cpu})" in open(log).read()
     record = json.load(open(os.path.join(job.dirs[0], "config.json")))
     assert record["versions"]["cpus"] == (len(allowed_cpus()) if xla_cpus == "all" else 1)
+
+
+def test_a_ray_task_asks_for_its_threads_memory_and_gpu_share():
+    """One task = one job: num_cpus its threads, memory the run's own estimate (so that Ray packs no more
+    jobs on a node than it holds), num_gpus the --gpus-per-job fraction (left out at 0)."""
+    from coopac import sweep
+    from coopac.resources import estimate_memory
+    from coopac.train import plan
+
+    cfg = Config(env="Pendulum-v1", algo="td3", coop="II", seeds=[0, 1], buffer_size=3000, out="/nowhere")
+    job = sweep.Job(cfg)
+    p = plan(cfg)
+    want = estimate_memory(p.learner, cfg, 2, 3000, p.seeds.concurrent(2))["total"]
+    assert sweep.job_resources(job, 2, 0.25) == {"num_cpus": 2, "memory": want, "num_gpus": 0.25}
+    assert sweep.job_resources(job, 1, 0.0) == {"num_cpus": 1, "memory": want}
+    assert want > 2 * 3000 * p.learner.layout.width * 4  # the two seeds' replay buffers, at least

@@ -655,6 +655,9 @@ def add_parser(sub) -> None:
         q.add_argument("--coops", default=None, help="keep these variants, e.g. none,II")
         q.add_argument("--seeds", default=None, help="keep these seeds, e.g. 0-1")
         q.add_argument("--workers", type=int, default=None, help="parallel jobs (default: one per core)")
+        from coopac.sweep import add_pin_flag, add_storage_flags
+
+        add_storage_flags(q, gpus=name == "run")
         q.add_argument(
             "--smoke",
             action="store_true",
@@ -674,8 +677,6 @@ def add_parser(sub) -> None:
             )
             q.add_argument("--ray-address", default=None, help="ray: a running cluster (default: start one here)")
             q.add_argument("--retries", type=int, default=3, help="ray: retries of a failed job (it resumes)")
-            from coopac.sweep import add_pin_flag
-
             add_stop_by_flag(
                 q,
                 "every job checkpoints and stops at WHEN, no job starts after it, and the rows of "
@@ -696,6 +697,12 @@ def cmd_reproduce(args) -> int:
     if args.reproduce_command == "list":
         print(list_text())
         return 0
+    from coopac.sweep import with_storage
+
+    return with_storage(args, "runs", _reproduce)
+
+
+def _reproduce(args, storage) -> int:
     c = campaign(args.campaign)
     smoke = getattr(args, "smoke", False)
     name = c.name + ("-smoke" if smoke else "")
@@ -722,7 +729,9 @@ def cmd_reproduce(args) -> int:
     if smoke:  # the protocol scaled down, then any flag given on top
         overrides = _smoke_overrides(overrides)
     base = base_config(c, os.path.abspath(runs), overrides)  # the driver's path, whatever node a job runs on
-    jobs = build_jobs(c, selected, base)
+    from coopac import sweep
+
+    jobs = sweep.storage_jobs(build_jobs(c, selected, base), storage)
     workers = args.workers or os.cpu_count() or 1
     if args.reproduce_command == "status":
         rows, total = status(jobs, workers, runs, results)
@@ -734,11 +743,16 @@ def cmd_reproduce(args) -> int:
         notes: list = []
         _print_collected(collect(runs, results, notes, jobs), results, notes)
         return 0
-    return _run(jobs, args, runs, results, workers)
+    return _run(jobs, args, runs, results, workers, storage)
 
 
-def _run(jobs: list, args, runs: str, results: str, workers: int) -> int:
-    from coopac import sweep
+def _run(jobs: list, args, runs: str, results: str, workers: int, storage=None) -> int:
+    from coopac import mirror, sweep
+
+    def gather(*_) -> None:  # the rows of every seed so far, into the evidence
+        if storage is not None:
+            mirror.fetch_rows(storage, runs)
+        collect(runs, results, notes, jobs)
 
     rundir.check_out_dir(runs)
     foreign = foreign_seeds(jobs, runs, results)
@@ -752,7 +766,8 @@ def _run(jobs: list, args, runs: str, results: str, workers: int) -> int:
     elsewhere = [j for j in jobs if j.status() != "done" and finished(j, runs, results)]
     jobs = [j for j in jobs if j not in elsewhere]
     print(
-        f"coopac reproduce {args.campaign}: {len(jobs)} job(s) into {runs}, {len(elsewhere)} finished in "
+        f"coopac reproduce {args.campaign}: {len(jobs)} job(s) into {storage.uri if storage else runs}, "
+        f"{len(elsewhere)} finished in "
         f"{results} already; evidence into {results}",
         flush=True,
     )
@@ -767,8 +782,9 @@ def _run(jobs: list, args, runs: str, results: str, workers: int) -> int:
                 args.threads,
                 args.retries,
                 workers=args.workers,
-                on_done=lambda *_: collect(runs, results, notes, jobs),
+                on_done=gather,
                 deadline=args.stop_by,
+                gpus=args.gpus_per_job,
             )
         else:
             out = sweep.run_local(
@@ -776,11 +792,13 @@ def _run(jobs: list, args, runs: str, results: str, workers: int) -> int:
                 workers,
                 args.threads,
                 progress=False,
-                on_done=lambda *_: collect(runs, results, notes, jobs),
+                on_done=gather,
                 pin=args.pin,
                 deadline=args.stop_by,
             )
     finally:  # however the run stops, the rows of every seed so far are kept
+        if storage is not None:
+            mirror.fetch_rows(storage, runs)
         _print_collected(collect(runs, results, notes, jobs), results, notes)
     failed = sweep.failures(out)
     print(f"coopac reproduce: {sweep.summary(jobs, out)}", flush=True)

@@ -12,17 +12,23 @@ no more: the same command later resumes them.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
+import hashlib
 import itertools
 import json
 import os
+import posixpath
 import queue
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
+from typing import NamedTuple
 
 from coopac import rundir, stopping
 from coopac.config import Config
@@ -36,6 +42,7 @@ SWEEP_DIR = ".sweep"
 class Job:
     cfg: Config
     train_flags: tuple = ()  # per-job train flags that are not config (--no-tensorboard, --track, ...)
+    storage: str | None = None  # a storage URI (coopac.mirror): the job trains in node-local scratch, runs live there
 
     @property
     def name(self) -> str:
@@ -47,6 +54,11 @@ class Job:
     def dirs(self) -> list[str]:
         c = self.cfg
         return [rundir.run_path(c.out, c.env, c.algo, c.coop, c.pairs, s) for s in c.seeds]
+
+    @property
+    def rel_dirs(self) -> list[str]:
+        """The seed directories relative to ``--out``: their place on storage."""
+        return [os.path.relpath(d, self.cfg.out).replace(os.sep, "/") for d in self.dirs]
 
     def status(self) -> str:
         if all(os.path.exists(os.path.join(d, "done.json")) for d in self.dirs):
@@ -136,6 +148,75 @@ def thread_env(threads: int) -> dict:
 PIN_MODES = ("bind", "isolate", "off")
 
 
+class Outcome(NamedTuple):
+    """How one job's process ended, decided where it ran: ``state`` is done, stopped (at a checkpoint: it
+    resumes), later (not started: a deadline), busy (another process holds it) or failed; ``finals``: the
+    final return of each seed when done."""
+
+    code: int
+    log: str
+    state: str
+    finals: tuple = ()
+
+
+def _outcome(job: Job, code: int, log: str) -> Outcome:
+    if code == BUSY:
+        return Outcome(code, log, "busy")
+    if code != 0:
+        return Outcome(code, log, "failed")
+    if job.status() != "done":
+        return Outcome(code, log, "stopped")
+    finals = tuple(json.load(open(os.path.join(d, "done.json")))["final_return"] for d in job.dirs)
+    return Outcome(code, log, "done", finals)
+
+
+def scratch_root(storage: str) -> str:
+    """Where a job of ``storage`` trains on this node: ``$COOPAC_SCRATCH`` (default: the temporary
+    directory's ``coopac-scratch``), one directory per storage."""
+    base = os.environ.get("COOPAC_SCRATCH") or os.path.join(tempfile.gettempdir(), "coopac-scratch")
+    return os.path.join(base, hashlib.sha1(storage.encode()).hexdigest()[:12])
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGKILL when the process that started it dies (a Ray worker whose node
+    died), so that no orphan keeps writing to storage beside the retry."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
+def run_from_storage(
+    job: Job, threads: int, cpus=None, pin="off", deadline=None, started=None, before_exec=None
+) -> Outcome:
+    """Run ``job`` in this node's scratch directory: its seed directories restored from storage first
+    (``mirror.pull``), then trained with ``--mirror`` (each checkpoint and the end pushed), its log appended
+    to storage's. A job done there is not run; once done, its scratch copy is removed."""
+    from coopac import mirror
+
+    store = mirror.Storage(job.storage)
+    scratch = scratch_root(store.uri)
+    here = Job(dataclasses.replace(job.cfg, out=scratch), job.train_flags)
+    for d, rel in zip(here.dirs, job.rel_dirs):
+        mirror.pull(store, rel, d)
+    log_rel = f"{SWEEP_DIR}/logs/{job.name}.log"
+    log = os.path.join(scratch, SWEEP_DIR, "logs", f"{job.name}.log")
+    if os.path.exists(log):
+        os.unlink(log)
+    if store.exists(log_rel):  # the log of earlier tries goes on
+        store.get(log_rel, log)
+    root = store.join(posixpath.dirname(job.rel_dirs[0]))
+    here = dataclasses.replace(here, train_flags=(*job.train_flags, "--mirror", root))
+    out = _run_process(here, threads, cpus, pin, deadline, started, before_exec)
+    store.put(out.log, log_rel)
+    if out.state == "done":  # all of it is on storage: nothing stays only on scratch
+        for d in here.dirs:
+            shutil.rmtree(d, ignore_errors=True)
+            with contextlib.suppress(OSError):
+                os.unlink(rundir.lock_path(d))
+    return out._replace(log=store.join(log_rel))
+
+
 def run_job_process(
     job: Job,
     threads: int,
@@ -143,26 +224,34 @@ def run_job_process(
     pin: str = "bind",
     deadline: float | None = None,
     started=None,
-) -> tuple[int, str]:
+    before_exec=None,
+) -> Outcome:
     """Run one job to completion in a child process on ``cpus`` (a ``COOPAC_CPUS`` list) if given: ``bind``
     binds its threads once JAX has started (an unbound run's numbers), ``isolate`` starts it on them (XLA
     then sizes its thread pool for them: faster, other last bits). ``deadline``: the job stops there
-    (``--stop-by``); ``started(process)`` is called with the child once it runs. Returns (exit code, log
-    path)."""
+    (``--stop-by``); ``started(process)`` is called with the child once it runs, ``before_exec()`` in the
+    child before it starts. A job with ``storage`` runs from it (``run_from_storage``)."""
+    if job.storage is not None:
+        return run_from_storage(job, threads, cpus, pin, deadline, started, before_exec)
+    return _run_process(job, threads, cpus, pin, deadline, started, before_exec)
+
+
+def _run_process(job, threads, cpus, pin, deadline, started, before_exec=None) -> Outcome:
     log = os.path.join(job.cfg.out, SWEEP_DIR, "logs", f"{job.name}.log")
     os.makedirs(os.path.dirname(log), exist_ok=True)
     status = job.status()  # now, where it runs: a retry after a lost node finds what the first try left
     if status in ("done", "busy"):
         with open(log, "a") as f:
             f.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {status}: not started\n")
-        return (0 if status == "done" else BUSY), log
-    env, start = thread_env(threads), None
+        return _outcome(job, 0 if status == "done" else BUSY, log)
+    env, hooks = thread_env(threads), [before_exec] if before_exec else []
     if cpus is not None and pin == "bind":
         env["COOPAC_CPUS"] = cpus
     elif cpus is not None and pin == "isolate":
         from coopac.resources import parse_cpus
 
-        start = functools.partial(os.sched_setaffinity, 0, parse_cpus(cpus))
+        hooks.append(functools.partial(os.sched_setaffinity, 0, parse_cpus(cpus)))
+    start = (lambda: [hook() for hook in hooks]) if hooks else None
     with open(log, "a") as f:
         where = "" if cpus is None or pin == "off" else f" ({pin} CPUs {cpus})"
         command = job.argv(status)
@@ -175,7 +264,7 @@ def run_job_process(
             if started is not None:
                 started(child)
             code = child.wait()
-    return code, log
+    return _outcome(job, code, log)
 
 
 def cpu_slots(workers: int, threads: int) -> list[str] | None:
@@ -197,20 +286,22 @@ def default_workers() -> tuple[int, int]:
     return cores, 1
 
 
-def _todo(jobs: list[Job], backend: str) -> list[Job]:
-    """The jobs to launch: not done, and not being trained by another process (its run lock is held)."""
+def _todo(jobs: list[Job], backend: str) -> tuple[list[Job], list[tuple[Job, Outcome]]]:
+    """The jobs to launch (not done, and not being trained by another process: its run lock is held), and
+    the outcomes of the others."""
     status = {id(j): j.status() for j in jobs}
     busy = [j for j in jobs if status[id(j)] == "busy"]
     for j in busy:
         print(f"busy   {j.name}: another coopac process holds its run directory; left to it", flush=True)
     todo = [j for j in jobs if status[id(j)] not in ("done", "busy")]
+    skipped = [(j, Outcome(0 if status[id(j)] == "done" else BUSY, "", status[id(j)])) for j in jobs if j not in todo]
     done = sum(status[id(j)] == "done" for j in jobs)
     print(
         f"coopac sweep{'' if backend == 'local' else f' ({backend})'}: {len(jobs)} jobs, {done} already done, "
         f"{len(busy)} busy elsewhere, {len(todo)} to run",
         flush=True,
     )
-    return todo
+    return todo, skipped
 
 
 def run_local(
@@ -221,12 +312,12 @@ def run_local(
     on_done=None,
     pin: str = "bind",
     deadline: float | None = None,
-) -> list[tuple[Job, int, str]]:
+) -> list[tuple[Job, Outcome]]:
     """Run the jobs not done on ``workers`` parallel processes, each worker's on CPUs of its own where they
-    fit (``cpu_slots``; ``pin``: see ``run_job_process``, or ``off``); ``on_done(job, code, log)`` after each.
+    fit (``cpu_slots``; ``pin``: see ``run_job_process``, or ``off``); ``on_done(job, outcome)`` after each.
     At ``deadline``, or on SIGTERM (passed on to the jobs running), the jobs checkpoint and stop and no job
-    starts any more; a job not started is reported with exit code 0 and no log."""
-    todo = _todo(jobs, "local")
+    starts any more. Returns every job's outcome (those not run: done, busy, or later)."""
+    todo, results = _todo(jobs, "local")
     children: set = set()
 
     def forward() -> None:  # SIGTERM: the jobs running checkpoint and stop
@@ -241,19 +332,18 @@ def run_local(
     where = f", {pin} CPUs {' | '.join(slots)}" if slots else ""
     print(f"coopac sweep: {workers} workers x {threads} threads{where}", flush=True)
 
-    def run(job: Job) -> tuple[int, str]:
+    def run(job: Job) -> Outcome:
         slot = free.get()
         try:
             if stop.due():
-                return 0, ""
-            code, log = run_job_process(job, threads, slot, pin, deadline, children.add)
-            if stop.reason == "SIGTERM" and code == -signal.SIGTERM:  # signalled before it could checkpoint
-                code = 0  # it resumes from its last checkpoint like any stopped job
-            return code, log
+                return Outcome(0, "", "later")
+            out = run_job_process(job, threads, slot, pin, deadline, children.add)
+            if stop.reason == "SIGTERM" and out.code == -signal.SIGTERM:  # signalled before it could checkpoint
+                out = out._replace(code=0, state="stopped")  # it resumes from its last checkpoint
+            return out
         finally:
             free.put(slot)
 
-    results = []
     bar = None
     if progress and todo:
         from tqdm import tqdm
@@ -263,16 +353,55 @@ def run_local(
         futures = {pool.submit(run, job): job for job in todo}
         for fut in as_completed(futures):
             job = futures[fut]
-            code, log = fut.result()
-            results.append((job, code, log))
-            _report_job(job, code, log)
-            if on_done is not None:
-                on_done(job, code, log)
+            _finished(job, fut.result(), results, on_done)
             if bar is not None:
                 bar.update(1)
     if bar is not None:
         bar.close()
     return results
+
+
+def _finished(job: Job, out: Outcome, results: list, on_done) -> None:
+    results.append((job, out))
+    _report_job(job, out)
+    if on_done is not None:
+        on_done(job, out)
+
+
+class Preempted(RuntimeError):
+    """The task's worker got SIGTERM (its node is going away): the job stopped at a checkpoint, synced,
+    and is retried on another node."""
+
+
+def ray_task(job: Job, threads: int, deadline: float | None) -> Outcome:
+    """One job as the body of a Ray task: SIGTERM (a node drained or preempted) is passed on to the job,
+    which checkpoints and pushes, then the task fails so that Ray runs it again elsewhere; the job's
+    process dies with the worker (``_die_with_parent``); the segment records the Ray node."""
+    import ray
+
+    if stopping.passed(deadline):
+        return Outcome(0, "", "later")
+    os.environ["COOPAC_NODE"] = ray.get_runtime_context().get_node_id()
+    children: set = set()
+    stop = stopping.Stop(None, on_term=lambda: [c.send_signal(signal.SIGTERM) for c in list(children)])
+    with stop:
+        out = run_job_process(job, threads, deadline=deadline, started=children.add, before_exec=_die_with_parent)
+    if stop.reason == "SIGTERM" and out.state != "done":
+        raise Preempted(f"{job.name}: SIGTERM at its node; stopped at a checkpoint, to be retried")
+    if out.state == "failed" and out.code != 2:  # exit 2 is bad input: retrying cannot help
+        raise RuntimeError(f"{job.name} exited with {out.code}; see {out.log}")
+    return out
+
+
+def job_resources(job: Job, threads: int, gpus: float) -> dict:
+    """What one job asks of Ray: ``threads`` CPUs, the memory ``resources.estimate_memory`` gives for it
+    (so that a node is not packed with more jobs than it holds) and ``gpus`` (a fraction: jobs share one)."""
+    from coopac.train import plan
+
+    need = {"num_cpus": threads, "memory": int(plan(job.cfg).memory["total"])}
+    if gpus:
+        need["num_gpus"] = gpus
+    return need
 
 
 def run_ray(
@@ -283,81 +412,64 @@ def run_ray(
     workers: int | None = None,
     on_done=None,
     deadline: float | None = None,
-) -> list[tuple[Job, int, str]]:
-    """The jobs as Ray tasks of ``threads`` CPUs each; without ``address`` a local Ray instance with
-    ``workers * threads`` CPUs (default: every CPU), so at most ``workers`` jobs run at once. At
+    gpus: float = 0.0,
+) -> list[tuple[Job, Outcome]]:
+    """The jobs as Ray tasks (``job_resources``); without ``address`` a local Ray instance with
+    ``workers * threads`` CPUs (default: every CPU), so at most ``workers`` jobs run at once. A failed or
+    preempted task is retried ``retries`` times, from what its run directory (or storage) holds. At
     ``deadline`` the jobs checkpoint and stop, and a task that starts after it returns at once."""
     try:
         import ray
     except ImportError:
         raise UserError("--backend ray needs Ray: pip install 'coopac[ray]'") from None
+    todo, results = _todo(jobs, "ray")
     if address:
         ray.init(address=address, log_to_driver=False)
     else:
         cpus = os.cpu_count() if workers is None else workers * threads
         ray.init(num_cpus=cpus, include_dashboard=False, log_to_driver=False)
-
-    @ray.remote(num_cpus=threads, max_retries=retries, retry_exceptions=True)
-    def trial(job: Job) -> tuple[int, str]:
-        if stopping.passed(deadline):
-            return 0, ""
-        code, log = run_job_process(job, threads, deadline=deadline)
-        if code not in (0, 2, BUSY):  # bad input, or the run is another process's: retrying cannot help
-            raise RuntimeError(f"{job.name} exited with {code}; see {log}")
-        return code, log
-
-    todo = _todo(jobs, "ray")
-    pending = {trial.remote(job): job for job in todo}
-    results = []
+    trial = ray.remote(max_retries=retries, retry_exceptions=True)(ray_task)
+    pending = {trial.options(**job_resources(j, threads, gpus)).remote(j, threads, deadline): j for j in todo}
     try:
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             job = pending.pop(ready[0])
             try:
-                code, log = ray.get(ready[0])
+                out = ray.get(ready[0])
             except Exception as exc:  # retries exhausted
-                code, log = 1, str(exc).splitlines()[-1] if str(exc) else "ray task failed"
-            results.append((job, code, log))
-            _report_job(job, code, log)
-            if on_done is not None:
-                on_done(job, code, log)
+                out = Outcome(1, str(exc).splitlines()[-1] if str(exc) else "ray task failed", "failed")
+            _finished(job, out, results, on_done)
     finally:
         ray.shutdown()
     return results
 
 
-def _report_job(job: Job, code: int, log: str) -> None:
-    if code == 0 and not log:
+def _report_job(job: Job, out: Outcome) -> None:
+    if out.state == "later":
         print(f"later  {job.name}: not started (--stop-by or SIGTERM)", flush=True)
-    elif code == 0 and job.status() != "done":
+    elif out.state == "stopped":
         print(f"paused {job.name}: stopped at a checkpoint (--stop-by or SIGTERM); rerun to resume", flush=True)
-    elif code == 0:
-        finals = []
-        for d in job.dirs:
-            path = os.path.join(d, "done.json")
-            if os.path.exists(path):
-                finals.append(json.load(open(path))["final_return"])
-        text = ", ".join(f"{x:.1f}" for x in finals)
-        print(f"done   {job.name}: final return {text}", flush=True)
-    elif code == BUSY:  # another process locked it between the check and the start: it is theirs
+    elif out.state == "done":
+        print(f"done   {job.name}: final return {', '.join(f'{x:.1f}' for x in out.finals)}", flush=True)
+    elif out.state == "busy":  # another process locked it between the check and the start: it is theirs
         print(f"busy   {job.name}: another coopac process took its run directory first; left to it", flush=True)
     else:
-        print(f"FAILED {job.name} (exit {code}); log: {log}", flush=True)
+        print(f"FAILED {job.name} (exit {out.code}); log: {out.log}", flush=True)
 
 
-def failures(results: list[tuple[Job, int, str]]) -> list:
+def failures(results: list[tuple[Job, Outcome]]) -> list:
     """The results of jobs that failed: a job another process trains (exit ``BUSY``) did not."""
-    return [r for r in results if r[1] not in (0, BUSY)]
+    return [r for r in results if r[1].state == "failed"]
 
 
-def summary(jobs: list[Job], results: list[tuple[Job, int, str]]) -> str:
-    """``k/n jobs done, f failed`` (and how many another process holds, and are left to a later run)."""
-    done = sum(j.status() == "done" for j in jobs)
-    failed = failures(results)
-    busy = sum(r[1] == BUSY for r in results)
-    left = len(jobs) - done - len(failed) - busy
+def summary(jobs: list[Job], results: list[tuple[Job, Outcome]]) -> str:
+    """``k/n jobs done, f failed`` (and how many another process holds, and are left to a later run), from
+    each job's outcome where it ran."""
+    states = [out.state for _, out in results]
+    done, failed, busy = states.count("done"), states.count("failed"), states.count("busy")
+    left = len(jobs) - done - failed - busy
     return (
-        f"{done}/{len(jobs)} jobs done, {len(failed)} failed"
+        f"{done}/{len(jobs)} jobs done, {failed} failed"
         + (f", {busy} busy elsewhere" if busy else "")
         + (f", {left} to resume" if left else "")
     )
@@ -387,12 +499,37 @@ def add_parser(sub) -> None:
         "--ray-address", default=None, help="ray: address of a running cluster (default: start a local Ray instance)"
     )
     p.add_argument("--retries", type=int, default=3, help="ray: retries of a failed trial (it resumes)")
+    add_storage_flags(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar over the jobs")
     add_stop_by_flag(p, "every job checkpoints and stops at WHEN, and no job starts after it")
     add_pin_flag(p)
     add_job_flags(p)
     add_config_flags(p, skip=("algo", "env", "coop"))
     p.set_defaults(handler=cmd_sweep)
+
+
+def add_storage_flags(p, gpus: bool = True) -> None:
+    p.add_argument(
+        "--storage",
+        default=None,
+        metavar="URI",
+        help="the runs live on storage: a path every node sees, or a pyarrow.fs URI (s3://, gs://, hdfs://); "
+        "each job trains in node-local scratch ($COOPAC_SCRATCH) and syncs its run there at every checkpoint "
+        "(docs/cluster.md); replaces --out",
+    )
+    if gpus:
+        p.add_argument(
+            "--gpus-per-job",
+            type=float,
+            default=0.0,
+            metavar="G",
+            help="ray: GPUs each job asks for (a fraction shares one GPU among jobs; default 0)",
+        )
+
+
+def storage_jobs(jobs: list[Job], storage) -> list[Job]:
+    """The jobs with their runs on ``storage`` (a ``mirror.Storage``; None: as they are)."""
+    return jobs if storage is None else [dataclasses.replace(j, storage=storage.uri) for j in jobs]
 
 
 def add_pin_flag(p) -> None:
@@ -451,23 +588,47 @@ def check_counts(**counts) -> None:
             raise UserError(f"--{name} must be {'>= 0' if low == 0 else 'a positive integer'}, got {value}")
 
 
+def with_storage(args, field: str, body) -> int:
+    """``body(args, storage)``. With ``--storage`` (a ``mirror.Storage`` then; else None) the runs' root,
+    ``args.<field>`` (``out`` or ``runs``), is a local copy of storage's rows for the command's life: the
+    driver's view of the runs."""
+    if args.storage is None:
+        return body(args, None)
+    from coopac import mirror
+
+    if getattr(args, field) is not None:
+        raise UserError(f"--storage replaces --{field}: the runs live on storage; give one of them")
+    with mirror.rows_view(args.storage) as (storage, rows):
+        setattr(args, field, rows)
+        return body(args, storage)
+
+
 def cmd_sweep(args) -> int:
+    return with_storage(args, "out", _sweep)
+
+
+def _sweep(args, storage) -> int:
     base = config_from_args(args)
     for flag, values in (("--envs", args.envs), ("--algos", args.algos), ("--coop", args.coops)):
         if not values:
             raise UserError(f"{flag} is empty; give at least one, comma-separated")
     check_counts(workers=args.workers, threads=args.threads, retries=args.retries)
+    if args.gpus_per_job < 0:
+        raise UserError(f"--gpus-per-job must be >= 0, got {args.gpus_per_job}")
     for env in args.envs:
         from coopac.envs import make_env
 
         make_env(env).close()
     jobs = build_jobs(base, args.envs, args.algos, args.coops, args.split_seeds, job_flags(args), given_fields(args))
+    jobs = storage_jobs(jobs, storage)
     rundir.check_out_dir(base.out)
     workers, threads = default_workers()
     workers = workers if args.workers is None else args.workers
     threads = threads if args.threads is None else args.threads
     if args.backend == "ray":
-        results = run_ray(jobs, args.ray_address, threads, args.retries, workers=args.workers, deadline=args.stop_by)
+        results = run_ray(
+            jobs, args.ray_address, threads, args.retries, args.workers, None, args.stop_by, args.gpus_per_job
+        )
     else:
         results = run_local(jobs, workers, threads, progress=not args.no_progress, pin=args.pin, deadline=args.stop_by)
     failed = failures(results)

@@ -254,7 +254,10 @@ def _build(root, runs, skipped, stage, reps, min_seeds, normalise, bold, interva
 
 def add_parser(sub) -> None:
     p = add_command(sub, "report", "tables (paper's Table 1/2 shape), rliable aggregates and curves", __doc__)
-    p.add_argument("runs", help="root of the run directories (e.g. runs/)")
+    p.add_argument("runs", nargs="?", default=None, help="root of the run directories (e.g. runs/)")
+    p.add_argument(
+        "--storage", default=None, metavar="URI", help="read the runs from storage instead (sweep --storage)"
+    )
     p.add_argument("--out", default="report", help="output directory (default: report/)")
     p.add_argument("--reps", type=int, default=2000, help="bootstrap repetitions (default 2000)")
     p.add_argument(
@@ -285,8 +288,19 @@ def add_parser(sub) -> None:
 
 
 def cmd_report(args) -> int:
+    if (args.runs is None) == (args.storage is None):
+        raise UserError("give the runs' root or --storage URI (one of them)")
+    if args.storage is None:
+        return _report(args, args.runs)
+    from coopac import mirror
+
+    with mirror.rows_view(args.storage) as (_, rows):
+        return _report(args, rows)
+
+
+def _report(args, runs: str) -> int:
     written = make_report(
-        args.runs, args.out, args.reps, args.min_seeds, args.normalise, args.bold, args.interval, args.imports or ()
+        runs, args.out, args.reps, args.min_seeds, args.normalise, args.bold, args.interval, args.imports or ()
     )
     table1 = written.get("table1.md")
     if table1:
