@@ -15,6 +15,7 @@ nav:
   - Run directory: run-directory.md
   - Reading results: reading-results.md
   - Results on MuJoCo: results-mujoco.md
+  - On a Ray cluster: cluster.md
   - Reliability: reliability.md
   - Performance: performance.md
   - Python API: api.md
