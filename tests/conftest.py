@@ -56,6 +56,8 @@ def pytest_configure(config):
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
     jax.config.update("jax_compilation_cache_dir", cache)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    # Ray runs task workers at nice 15: beside the other xdist worker's tests they would get a few % of a core
+    os.environ.setdefault("RAY_worker_niceness", "0")
     if "coopac-test/ConstantReward-v0" not in gym.envs.registry:
         gym.register("coopac-test/ConstantReward-v0", entry_point=ConstantRewardEnv, max_episode_steps=20)
         gym.register("coopac-test/Discrete-v0", entry_point=DiscreteEnv, max_episode_steps=20)
