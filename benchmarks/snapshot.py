@@ -73,11 +73,18 @@ def snapshot(name: str) -> dict[str, np.ndarray]:
 
 
 def named(arrays) -> dict[str, np.ndarray]:
-    """A saved snapshot with its state leaves under ``leaf_name`` (files saved before it used raw key paths)."""
+    """A saved snapshot with its state leaves under ``leaf_name`` (files saved before it used raw key paths)
+    and the current checkpoint format's names (``checkpoint.rename_3``: V and V_N under ``aux``)."""
+    from coopac.checkpoint import rename_3
+
     out = {}
     for key in arrays.files:
         name, kind, rest = key.split("/", 2) if key.count("/") >= 2 else (key, "", "")
-        out[f"{name}/{kind}/{leaf_name(rest)}" if kind == "state" else key] = arrays[key]
+        if kind != "state":
+            out[key] = arrays[key]
+            continue
+        index, body = re.match(r"^(\[\d+\])?(.*)$", leaf_name(rest)).groups()
+        out[f"{name}/state/{leaf_name((index or '') + rename_3('.' + body))}"] = arrays[key]
     return out
 
 

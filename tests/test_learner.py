@@ -124,18 +124,43 @@ def test_value_step_fits_its_target():
     state = lrn.init(jax.random.PRNGKey(0))
     obs = batch_for(lrn)["obs"]
     v_hat = jnp.asarray(np.random.default_rng(3).normal(size=obs.shape[:2]), jnp.float32)
-    step = jax.jit(lambda vp, vo: value_net.step(lrn.value_opt, vp, vo, obs, v_hat))
-    params, opt_state, losses = state.value, state.value_opt, []
+    step = jax.jit(lambda v: value_net.fit(lrn.cfg, v, obs, v_hat))
+    v, losses = state.aux["v"], []
     for _ in range(300):
-        loss, params, opt_state = step(params, opt_state)
+        loss, v = step(v)
         losses.append(float(loss))
     assert losses[-1] < 0.5 * losses[0]
 
 
+def test_nstep_v_n_fits_its_bootstrap_first_and_follows_its_target_copy():
+    """N-Step's V_N by hand (spec 2.8), through the auxiliary-net mechanism: before the pairs, one Adam step of
+    mean (V_N(s) - (r + gamma (1 - d) V'_N(s')))^2 on the minibatch; its target copy moves by tau toward the
+    stepped V_N on target iterations only; the critics' regulariser reads the stepped V_N."""
+    lrn = make("nstep", "I")
+    state = lrn.init(jax.random.PRNGKey(5))
+    assert set(state.aux) == {"vn"} and set(state.aux["vn"]) == {"params", "opt", "target"}
+    batch = batch_for(lrn)
+    b = {k: v[0] for k, v in batch.items()}
+    vn = state.aux["vn"]
+    y = b["reward"] + 0.99 * (1.0 - b["terminated"]) * nets.value_apply(vn["target"], b["next_obs"])
+    expected = jnp.mean((nets.value_apply(vn["params"], b["obs"]) - y) ** 2)
+    new, metrics = lrn.update(state, batch, False, False)
+    np.testing.assert_allclose(float(metrics["vn_loss"]), float(expected), rtol=1e-5)
+    assert not tree_equal(new.aux["vn"]["params"], vn["params"])
+    assert tree_equal(new.aux["vn"]["target"], vn["target"])  # no target iteration: the copy stays
+    moved, _ = lrn.update(state, batch, False, True)
+    tau = lrn.cfg.tau
+    want = jax.tree.map(lambda t, p: (1 - tau) * t + tau * p, vn["target"], moved.aux["vn"]["params"])
+    for got, w in zip(jax.tree.leaves(moved.aux["vn"]["target"]), jax.tree.leaves(want)):
+        np.testing.assert_allclose(np.asarray(got), np.asarray(w), rtol=1e-6, atol=1e-7)
+    ctx = lrn.ctx(new, b)
+    assert tree_equal(ctx.aux["vn"], new.aux["vn"]["params"])
+
+
 def test_value_net_skip_builds_no_value_network():
-    assert make("td3", "II", pairs=2).init(jax.random.PRNGKey(0)).value is None
-    assert make("td3", "II", pairs=2, value_net="train").init(jax.random.PRNGKey(0)).value is not None
-    assert make("td3", "I", pairs=2, value_net="train").init(jax.random.PRNGKey(0)).value is None
+    assert make("td3", "II", pairs=2).init(jax.random.PRNGKey(0)).aux == {}
+    assert set(make("td3", "II", pairs=2, value_net="train").init(jax.random.PRNGKey(0)).aux) == {"v"}
+    assert make("td3", "I", pairs=2, value_net="train").init(jax.random.PRNGKey(0)).aux == {}
 
 
 def test_value_target_reuses_the_critic_targets():
@@ -158,9 +183,9 @@ def test_value_target_reuses_the_critic_targets():
         q_tilde = nets.critics_apply(seen[p], b["next_obs"], a).min(axis=0)
         per_pair.append(ctx.bootstrap(jnp.minimum(q_hat, q_tilde)))
     v_hat = jnp.minimum(*per_pair)
-    expected = jnp.mean((nets.value_apply(state.value, b["obs"]) - v_hat) ** 2)
+    expected = jnp.mean((nets.value_apply(state.aux["v"]["params"], b["obs"]) - v_hat) ** 2)
     np.testing.assert_allclose(float(metrics["value_loss"]), float(expected), rtol=1e-5)
-    assert not tree_equal(new.value, state.value)
+    assert not tree_equal(new.aux["v"], state.aux["v"])
 
 
 def test_value_net_fits_the_first_pairs_minibatch_where_each_pair_draws_its_own():
@@ -176,7 +201,8 @@ def test_value_net_fits_the_first_pairs_minibatch_where_each_pair_draws_its_own(
     ctx = lrn.ctx(state, {k: v[0] for k, v in batch.items()})
     q_hat = lrn.method.target(ctx, 0, keys[0])
     q_tilde = lrn.method.target(ctx.replace(critic_target=ctx.critic), 0, keys[0])
-    expected = jnp.mean((nets.value_apply(state.value, batch["obs"][0]) - jnp.minimum(q_hat, q_tilde)) ** 2)
+    v = state.aux["v"]["params"]
+    expected = jnp.mean((nets.value_apply(v, batch["obs"][0]) - jnp.minimum(q_hat, q_tilde)) ** 2)
     np.testing.assert_allclose(float(metrics["value_loss"]), float(expected), rtol=1e-5)
     other = dict(batch, obs=batch["obs"].copy(), next_obs=batch["next_obs"].copy())
     other["obs"][1] += 1.0
@@ -203,9 +229,9 @@ def test_value_net_train_and_skip_give_bit_identical_pairs(algo):
         if mode == "train":
             assert np.isfinite(float(metrics["value_loss"]))
     skip, train = runs["skip"], runs["train"]
-    assert skip.value is None and train.value is not None and train.value_opt is not None
+    assert skip.aux == {} and set(train.aux["v"]) == {"params", "opt"}
     for name in skip._fields:
-        if name not in ("stats", "value", "value_opt"):
+        if name not in ("stats", "aux"):
             assert tree_equal(getattr(skip, name), getattr(train, name)), name
 
 
@@ -214,7 +240,8 @@ def test_coop_two_ignores_the_value_network():
     lrn = make("cal", "II", value_net="train")
     state = lrn.init(jax.random.PRNGKey(0))
     batch = batch_for(lrn)
-    zero = state._replace(value=jax.tree.map(jnp.zeros_like, state.value))
+    v = state.aux["v"]
+    zero = state._replace(aux={"v": dict(v, params=jax.tree.map(jnp.zeros_like, v["params"]))})
     a, _ = lrn.update(state, batch, True, True)
     z, _ = lrn.update(zero, batch, True, True)
     assert tree_equal(a.actor, z.actor) and tree_equal(a.critic, z.critic)

@@ -308,6 +308,23 @@ def test_video_every_is_checked_before_anything_is_written(tmp_path, capsys):
     assert not (tmp_path / "v").exists()
 
 
+def spy_on_restore(monkeypatch) -> dict:
+    """A dict that ``Trainer._restore`` fills with the flattened state it restored (seed 0)."""
+    import jax
+
+    from coopac.train import Trainer
+
+    restored: dict = {}
+    real = Trainer._restore
+
+    def spy(self, *args):
+        real(self, *args)
+        restored.update(ckpt.flatten(jax.device_get(self.seeds.trees(self.states)[0])))
+
+    monkeypatch.setattr(Trainer, "_restore", spy)
+    return restored
+
+
 FORMAT_1_RUN = os.path.join(os.path.dirname(__file__), "data", "checkpoint-format-1", "Pendulum-v1", "td3-II", "seed0")
 
 
@@ -315,12 +332,11 @@ def test_a_format_1_checkpoint_loads_and_resumes_to_the_end_with_every_array_in_
     """A run written when the learner state was a dict (checkpoint format 1, names like ``['actor']['w0']``;
     Our TD3 (II) with a trained V on Pendulum, tiny networks, stopped at step 300 of 600 by the code of
     that day): ``load_policy`` reads its checkpoints, ``--resume`` restores every array unchanged into the
-    ``TrainState`` and trains to the end, and what it writes from then on is format 2."""
-    import jax
+    ``TrainState`` (its V under ``.aux['v']``) and trains to the end, and what it writes from then on is the
+    current format."""
 
     from coopac import nets
     from coopac.policy import load_policy
-    from coopac.train import Trainer
 
     run = tmp_path / "Pendulum-v1" / "td3-II" / "seed0"
     import shutil
@@ -330,6 +346,8 @@ def test_a_format_1_checkpoint_loads_and_resumes_to_the_end_with_every_array_in_
         old = {k: f[k] for k in f.files}
     assert old and all(k.startswith("['") for k in old)  # format 1's names
     migrated = ckpt.migrate_state(old, 1)
+    assert "['value']['w0']" in old and ".aux['v']['params']['w0']" in migrated
+    assert "['value_opt'][0].count" in old and ".aux['v']['opt'][0].count" in migrated
     obs = np.array([[0.3, -0.9, 0.5], [-1.0, 0.0, 2.0]], np.float32)
     for which in ("latest", "best"):
         policy = load_policy(str(run), checkpoint=which)
@@ -340,14 +358,7 @@ def test_a_format_1_checkpoint_loads_and_resumes_to_the_end_with_every_array_in_
         for j in range(len(obs)):  # the acting pair's own action, in [-1, 1]
             np.testing.assert_allclose(action[j], own[pick[j]][j], rtol=1e-6)
 
-    restored = {}
-    real = Trainer._restore
-
-    def spy(self):
-        real(self)
-        restored.update(ckpt.flatten(jax.device_get(self.seeds.trees(self.states)[0])))
-
-    monkeypatch.setattr(Trainer, "_restore", spy)
+    restored = spy_on_restore(monkeypatch)
     before = (run / "metrics.csv").read_text().splitlines()
     assert main(["train", "--resume", str(run), "--no-progress", "--no-tensorboard"]) == 0
     assert sorted(restored) == sorted(migrated)
@@ -357,9 +368,40 @@ def test_a_format_1_checkpoint_loads_and_resumes_to_the_end_with_every_array_in_
     assert after[: len(before)] == before and [r.split(",")[0] for r in after[1:]] == ["300", "600"]
     assert json.loads((run / "done.json").read_text())["steps"] == 600
     meta = json.loads((run / "checkpoint" / "step-600" / "meta.json").read_text())
-    assert meta["format"] == ckpt.FORMAT == 2
+    assert meta["format"] == ckpt.FORMAT == 3
     with np.load(run / "checkpoint" / "step-600" / "state.npz") as f:
         assert sorted(f.files) == sorted(migrated)
+
+
+FORMAT_2_RUN = os.path.join(os.path.dirname(__file__), "data", "checkpoint-format-2", "Pendulum-v1", "nstep-I", "seed0")
+
+
+def test_a_format_2_nstep_checkpoint_resumes_with_v_n_under_aux(tmp_path, monkeypatch):
+    """A run written when N-Step's V_N was the method's ``extra`` (checkpoint format 2, ``.extra['v']``,
+    ``['v_target']``, ``['v_opt']``; Our N-Step (I) on Pendulum, tiny networks, N = 5, stopped at step 300 of
+    600 by the code of that day): ``--resume`` restores every array unchanged under ``.aux['vn']`` and
+    trains to the end."""
+
+    run = tmp_path / "Pendulum-v1" / "nstep-I" / "seed0"
+    shutil.copytree(FORMAT_2_RUN, run)
+    with np.load(run / "checkpoint" / "step-300" / "state.npz") as f:
+        old = {k: f[k] for k in f.files}
+    migrated = ckpt.migrate_state(old, 2)
+    renamed = {
+        ".extra['v']['w0']": ".aux['vn']['params']['w0']",
+        ".extra['v_target']['b2']": ".aux['vn']['target']['b2']",
+        ".extra['v_opt'][0].mu['w1']": ".aux['vn']['opt'][0].mu['w1']",
+    }
+    for a, b in renamed.items():
+        np.testing.assert_array_equal(old[a], migrated[b])
+    assert len(migrated) == len(old) and not any("extra" in k for k in migrated)
+    restored = spy_on_restore(monkeypatch)
+    assert main(["train", "--resume", str(run), "--no-progress", "--no-tensorboard"]) == 0
+    assert sorted(restored) == sorted(migrated)
+    for name, value in migrated.items():
+        np.testing.assert_array_equal(restored[name], value, err_msg=name)
+    rows = rundir.read_csv(str(run / "metrics.csv"))
+    assert [int(r["step"]) for r in rows] == [300, 600] and np.isfinite(float(rows[-1]["critic_loss"]))
 
 
 class DriftEnv(gym.Env):

@@ -36,7 +36,7 @@ class FakeCtx(Ctx):
         )
 
     def online_q(self, obs, action):
-        return self.extra["online_q"]
+        return self.aux["online_q"]
 
 
 def make_ctx(consts=None, reward=1.0, discount=0.99, noise=0.0, it=0, steps=1_000_000, action=0.1, extra=None):
@@ -54,7 +54,7 @@ def make_ctx(consts=None, reward=1.0, discount=0.99, noise=0.0, it=0, steps=1_00
         actor_target=None,
         critic=None,
         critic_target=None,
-        extra=extra or {},
+        aux=extra or {},
         consts=consts or {},
         cfg=cfg,
         it=jnp.asarray(it),

@@ -29,10 +29,19 @@ import numpy as np
 from coopac import rundir
 from coopac.errors import StorageError, UserError, storage_error
 
-# 2: the learner state is a ``TrainState`` (names like ``.actor['w0']``); 1: it was a dict (``['actor']['w0']``),
-# renamed on load (``migrate_state``), so checkpoints written before still resume and load.
-FORMAT = 2
-READABLE_FORMATS = (1, 2)
+# 3: the auxiliary value nets live in ``.aux[name]`` (``coopac.value_net``); 2: II's V was ``.value`` /
+# ``.value_opt`` and N-Step's V_N ``.extra['v' | 'v_target' | 'v_opt']``; 1: the learner state was a dict
+# (``['actor']['w0']``). Older names are renamed on load (``migrate_state``), so every checkpoint written
+# before still resumes and loads.
+FORMAT = 3
+READABLE_FORMATS = (1, 2, 3)
+RENAMED_IN_3 = (  # format 2 prefix -> format 3 prefix
+    (".extra['v_target']", ".aux['vn']['target']"),
+    (".extra['v_opt']", ".aux['vn']['opt']"),
+    (".extra['v']", ".aux['vn']['params']"),
+    (".value_opt", ".aux['v']['opt']"),
+    (".value[", ".aux['v']['params']["),
+)
 STEP_DIR = re.compile(r"^step-(\d+)$")
 
 
@@ -63,11 +72,21 @@ def unflatten_like(template, arrays: dict[str, np.ndarray], what: str):
 
 
 def migrate_state(arrays: dict[str, np.ndarray], fmt) -> dict[str, np.ndarray]:
-    """A learner state written in checkpoint format ``fmt`` under format 2's names (top-level dict keys
-    ``['actor']`` become the ``TrainState`` field ``.actor``)."""
+    """A learner state written in checkpoint format ``fmt`` under format 3's names (1 -> 2: top-level dict
+    keys ``['actor']`` become the ``TrainState`` field ``.actor``; 2 -> 3: ``RENAMED_IN_3``)."""
     if fmt == 1:
-        return {re.sub(r"^\['(\w+)'\]", r".\1", name): value for name, value in arrays.items()}
+        arrays = {re.sub(r"^\['(\w+)'\]", r".\1", name): value for name, value in arrays.items()}
+    if fmt in (1, 2):
+        arrays = {rename_3(name): value for name, value in arrays.items()}
     return arrays
+
+
+def rename_3(name: str) -> str:
+    """A format-2 leaf name under format 3 (``RENAMED_IN_3``); other names are unchanged."""
+    for old, new in RENAMED_IN_3:
+        if name.startswith(old):
+            return new + name[len(old) :]
+    return name
 
 
 def _fsync_dir(path: str) -> None:

@@ -2,14 +2,16 @@
 
 This is the one place that knows the update order (spec 4.3). Per training iteration:
 
-1. the method's extra networks (N-Step's V_N), on the first minibatch;
+1. the method's auxiliary networks of stage "before" (``coopac.value_net.AuxNet``: N-Step's V_N), on the
+   first minibatch;
 2. the pairs. *Simultaneous* methods (CAL) and one-actor methods step every critic at once on its target,
    then every actor at once (``joint_step``). The others go pair by pair, p = 1..n, as a ``lax.scan`` over the
    stacked parameters (Gauss-Seidel, no Python loop at run time; ``pair_step``): pair p's target ->
    ``critic_update`` -> (on actor iterations) ``actor_update`` on ``actor_loss`` = base actor loss +
    collaborative loss -> (on target iterations) ``target_update`` of pair p's targets;
-3. with ``--value-net train`` and a variant that has one (``Variant.value_net``: II), its value net V
-   (``coopac.value_net``), fitted once on the critic targets step 2 exposed;
+3. the auxiliary networks of stage "after": with ``--value-net train`` and a variant that has one
+   (``Variant.value_net``: II), its value net V (``coopac.value_net.V``), fitted once on the critic targets
+   step 2 exposed; then, on target iterations, the Polyak step of those with a target copy;
 4. the iteration counter.
 
 The collaborative loss reuses what the actor step computes anyway: pair p's own action and self-value are
@@ -59,13 +61,11 @@ class TrainState(NamedTuple):
     critic_target: nets.Params
     actor_opt: Any
     critic_opt: Any
-    extra: Any  # the method's own networks (N-Step's V_N); {} for most
+    aux: dict  # the auxiliary networks' states by name (coopac.value_net); {} for most runs
     key: jax.Array
     it: jax.Array  # training iterations done
     stats: dict  # running sums of STAT_KEYS since they were last reset
     actor_target: nets.Params | None = None  # methods with target actors
-    value: nets.Params | None = None  # Implementation II's V, with --value-net train
-    value_opt: Any = None
 
 
 def partners(p, n: int):
@@ -209,6 +209,7 @@ class Learner:
         self.coop, self.cfg, self.consts = self.variant.name, cfg, consts
         self.coop_reduction = cfg.coop_reduction
         self.train_value = self.variant.value_net and cfg.value_net == "train"
+        self.aux = m.aux + ((value_net.V,) if self.train_value else ())  # coopac.value_net
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.layout = Layout(obs_dim, act_dim)
         if self.variant.per_partner is None and cfg.pairs is None:
@@ -222,11 +223,11 @@ class Learner:
         self.n_batches = self.n_actors if (m.fresh_batch_per_pair and not self.joint) else 1
         self.actor_opt = optax.adam(cfg.lr_actor)
         self.critic_opt = optax.adam(cfg.lr_critic)
-        self.value_opt = optax.adam(cfg.lr_value)
 
     def init(self, key: jax.Array) -> TrainState:
-        """Initial state of one seed."""
-        k_actor, k_critic, k_value, k_extra, key = jax.random.split(key, 5)
+        """Initial state of one seed. The variant's V draws from its own key and the method's auxiliary nets
+        from theirs, whether or not they exist, so that no other stream moves."""
+        k_actor, k_critic, k_value, k_method, key = jax.random.split(key, 5)
         hid = list(self.cfg.hidden)
         actor = nets.stacked_init(k_actor, self.n_actors, nets.actor_sizes(self.obs_dim, self.act_dim, hid))
         critic = nets.stacked_init(k_critic, self.n_critics, nets.critic_sizes(self.obs_dim, self.act_dim, hid))
@@ -237,22 +238,24 @@ class Learner:
             critic_target=copy(critic),
             actor_opt=jax.vmap(self.actor_opt.init)(actor),
             critic_opt=jax.vmap(self.critic_opt.init)(critic),
-            extra=self.method.init_extra(k_extra, self.obs_dim, self.act_dim, self.cfg),
+            aux=self._init_aux(k_method, k_value),
             key=key,
             it=jnp.zeros((), jnp.int32),
             stats={k: jnp.zeros((), jnp.float32) for k in STAT_KEYS},
             actor_target=copy(actor) if self.method.target_actors else None,
         )
-        if self.train_value:  # k_value is V's own key whether or not V exists: the other streams do not move
-            value, value_opt = value_net.init(k_value, self.obs_dim, self.cfg.value_hidden, self.value_opt)
-            st = st._replace(value=value, value_opt=value_opt)
         return st
+
+    def _init_aux(self, k_method: jax.Array, k_value: jax.Array) -> dict:
+        own = self.method.aux
+        keys = [k_method] if len(own) == 1 else list(jax.random.split(k_method, len(own)))
+        keys += [k_value] * (len(self.aux) - len(own))
+        return {net.name: value_net.init(net, k, self.obs_dim, self.cfg) for net, k in zip(self.aux, keys)}
 
     def ctx(self, st: TrainState, batch: dict) -> Ctx:
         batch = dict(batch, discount=self.cfg.gamma * (1.0 - batch["terminated"]))
-        return Ctx(
-            batch, st.actor, st.actor_target, st.critic, st.critic_target, st.extra, self.consts, self.cfg, st.it
-        )
+        aux = {name: state["params"] for name, state in st.aux.items()}
+        return Ctx(batch, st.actor, st.actor_target, st.critic, st.critic_target, aux, self.consts, self.cfg, st.it)
 
     def schedule(self, iteration: int) -> tuple[bool, bool]:
         """(actor update?, target update?) of 1-based training iteration ``iteration``."""
@@ -261,29 +264,32 @@ class Learner:
     # ------------------------------------------------------------------------------------------------
     def update(self, st: TrainState, batch: dict, do_actor: bool, do_target: bool):
         """One training iteration of one seed. ``batch`` arrays are [n_batches, B, ...]."""
-        # A 4-way split whose third key is unused: the other streams are those every recorded run drew.
-        key, k_extra, _, k_pairs = jax.random.split(st.key, 4)
+        # A 4-way split whose second and third keys are unused: the streams every recorded run drew.
+        key, _, _, k_pairs = jax.random.split(st.key, 4)
         st = st._replace(key=key)
         first = nets.index(batch, 0)
-        metrics = {}
-        if self.method.update_extra is not None:
-            extra, extra_metrics = self.method.update_extra(self.ctx(st, first), st.extra, k_extra)
-            st = st._replace(extra=extra)
-            metrics.update(extra_metrics)
+        metrics, aux = {}, dict(st.aux)
+        ctx = self.ctx(st, first)
+        for net in self.aux:
+            if net.stage == "before":
+                metrics[net.metric], aux[net.name] = value_net.fit(
+                    self.cfg, aux[net.name], ctx.batch["obs"], sg(net.target(ctx, aux[net.name]))
+                )
+        st = st._replace(aux=aux)
         if self.joint:
             st, pair_metrics, v_hat = self.joint_step(st, first, k_pairs, do_actor, do_target)
         else:
             st, pair_metrics, v_hat = self.sequential_step(st, batch, k_pairs, do_actor, do_target)
-        if self.train_value:  # coopac.value_net, on the first minibatch's states
-            metrics["value_loss"], value, value_opt = value_net.step(
-                self.value_opt, st.value, st.value_opt, batch["obs"][: v_hat.shape[0]], v_hat
-            )
-            st = st._replace(value=value, value_opt=value_opt)
+        aux = dict(st.aux)
+        for net in self.aux:
+            if net.stage == "after":  # on the first minibatch's states
+                obs = batch["obs"][: v_hat.shape[0]]
+                metrics[net.metric], aux[net.name] = value_net.fit(self.cfg, aux[net.name], obs, v_hat)
         metrics.update(pair_metrics)
-        extra = st.extra
-        if do_target and self.method.target_update_extra is not None:
-            extra = self.method.target_update_extra(extra, self.cfg.tau)
-        return st._replace(extra=extra, it=st.it + 1), metrics
+        for net in self.aux:
+            if do_target and net.polyak:
+                aux[net.name] = value_net.soft_update(aux[net.name], self.cfg.tau)
+        return st._replace(aux=aux, it=st.it + 1), metrics
 
     def pair_step(self, st: TrainState, batch: dict, p, key, do_actor: bool, do_target: bool):
         """Pair ``p``'s step: target -> critic update -> actor update -> targets. Returns (state, ``PairOut``)."""

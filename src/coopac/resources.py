@@ -5,7 +5,7 @@ The estimate (``estimate_memory``) adds, in bytes:
 
 * ``runtime``: JAX, XLA and MuJoCo themselves (measured: a TD3 run on Pendulum peaks near 0.6 GB);
 * ``parameters``: every actor and critic with its target copy and two Adam moments (4 float32 values per
-  weight), the value net where it is trained, per seed;
+  weight), the auxiliary value nets (II's V where it is trained, N-Step's V_N), per seed;
 * ``replay``: the replay rows of every seed (float32, capacity x row width);
 * ``temporaries``: the compiled update's activations: the widest batched evaluation of networks on one
   minibatch, times three (forward values, their gradients, the optimiser's updates). Implementation I/II
@@ -161,8 +161,8 @@ def estimate_memory(learner, cfg, seeds: int, capacity: int, concurrent: int = 1
     n, c = learner.n_actors, learner.n_critics
     weights = n * _mlp_weights(nets.actor_sizes(o, m, hid)) + c * _mlp_weights(nets.critic_sizes(o, m, hid))
     params = 4 * 4 * weights  # float32 value, target copy, two Adam moments
-    if learner.train_value:
-        params += 3 * 4 * _mlp_weights(nets.value_sizes(o, list(cfg.value_hidden)))
+    for net in learner.aux:  # coopac.value_net: value, two Adam moments and, with polyak, the target copy
+        params += (3 + net.polyak) * 4 * _mlp_weights(nets.value_sizes(o, list(getattr(cfg, net.hidden))))
     width = sum(hid) + m + 1
     variant = learner.variant
     if variant.per_partner is None:

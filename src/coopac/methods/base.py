@@ -2,7 +2,7 @@
 
 The learner (``coopac.learner``) owns the update order; a method only says what makes its paper
 different: how many actors and critics it has, its critic target (per pair), its critic loss, an actor-loss
-weight, its action-selection rule, its schedule, and optional extra state (N-Step's V_N).
+weight, its action-selection rule, its schedule, and optional auxiliary networks (N-Step's V_N).
 
 Hooks receive a :class:`Ctx` that holds the minibatch and the current parameters. All of them are traced
 inside one ``jax.jit``; ``p`` (the pair) may be a traced integer.
@@ -25,12 +25,13 @@ from coopac import nets
 class Ctx:
     """Inputs of the method hooks for one minibatch.
 
-    ``batch`` holds ``obs [B, o]``, ``action [B, m]``, ``reward [B]``, ``next_obs [B, o]`` and
-    ``discount [B]`` = gamma * (1 - terminated) (truncation is not termination, so it bootstraps).
-    ``actor``/``critic`` are the current stacked parameters, ``actor_target``/``critic_target`` the target
-    copies (``actor_target`` is ``None`` for methods without target actors). ``consts`` are the resolved
-    method constants (Python numbers), ``cfg`` the run's :class:`coopac.config.Config`, ``it`` the number of
-    training iterations done before this one (traced).
+        ``batch`` holds ``obs [B, o]``, ``action [B, m]``, ``reward [B]``, ``next_obs [B, o]`` and
+        ``discount [B]`` = gamma * (1 - terminated) (truncation is not termination, so it bootstraps).
+        ``actor``/``critic`` are the current stacked parameters, ``actor_target``/``critic_target`` the target
+        copies (``actor_target`` is ``None`` for methods without target actors), ``aux`` the online parameters of
+    the auxiliary networks by name (``coopac.value_net``; ``aux["vn"]``: N-Step's V_N). ``consts`` are the resolved
+        method constants (Python numbers), ``cfg`` the run's :class:`coopac.config.Config`, ``it`` the number of
+        training iterations done before this one (traced).
     """
 
     batch: dict
@@ -38,7 +39,7 @@ class Ctx:
     actor_target: Any
     critic: Any
     critic_target: Any
-    extra: Any
+    aux: dict
     consts: dict
     cfg: Any
     it: jax.Array
@@ -96,10 +97,6 @@ def unit_actor_weight(ctx: Ctx, p):
     return 1.0
 
 
-def no_extra_init(key, obs_dim: int, act_dim: int, cfg) -> dict:
-    return {}
-
-
 @dataclass(frozen=True)
 class Method:
     """A base method of the paper's Table 1 and its hooks.
@@ -125,9 +122,7 @@ class Method:
     selection: str = "own"
     critic_loss: Callable = mse_critic_loss  # (ctx, p, pred [k, B], y [B]) -> scalar
     actor_weight: Callable = unit_actor_weight  # (ctx, p) -> scalar weight of the base actor loss
-    init_extra: Callable = no_extra_init  # (key, obs_dim, act_dim, cfg) -> pytree
-    update_extra: Callable | None = None  # (ctx, extra, key) -> (extra, metrics): once per iteration, first
-    target_update_extra: Callable | None = None  # (extra, tau) -> extra: with the target networks
+    aux: tuple = ()  # its auxiliary networks (``coopac.value_net.AuxNet``: N-Step's V_N)
     episode_rewards: Callable | None = None  # (rewards [T], consts) -> rewards [T]: host side, at episode end
     configure: Callable | None = None  # (method, consts) -> method: layout that depends on a constant
     reads_budget: bool = False

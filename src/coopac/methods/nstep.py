@@ -1,5 +1,5 @@
 """N-Step = N-TD3 (Zhang et al., IEEE T-Cybernetics 2024; spec 2.8): TD3 on N-step *smoothed* rewards plus
-a state-value network V_N whose bootstrapped estimate regularises the critics.
+a state-value network V_N (a ``coopac.value_net.AuxNet``) whose bootstrapped estimate regularises the critics.
 
 Host side, an episode's transitions are held until it ends, then stored with
 r~_t = (1 - lambda) / (1 - lambda^N_t) * sum_{m < N_t} lambda^m r_{t+m}, N_t = min(N, T - t) (weights sum to
@@ -10,9 +10,8 @@ V'_N follows V_N with the other target networks."""
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
-from coopac import nets
+from coopac import nets, value_net
 from coopac.methods.base import Ctx, Method, min_over_critics_target
 
 
@@ -28,41 +27,20 @@ def smooth_rewards(rewards: np.ndarray, consts: dict) -> np.ndarray:
     return sums / norm
 
 
-def _value_opt(cfg):
-    """V_N's Adam (a description only: its state lives in ``extra["v_opt"]``)."""
-    return optax.adam(cfg.lr_value)
+def value_target(ctx: Ctx, state):
+    """V_N's regression target r~ + gamma (1-d) V'_N(s'), through its target copy."""
+    return ctx.bootstrap(nets.value_apply(state["target"], ctx.batch["next_obs"]))
 
 
-def init_extra(key, obs_dim, act_dim, cfg):
-    params = nets.mlp_init(key, nets.value_sizes(obs_dim, list(cfg.hidden)))
-    return {
-        "v": params,
-        "v_target": jax.tree.map(lambda x: jnp.array(x, copy=True), params),
-        "v_opt": _value_opt(cfg).init(params),
-    }
-
-
-def update_value(ctx: Ctx, extra, key):
-    b = ctx.batch
-    target = jax.lax.stop_gradient(ctx.bootstrap(nets.value_apply(extra["v_target"], b["next_obs"])))
-
-    def loss_fn(vp):
-        return jnp.mean((nets.value_apply(vp, b["obs"]) - target) ** 2)
-
-    loss, v, v_opt = nets.optimiser_step(_value_opt(ctx.cfg), loss_fn, extra["v"], extra["v_opt"])
-    return dict(extra, v=v, v_opt=v_opt), {"vn_loss": loss}
+V_N = value_net.AuxNet(name="vn", metric="vn_loss", stage="before", target=value_target, polyak=True)
 
 
 def nstep_critic_loss(ctx: Ctx, p, pred, y):
     b = ctx.batch
-    v_boot = jax.lax.stop_gradient(ctx.bootstrap(nets.value_apply(ctx.extra["v"], b["next_obs"])))
+    v_boot = jax.lax.stop_gradient(ctx.bootstrap(nets.value_apply(ctx.aux["vn"], b["next_obs"])))
     td = jnp.mean((pred - y[None]) ** 2, axis=-1)
     reg = jnp.mean((pred - v_boot[None]) ** 2, axis=-1)
     return jnp.sum(td + ctx.consts["alpha"] * reg)
-
-
-def update_value_target(extra, tau):
-    return dict(extra, v_target=nets.soft_update(extra["v_target"], extra["v"], tau))
 
 
 PER_ENV = {  # per environment family (spec section 2)
@@ -84,9 +62,7 @@ METHOD = Method(
     target=min_over_critics_target,
     critic_loss=nstep_critic_loss,
     actor_delay=2,
-    init_extra=init_extra,
-    update_extra=update_value,
-    target_update_extra=update_value_target,
+    aux=(V_N,),
     episode_rewards=smooth_rewards,
     confidence="medium-high",
     source="Zhang et al. 2024 (N-TD3), official code MiaomiaoZhang97/Multi-steps (per-env README settings)",
