@@ -87,7 +87,7 @@ def main():
 
         def setup_timed():
             setup()
-            for env in trainer.envs:
+            for env in trainer.collector.envs:
                 env.step = timed(env.step, "env_step")
 
         trainer._setup = setup_timed
@@ -103,7 +103,7 @@ def main():
         back_to_back = []
         if args.calls:
             _, _, back_to_back = time_steps(
-                trainer.seeds, state, batch, trainer.obs[0].copy(), trainer.iteration + 1, args.calls
+                trainer.seeds, state, batch, trainer.collector.obs[0].copy(), trainer.iteration + 1, args.calls
             )
 
     res = {"algo": args.algo, "coop": args.coop, "learn": args.learn, "window": args.window, "steps_per_s": sps}

@@ -6,14 +6,12 @@ Bad input prints one line ``coopac: error: ...`` and exits with status 2.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import sys
 
 from coopac import plugins
-from coopac.config import Config
 from coopac.errors import BUSY, BusyError, NumericalError, StorageError, UserError
-from coopac.flags import Parser, add_config_flags, add_stop_by_flag, config_from_args, given_fields, strict_int
+from coopac.flags import Parser, add_config_flags, add_stop_by_flag, strict_int
 
 
 def build_parser() -> Parser:
@@ -23,7 +21,20 @@ def build_parser() -> Parser:
         "(double-actor and multi-critic off-policy methods in JAX).",
     )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    _add_train(sub)
+    _add_eval(sub)
+    _add_export(sub)
+    from coopac import report as report_mod
+    from coopac import reproduce as reproduce_mod
+    from coopac import sweep as sweep_mod
 
+    sweep_mod.add_parser(sub)
+    report_mod.add_parser(sub)
+    reproduce_mod.add_parser(sub)
+    return parser
+
+
+def _add_train(sub) -> None:
     train = sub.add_parser(
         "train",
         help="train one configuration (all its seeds in one process)",
@@ -49,6 +60,11 @@ def build_parser() -> Parser:
     train.add_argument(
         "--no-progress", action="store_true", help="no progress bar (there is one only when stderr is a terminal)"
     )
+    _add_run_flags(train)
+
+
+def _add_run_flags(train) -> None:
+    """How a run is carried out, not what it computes (``train.check_run_options``)."""
     train.add_argument(
         "--keep-checkpoints",
         type=strict_int,
@@ -97,6 +113,8 @@ def build_parser() -> Parser:
         "(default auto: 85%% of the machine's RAM)",
     )
 
+
+def _add_eval(sub) -> None:
     ev = sub.add_parser(
         "eval",
         help="evaluate a checkpoint's greedy policy again (optionally filmed)",
@@ -130,6 +148,8 @@ def build_parser() -> Parser:
     plugins.add_flag(ev)
     ev.set_defaults(handler=cmd_eval)
 
+
+def _add_export(sub) -> None:
     ex = sub.add_parser(
         "export",
         help="write a checkpoint's policy (actors + selection critics) to .npz",
@@ -147,15 +167,6 @@ def build_parser() -> Parser:
     ex.add_argument("--overwrite", action="store_true", help="replace an existing FILE.npz and its .json")
     plugins.add_flag(ex)
     ex.set_defaults(handler=cmd_export)
-
-    from coopac import report as report_mod
-    from coopac import reproduce as reproduce_mod
-    from coopac import sweep as sweep_mod
-
-    sweep_mod.add_parser(sub)
-    report_mod.add_parser(sub)
-    reproduce_mod.add_parser(sub)
-    return parser
 
 
 def _policy_source_flags(p) -> None:
@@ -216,70 +227,12 @@ def cmd_export(args) -> int:
     return 0
 
 
-def load_config_file(path: str) -> tuple[Config, set]:
-    """A JSON object of Config fields (parsed with json: no code runs), and the keys it gives."""
-    from coopac import rundir
-
-    if not os.path.isfile(path):
-        raise UserError(f"--config {path!r} is not a file")
-    try:
-        data = rundir.read_json(path)
-    except UserError as exc:
-        raise UserError(f"--config {path!r}: {exc}") from None
-    if not isinstance(data, dict):
-        raise UserError(f"--config {path!r} must hold a JSON object of config fields, got {type(data).__name__}")
-    try:
-        cfg = Config.from_dict(data)
-        cfg._check_types()  # the file's own values, even those a flag will override
-    except (TypeError, UserError) as exc:
-        raise UserError(f"--config {path!r}: {exc}") from None
-    return cfg, set(data)
-
-
 def cmd_train(args) -> int:
-    from coopac.resources import parse_size
+    from coopac.flags import train_setup
     from coopac.train import Trainer
 
-    max_memory = (
-        None
-        if args.max_memory in ("none", "off")
-        else ("auto" if args.max_memory == "auto" else parse_size(args.max_memory))
-    )
-    run_flags = dict(
-        progress=not args.no_progress and sys.stderr.isatty(),  # a log file gets no bar redrawn in it
-        tensorboard=not args.no_tensorboard,
-        max_memory=max_memory,
-        track=args.track,
-        video_every=args.video_every,
-        stop_at=args.stop_at,
-        keep_checkpoints=args.keep_checkpoints,
-        stop_by=args.stop_by,
-        mirror=args.mirror,
-    )
-    if args.resume is not None:
-        args.resume = resume_seed_dir(args.resume)
-        cfg = resume_config(args.resume)
-        if any(getattr(args, f.name, None) is not None for f in dataclasses.fields(Config) if f.name != "steps"):
-            raise UserError(
-                "--resume takes the configuration from RUN_DIR/config.json; drop the other flags "
-                "(--steps N alone extends the budget)"
-            )
-        extend_from = None  # --steps N: the run's budget grows from its recorded one
-        if args.steps is not None and args.steps != cfg.steps:
-            if args.steps < cfg.steps:
-                raise UserError(
-                    f"--steps {args.steps} is below the run's budget ({cfg.steps}): a budget can only grow; to "
-                    "stop earlier, resume with --stop-at"
-                )
-            extend_from, cfg = cfg.steps, dataclasses.replace(cfg, steps=args.steps)
-        run_root = os.path.dirname(os.path.abspath(args.resume))
-        trainer = Trainer(cfg, resume=True, run_root=run_root, extend_from=extend_from, **run_flags)
-    else:
-        from coopac import presets
-
-        base, file_keys = load_config_file(args.config) if args.config else (None, set())
-        cfg = presets.apply(config_from_args(args, base), given_fields(args) | file_keys)
-        trainer = Trainer(cfg, overwrite=args.overwrite, **run_flags)
+    cfg, options = train_setup(args)
+    trainer = Trainer(cfg, **options)
     from coopac.resume import how_to_continue
 
     try:
@@ -310,53 +263,6 @@ def cmd_train(args) -> int:
         )
     print(f"run directories: {', '.join(trainer.dirs)}")
     return 0
-
-
-def resume_seed_dir(path: str) -> str:
-    """``--resume``'s seed directory: ``path`` itself, or, for a run root ``<out>/<env>/<method>`` (or the
-    ``--out`` directory of one run) as ``eval`` takes, the first seed of the one run trained there (a root
-    holding seeds trained separately is ambiguous: the error lists them)."""
-    from coopac import rundir
-
-    if os.path.isfile(os.path.join(path, "config.json")) or not os.path.isdir(path):
-        return path
-    path = rundir.one_run_root(path, "--resume")
-    runs: dict = {}
-    for name in sorted(os.listdir(path)):
-        seed_dir = os.path.join(path, name)
-        if name.startswith("seed") and os.path.isfile(os.path.join(seed_dir, "config.json")):
-            seeds = rundir.read_json(os.path.join(seed_dir, "config.json")).get("config", {}).get("seeds")
-            runs.setdefault(repr(seeds), []).append(seed_dir)
-    if len(runs) == 1:
-        return sorted(next(iter(runs.values())), key=lambda d: int(os.path.basename(d)[4:] or 0))[0]
-    if runs:
-        listed = ", ".join(dirs[0] for dirs in runs.values())
-        raise UserError(f"--resume {path!r} holds {len(runs)} separately trained runs; resume one of: {listed}")
-    return path
-
-
-def resume_config(run_dir: str) -> Config:
-    from coopac import rundir
-
-    path = os.path.join(run_dir, "config.json")
-    if not os.path.isfile(path):
-        raise UserError(f"--resume {run_dir!r}: no config.json there (expected a seed directory)")
-    record = rundir.read_json(path)
-    try:
-        cfg = Config.from_record(record["config"])
-    except (KeyError, TypeError) as exc:
-        raise UserError(f"{path} is not a coopac config ({exc})") from None
-    cfg.validate()
-    # The run is resumed where it is now (its seeds are the siblings seed<k> of RUN_DIR), even if it was moved
-    # out of <out>/<env>/<method>/; out is where that would be, for the record.
-    name = os.path.basename(os.path.normpath(run_dir))
-    seed = record.get("seed")
-    if name != f"seed{seed}":  # a run keeps its seeds in sibling directories seed<k>
-        raise UserError(
-            f"--resume {run_dir!r}: config.json says seed {seed}, so the directory must be named "
-            f"seed{seed}; rename it back"
-        )
-    return dataclasses.replace(cfg, out=os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(run_dir)))))
 
 
 def main(argv: list[str] | None = None) -> int:

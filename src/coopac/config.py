@@ -105,17 +105,17 @@ class Config:
     # ---------------------------------------------------------------------------------------------
     def validate(self) -> Config:
         """Raise :class:`UserError` naming the first bad value: its flag (or config key) and the value. Runs
-        before anything is created on disk, for flags, ``--config`` files and recorded configs alike."""
+        before anything is created on disk, for flags, ``--config`` files and recorded configs alike. Pure:
+        the plugins named by ``imports`` are loaded before it (``coopac.plugins.settle``)."""
+        self._check_types()
+        self._check_names()
+        self._check_numbers()
+        return self
+
+    def _check_names(self) -> None:
+        """The registered names: method, preset, variant, value-net mode, reduction, seed batching."""
         from coopac import coop, methods
 
-        self._check_types()
-        from coopac import plugins
-
-        plugins.load(self.imports)
-        from coopac.resources import job_cpus, seed_threads
-
-        seed_threads()  # a bad COOPAC_SEED_THREADS or COOPAC_CPUS is one line here, before anything is written
-        job_cpus()
         if self.algo not in methods.available():
             raise UserError(f"unknown --algo {self.algo!r}; choose one of {', '.join(methods.available())}")
         from coopac.presets import PRESETS
@@ -130,6 +130,13 @@ class Config:
             raise UserError(
                 f"unknown --coop-reduction {self.coop_reduction!r}; choose one of {', '.join(coop.REDUCTIONS)}"
             )
+        if self.seed_batching not in SEED_BATCHING:
+            raise UserError(f"unknown --seed-batching {self.seed_batching!r}; choose {one_of(SEED_BATCHING)}")
+        if not self.env.strip():
+            raise UserError("--env is empty")
+
+    def _check_numbers(self) -> None:
+        """Budgets, rates, noises, layouts and seeds in their ranges."""
         for name in ("steps", "batch_size", "buffer_size", "target_period", "eval_every", "eval_episodes"):
             _positive_int(name, getattr(self, name))
         if self.warmup < 0:
@@ -161,8 +168,6 @@ class Config:
             _positive_int("actor_delay", self.actor_delay)
         if self.checkpoint_every is not None and (self.checkpoint_every < 0):
             raise UserError(f"--checkpoint-every must be >= 0, got {self.checkpoint_every}")
-        if self.seed_batching not in SEED_BATCHING:
-            raise UserError(f"unknown --seed-batching {self.seed_batching!r}; choose {one_of(SEED_BATCHING)}")
         if not self.seeds:
             raise UserError("--seeds is empty")
         if len(set(self.seeds)) != len(self.seeds):
@@ -175,9 +180,6 @@ class Config:
             widths = getattr(self, name)
             if not widths or any(h <= 0 for h in widths):
                 raise UserError(f"--{name.replace('_', '-')} must be positive widths, got {widths}")
-        if not self.env.strip():
-            raise UserError("--env is empty")
-        return self
 
     def _check_types(self) -> None:
         """Every field has the type its annotation says (a JSON config can hold anything)."""

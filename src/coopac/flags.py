@@ -1,6 +1,8 @@
 """Flags from the configuration: one home for turning :class:`coopac.config.Config` fields into argparse flags
 and back, and for the value parsers they use, shared by ``coopac train`` (``cli.py``) and ``coopac sweep``
-(``sweep.py``), which both build on it and so need not import each other.
+(``sweep.py``), which both build on it and so need not import each other. ``train_setup`` settles
+``coopac train``'s configuration once: a resumed run's recorded config, or ``--config`` file, preset and
+flags, in that order of precedence from low to high.
 """
 
 from __future__ import annotations
@@ -8,8 +10,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import os
+import sys
 import typing
 
+from coopac import plugins, presets, rundir
 from coopac.config import Config, parse_seeds
 from coopac.errors import UserError
 
@@ -115,7 +120,12 @@ def add_config_flags(parser: argparse.ArgumentParser, skip: tuple = ()) -> None:
             )
         else:
             base = kind if kind in (int, float, str) else typing.get_args(kind)[0]
-            conv = {int: strict_int, float: finite_float, str: str}[base]
+            parsers: dict[typing.Any, typing.Callable[[str], typing.Any]] = {
+                int: strict_int,
+                float: finite_float,
+                str: str,
+            }
+            conv = parsers[base]
             parser.add_argument(flag, type=conv, default=None, help=f"{help_text} (default: {default})")
 
 
@@ -126,9 +136,106 @@ def given_fields(args: argparse.Namespace) -> set:
 
 def config_from_args(args: argparse.Namespace, base: Config | None = None) -> Config:
     """``base`` (default: the defaults) with every Config flag that was given set on it."""
-    changes = {}
+    changes: dict[str, typing.Any] = {}
     for f in dataclasses.fields(Config):
         value = getattr(args, f.name, None)
         if value is not None:
             changes[f.name] = dict(value) if f.name == "method_args" else value
     return dataclasses.replace(base or Config(), **changes)
+
+
+def train_setup(args: argparse.Namespace) -> tuple[Config, dict]:
+    """``coopac train``'s validated Config and the keyword arguments of its ``Trainer``."""
+    options = dict(
+        progress=not args.no_progress and sys.stderr.isatty(),  # a log file gets no bar redrawn in it
+        tensorboard=not args.no_tensorboard,
+        max_memory=None if args.max_memory in ("none", "off") else args.max_memory,
+        track=args.track,
+        video_every=args.video_every,
+        stop_at=args.stop_at,
+        keep_checkpoints=args.keep_checkpoints,
+        stop_by=args.stop_by,
+        mirror=args.mirror,
+    )
+    if args.resume is None:
+        base, file_keys = load_config_file(args.config) if args.config else (None, set())
+        cfg = presets.apply(config_from_args(args, base), given_fields(args) | file_keys)
+        return plugins.settle(cfg), dict(options, overwrite=args.overwrite)
+    run_dir = resume_seed_dir(args.resume)
+    cfg = resume_config(run_dir)
+    if given_fields(args) - {"steps"}:
+        raise UserError(
+            "--resume takes the configuration from RUN_DIR/config.json; drop the other flags "
+            "(--steps N alone extends the budget)"
+        )
+    extend_from = None  # --steps N: the run's budget grows from its recorded one
+    if args.steps is not None and args.steps != cfg.steps:
+        if args.steps < cfg.steps:
+            raise UserError(
+                f"--steps {args.steps} is below the run's budget ({cfg.steps}): a budget can only grow; to "
+                "stop earlier, resume with --stop-at"
+            )
+        extend_from, cfg = cfg.steps, dataclasses.replace(cfg, steps=args.steps)
+    run_root = os.path.dirname(os.path.abspath(run_dir))
+    return plugins.settle(cfg), dict(options, resume=True, run_root=run_root, extend_from=extend_from)
+
+
+def load_config_file(path: str) -> tuple[Config, set]:
+    """A JSON object of Config fields (parsed with json: no code runs), and the keys it gives."""
+    if not os.path.isfile(path):
+        raise UserError(f"--config {path!r} is not a file")
+    try:
+        data = rundir.read_json(path)
+    except UserError as exc:
+        raise UserError(f"--config {path!r}: {exc}") from None
+    if not isinstance(data, dict):
+        raise UserError(f"--config {path!r} must hold a JSON object of config fields, got {type(data).__name__}")
+    try:
+        cfg = Config.from_dict(data)
+        cfg._check_types()  # the file's own values, even those a flag will override
+    except (TypeError, UserError) as exc:
+        raise UserError(f"--config {path!r}: {exc}") from None
+    return cfg, set(data)
+
+
+def resume_seed_dir(path: str) -> str:
+    """``--resume``'s seed directory: ``path`` itself, or, for a run root ``<out>/<env>/<method>`` (or the
+    ``--out`` directory of one run) as ``eval`` takes, the first seed of the one run trained there (a root
+    holding seeds trained separately is ambiguous: the error lists them)."""
+    if os.path.isfile(os.path.join(path, "config.json")) or not os.path.isdir(path):
+        return path
+    path = rundir.one_run_root(path, "--resume")
+    runs: dict = {}
+    for name in sorted(os.listdir(path)):
+        seed_dir = os.path.join(path, name)
+        if name.startswith("seed") and os.path.isfile(os.path.join(seed_dir, "config.json")):
+            seeds = rundir.read_json(os.path.join(seed_dir, "config.json")).get("config", {}).get("seeds")
+            runs.setdefault(repr(seeds), []).append(seed_dir)
+    if len(runs) == 1:
+        return sorted(next(iter(runs.values())), key=lambda d: int(os.path.basename(d)[4:] or 0))[0]
+    if runs:
+        listed = ", ".join(dirs[0] for dirs in runs.values())
+        raise UserError(f"--resume {path!r} holds {len(runs)} separately trained runs; resume one of: {listed}")
+    return path
+
+
+def resume_config(run_dir: str) -> Config:
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.isfile(path):
+        raise UserError(f"--resume {run_dir!r}: no config.json there (expected a seed directory)")
+    record = rundir.read_json(path)
+    try:
+        cfg = Config.from_record(record["config"])
+    except (KeyError, TypeError) as exc:
+        raise UserError(f"{path} is not a coopac config ({exc})") from None
+    plugins.settle(cfg)
+    # The run is resumed where it is now (its seeds are the siblings seed<k> of RUN_DIR), even if it was moved
+    # out of <out>/<env>/<method>/; out is where that would be, for the record.
+    name = os.path.basename(os.path.normpath(run_dir))
+    seed = record.get("seed")
+    if name != f"seed{seed}":  # a run keeps its seeds in sibling directories seed<k>
+        raise UserError(
+            f"--resume {run_dir!r}: config.json says seed {seed}, so the directory must be named "
+            f"seed{seed}; rename it back"
+        )
+    return dataclasses.replace(cfg, out=os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(run_dir)))))

@@ -63,6 +63,18 @@ def load(modules=()) -> None:
                 _ENV_MODULES[env_id] = (name, env_id in before)
 
 
+def settle(cfg):
+    """``cfg`` validated, after what it needs from outside itself: the modules of ``cfg.imports`` (and the entry
+    points) imported, the environment's ``COOPAC_SEED_THREADS`` and ``COOPAC_CPUS`` read (a bad value is one
+    line here, before anything is written). The one loader before ``Config.validate``, which is pure."""
+    from coopac.resources import job_cpus, seed_threads
+
+    load(cfg.imports)
+    seed_threads()
+    job_cpus()
+    return cfg.validate()
+
+
 def _load_entry_points() -> None:
     global _entry_points_loaded
     if _entry_points_loaded:

@@ -29,7 +29,7 @@ import dataclasses
 import os
 import shutil
 
-from coopac import paper, rundir
+from coopac import paper, plugins, rundir
 from coopac.config import Config, parse_seeds
 from coopac.errors import StorageError, UserError, storage_error
 from coopac.flags import Parser, add_command, add_config_flags, add_stop_by_flag, config_from_args
@@ -239,7 +239,7 @@ def build_jobs(c: Campaign, selected: list, base: Config) -> list:
     jobs = []
     for env, algo, coop, seed in selected:
         cfg = dataclasses.replace(base, env=env, algo=algo, coop=coop, seeds=[seed], method_args=dict(base.method_args))
-        cfg.validate()
+        plugins.settle(cfg)
         check_constants(cfg)
         jobs.append(Job(cfg))
     return jobs
@@ -655,7 +655,7 @@ def add_parser(sub) -> None:
         q.add_argument("--coops", default=None, help="keep these variants, e.g. none,II")
         q.add_argument("--seeds", default=None, help="keep these seeds, e.g. 0-1")
         q.add_argument("--workers", type=int, default=None, help="parallel jobs (default: one per core)")
-        from coopac.sweep import add_pin_flag, add_storage_flags
+        from coopac.sweep import add_storage_flags
 
         add_storage_flags(q, gpus=name == "run")
         q.add_argument(
@@ -665,25 +665,7 @@ def add_parser(sub) -> None:
             "500), in runs/<campaign>-smoke and <results>/<campaign>-smoke: a check of the machinery, never evidence",
         )
         if name == "run":
-            q.add_argument(
-                "--no-progress", action="store_true", help="accepted as train takes it (jobs log to files, no bar)"
-            )
-            q.add_argument("--threads", type=int, default=1, help="compute threads per job (default 1)")
-            q.add_argument(
-                "--backend",
-                choices=("local", "ray"),
-                default="local",
-                help="local processes (default) or Ray tasks (coopac sweep's engine)",
-            )
-            q.add_argument("--ray-address", default=None, help="ray: a running cluster (default: start one here)")
-            q.add_argument("--retries", type=int, default=3, help="ray: retries of a failed job (it resumes)")
-            add_stop_by_flag(
-                q,
-                "every job checkpoints and stops at WHEN, no job starts after it, and the rows of "
-                "every seed so far are collected",
-            )
-
-            add_pin_flag(q)
+            _add_run_flags(q)
         g = q.add_argument_group(
             "overrides",
             "config flags that replace the campaign's own: a different experiment, which needs --runs and "
@@ -691,6 +673,29 @@ def add_parser(sub) -> None:
         )
         add_config_flags(g, skip=("algo", "env", "coop", "seeds", "out"))
     p.set_defaults(handler=cmd_reproduce)
+
+
+def _add_run_flags(q) -> None:
+    """``reproduce run``'s own flags: how the jobs are carried out."""
+    from coopac.sweep import add_pin_flag
+
+    q.add_argument("--no-progress", action="store_true", help="accepted as train takes it (jobs log to files, no bar)")
+    q.add_argument("--threads", type=int, default=1, help="compute threads per job (default 1)")
+    q.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="local processes (default) or Ray tasks (coopac sweep's engine)",
+    )
+    q.add_argument("--ray-address", default=None, help="ray: a running cluster (default: start one here)")
+    q.add_argument("--retries", type=int, default=3, help="ray: retries of a failed job (it resumes)")
+    add_stop_by_flag(
+        q,
+        "every job checkpoints and stops at WHEN, no job starts after it, and the rows of "
+        "every seed so far are collected",
+    )
+
+    add_pin_flag(q)
 
 
 def cmd_reproduce(args) -> int:

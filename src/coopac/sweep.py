@@ -30,7 +30,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from typing import NamedTuple
 
-from coopac import rundir, stopping
+from coopac import plugins, rundir, stopping
 from coopac.config import Config
 from coopac.errors import BUSY, UserError
 from coopac.flags import add_command, add_config_flags, add_stop_by_flag, config_from_args, given_fields, strict_int
@@ -112,7 +112,7 @@ def build_jobs(
                 out=os.path.abspath(base.out),
             )
             cfg = presets.apply(cfg, set(explicit))
-            cfg.validate()
+            plugins.settle(cfg)
             check_constants(cfg)
             jobs.append(Job(cfg, tuple(train_flags)))
     return jobs

@@ -23,11 +23,11 @@ import coopac
 from coopac import checkpoint as ckpt
 from coopac import coop as variants
 from coopac import envs as envs_mod
-from coopac import methods, resources, rundir, stopping, tracking
+from coopac import methods, plugins, resources, rundir, stopping, tracking
 from coopac import mirror as mirror_mod
 from coopac import resume as resume_mod
 from coopac import seeds as seeds_mod
-from coopac.buffer import ReplayBuffer
+from coopac.collect import Collector, Evaluator
 from coopac.config import Config
 from coopac.errors import NumericalError, UserError
 from coopac.learner import Learner
@@ -86,7 +86,9 @@ def plan(cfg: Config) -> RunPlan:
 
 
 class Trainer:
-    """Train ``cfg.seeds`` of one configuration. ``resume=True`` continues from the seed dirs' checkpoints;
+    """Train ``cfg.seeds`` of one configuration: the loop collect -> learn -> evaluate -> checkpoint over a
+    ``Collector`` (envs, buffers, generators), the learner states of every seed (``plan(cfg).seeds``), an
+    ``Evaluator`` and the run's log. ``resume=True`` continues from the seed dirs' checkpoints;
     ``overwrite=True`` replaces existing run directories. ``run_root`` (the directory holding ``seed<k>/``)
     defaults to ``<out>/<env>/<method>``; a resume passes where the run is now, so a moved run resumes in
     place. A run directory is locked for the Trainer's life (``rundir.RunLock``): one writer per run."""
@@ -108,110 +110,42 @@ class Trainer:
         extend_from: int | None = None,
         mirror: str | None = None,
     ):
-        cfg.validate()
-        self.cfg, self.progress, self.tensorboard = cfg, progress, tensorboard
-        check_run_options(cfg, stop_at, keep_checkpoints, track, video_every)
-        if mirror is not None and keep_checkpoints < 2:  # storage keeps the previous one while a push runs
-            raise UserError("--mirror needs --keep-checkpoints of at least 2 (the default)")
-        self.mirror = None if mirror is None else mirror_mod.RunMirror(mirror)
-        self.stop_at = stop_at  # train up to this step only: the run stays resumable (a chunk of a long run)
-        self.stop_by = stop_by  # seconds since the epoch: checkpoint and stop there (coopac.stopping)
+        self.progress, self.tensorboard, self.track, self.video_every = progress, tensorboard, track, video_every
+        self.stop_at, self.stop_by, self.keep_checkpoints = stop_at, stop_by, keep_checkpoints
         self.stopped: str | None = None  # why the run stopped before its budget: "deadline", "SIGTERM"
-        self.keep_checkpoints, self.track, self.video_every = keep_checkpoints, track, video_every
-        p = plan(cfg)
-        self.cfg = cfg = p.cfg
-        self.method, self.consts, self.variant, self.learner = p.method, p.consts, p.variant, p.learner
-        self.obs_dim, self.act_dim, self.scaler = p.obs_dim, p.act_dim, p.scaler
-        self.S, self.seeds, self.memory = len(cfg.seeds), p.seeds, p.memory
-        limit = resources.default_limit() if max_memory == "auto" else max_memory
-        resources.check_memory(self.memory, resources.parse_size(limit) if isinstance(limit, str) else limit)
-        if self.learner.n_actors > 8 and cfg.coop != "none":  # the cost grows with n^2: say so before compiling
-            print(
-                f"coopac: note: {self.learner.n_actors} pairs with --coop {cfg.coop}: each update evaluates "
-                f"every pair's networks for every pair ({self.learner.n_actors**2} actor and critic passes "
-                f"and more); estimated memory {self.memory['total'] / 2**30:.1f} GiB; expect minutes of "
-                "compilation before the first learning step",
-                file=sys.stderr,
-            )
-        self.ckpt_every = cfg.eval_every if cfg.checkpoint_every is None else cfg.checkpoint_every
-        if stop_at is not None and stop_at < cfg.steps and self.ckpt_every and stop_at % self.ckpt_every:
-            raise UserError(
-                f"--stop-at {stop_at} must be a multiple of the checkpoint period ({self.ckpt_every}), "
-                "so that the run can be resumed from there"
-            )
-        if stop_by is not None and not self.ckpt_every:
-            raise UserError("--stop-by needs checkpoints to resume from; drop --checkpoint-every 0")
+        options = (stop_at, keep_checkpoints, track, video_every, stop_by, mirror, max_memory)
+        self.plan = p = preflight(plugins.settle(cfg), *options)
         if extend_from is not None:  # --resume RUN --steps N: the run's budget was extend_from
-            resume_mod.check_extension(self.method, extend_from, cfg.steps)
-        run = resume_mod.prepare(cfg, resume, overwrite, run_root, self._config_record, extend_from is not None)
+            resume_mod.check_extension(p.method, extend_from, p.cfg.steps)
+        self.cfg, self.method, self.consts, self.learner, self.seeds = p.cfg, p.method, p.consts, p.learner, p.seeds
+        self.S, self.ckpt_every = len(p.cfg.seeds), checkpoint_period(p.cfg)
+        self.mirror = None if mirror is None else mirror_mod.RunMirror(mirror)
+        record = lambda seed: run_record(p, seed)  # noqa: E731
+        run = resume_mod.prepare(p.cfg, resume, overwrite, run_root, record, extend_from is not None)
         self.dirs, self.locks, self.resuming, self.records = run.dirs, run.locks, run.resuming, run.records
-
-    # -- run directories ----------------------------------------------------------------------------
-    def _config_record(self, seed: int) -> dict:
-        from coopac import plugins
-
-        return {
-            "config": self.cfg.to_dict(),
-            "seed": seed,
-            "env_origin": plugins.env_origin(self.cfg.env),  # None: no plugin registered or changed the env id
-            "versions": rundir.versions(),
-            "method": {
-                "name": self.method.name,
-                "title": self.method.title,
-                "module": methods.module_of(self.method.name),  # None: built in
-                "constants": self.consts,
-                "actors": self.learner.n_actors,
-                "critics": self.learner.n_critics,
-                "actor_delay": self.learner.actor_delay,
-                "confidence": self.method.confidence,
-            },
-            "variant": {"name": self.variant.name, "module": variants.module_of(self.variant.name)},
-        }
 
     # -- setup --------------------------------------------------------------------------------------
     def _setup(self) -> None:
-        cfg = self.cfg
         cpus = resources.job_cpus()
         if cpus is not None:  # before the first compile; the numbers stay those of an unbound run
             resources.bind_threads(cpus)
-        self.envs = [envs_mod.make_env(cfg.env) for _ in cfg.seeds]
-        self.eval_envs = [[envs_mod.make_env(cfg.env) for _ in range(cfg.eval_episodes)] for _ in cfg.seeds]
-        keep = self.ckpt_every > 0
-        cap = min(cfg.buffer_size, cfg.steps)
-        self.budgets = [resume_mod.earlier_budgets(r) for r in self.records]  # before an extension
-        self.buffers = [
-            ReplayBuffer(
-                cap,
-                self.obs_dim,
-                self.act_dim,
-                os.path.join(d, "replay") if keep else None,
-                frozenset(min(cfg.buffer_size, b) for b in budgets),
-            )
-            for d, budgets in zip(self.dirs, self.budgets)
-        ]
-        self.rngs = [np.random.default_rng(s) for s in cfg.seeds]
-        self.states = self.seeds.init(cfg.seeds)
-        self.obs = np.stack([env.reset(seed=s)[0] for env, s in zip(self.envs, cfg.seeds)]).astype(np.float32)
-        for env, s in zip(self.envs, cfg.seeds):
-            env.action_space.seed(s)
-        self.t = 0
-        self.saved_at = 0  # the step of the newest checkpoint (0: none)
-        self.iteration = 0
-        self.eval_index = 0
-        self.pending = np.zeros((self.S, self.act_dim), np.float32)
-        self.pending_pick = np.zeros(self.S, np.int64)
-        self.ep_return = np.zeros(self.S)
-        self.ep_length = np.zeros(self.S, np.int64)
-        self.window_returns: list[list[float]] = [[] for _ in cfg.seeds]
-        self.picks = np.zeros((self.S, self.learner.n_actors), np.int64)
-        self.staged: list[list[tuple]] = [[] for _ in cfg.seeds]  # N-Step: the current episode
+        budgets = [resume_mod.earlier_budgets(r) for r in self.records]  # before an extension
+        self.collector = Collector(self.plan, self.dirs, budgets, keep_replay=self.ckpt_every > 0)
+        self.evaluator = Evaluator(self.plan)
+        self.states = self.seeds.init(self.cfg.seeds)
+        self.collector.reset()
+        self.t = self.saved_at = self.iteration = 0  # saved_at: the step of the newest checkpoint (0: none)
         if self.resuming:
-            self._restore()
+            self._restore(budgets)
         else:
             tracking.RunLog.remove(self.dirs)
         self.best = [_best_return(d) for d in self.dirs]  # what checkpoint/best holds (-inf: nothing yet)
         records = self.records if self.track != "none" else None
         self.log = tracking.RunLog(self.dirs, self.learner.n_actors, self.t, self.tensorboard, self.track, records)
+
+    @property
+    def buffers(self) -> list:
+        return self.collector.buffers
 
     # -- main loop ------------------------------------------------------------------------------------
     def run(self) -> list[dict]:
@@ -239,18 +173,7 @@ class Trainer:
         except BaseException:
             self._close()
             raise
-        bar = None
-        if self.progress:
-            from tqdm import tqdm
-
-            bar = tqdm(
-                total=cfg.steps,
-                initial=self.t,
-                unit="step",
-                dynamic_ncols=True,
-                file=sys.stderr,
-                desc=f"{cfg.env} {rundir.method_label(cfg.algo, cfg.coop, cfg.pairs)} x{self.S}",
-            )
+        bar = progress_bar(cfg, self.t) if self.progress else None
         for d in self.dirs:
             rundir.open_segment(d, self.t)
         end = "error"
@@ -274,34 +197,12 @@ class Trainer:
             for d in self.dirs:
                 with contextlib.suppress(UserError, OSError):  # the run's own error is the one to show
                     rundir.close_segment(d, self.t, end)
-        if self.t < cfg.steps:
-            return []
-        return self._finish()
+        return write_done(cfg, self.dirs) if self.t >= cfg.steps else []
 
     def _step(self, t: int, bar) -> None:
         """Environment step ``t`` of every seed, then the update, the evaluation and the checkpoint it is due."""
-        cfg, smooth = self.cfg, self.method.episode_rewards
-        if t <= cfg.warmup:
-            actions = np.stack([rng.uniform(-1.0, 1.0, self.act_dim) for rng in self.rngs]).astype(np.float32)
-        else:
-            actions = self.pending
-            self.picks[np.arange(self.S), self.pending_pick] += 1
-        for s, env in enumerate(self.envs):
-            next_obs, reward, term, trunc, _ = env.step(self.scaler.to_env(actions[s]))
-            transition = (self.obs[s].copy(), actions[s].copy(), float(reward), next_obs, bool(term))
-            if smooth is None:
-                self.buffers[s].add(*transition)
-            else:
-                self.staged[s].append(transition)
-            self.ep_return[s] += reward
-            self.ep_length[s] += 1
-            if term or trunc:
-                if smooth is not None:
-                    self._flush_episode(s)
-                self.window_returns[s].append(float(self.ep_return[s]))
-                self.ep_return[s], self.ep_length[s] = 0.0, 0
-                next_obs, _ = env.reset()
-            self.obs[s] = next_obs
+        cfg = self.cfg
+        self.collector.step(t)
         self.t = t
         if t >= cfg.warmup:
             self._learn_and_act(t)
@@ -319,93 +220,39 @@ class Trainer:
             self.save_checkpoint()
         self.stopped = reason
 
-    def _flush_episode(self, s: int) -> None:
-        episode = self.staged[s]
-        rewards = self.method.episode_rewards(np.array([tr[2] for tr in episode]), self.consts)
-        for tr, r in zip(episode, rewards):
-            self.buffers[s].add(tr[0], tr[1], float(r), tr[3], tr[4])
-        self.staged[s] = []
-
     def _learn_and_act(self, t: int) -> None:
-        cfg = self.cfg
-        obs = self.obs.copy()
-        if t > cfg.warmup and all(len(b) > 0 for b in self.buffers):
+        c = self.collector
+        obs = c.obs.copy()
+        rows = c.batch(self.learner.n_batches) if t > self.cfg.warmup else None
+        if rows is not None:
             self.iteration += 1
-            nb = self.learner.n_batches
-            rows = np.stack([b.sample(rng, nb, cfg.batch_size) for b, rng in zip(self.buffers, self.rngs)])
             self.states, action, pick = self.seeds.step(self.states, rows, obs, self.iteration)
             if not np.all(np.isfinite(action)):  # stop before a NaN action reaches the environment
                 raise NumericalError(f"non-finite action at step {t} (iteration {self.iteration}){self._kept()}")
         else:
             self.states, action, pick = self.seeds.act(self.states, obs)
-        self.pending, self.pending_pick = action, pick
+        c.pending, c.pending_pick = action, pick
 
     # -- evaluation and logging -------------------------------------------------------------------------
-    def evaluate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``eval_episodes`` noiseless episodes per seed, stepped together: returns, lengths [S, E] and
-        pick counts [S, n]. Episode j of evaluation k resets with a seed drawn from (seed + 100, k, j)."""
-        seeds = [
-            [envs_mod.eval_reset_seed(seed, self.eval_index, j) for j in range(self.cfg.eval_episodes)]
-            for seed in self.cfg.seeds
-        ]
-        returns, lengths, picks, _ = envs_mod.run_episodes(
-            lambda obs: self.seeds.act_eval(self.states, obs),
-            self.eval_envs,
-            seeds,
-            self.scaler.to_env,
-            self.learner.n_actors,
-        )
-        self.eval_index += 1
-        return returns, lengths, picks
-
-    def film(self) -> list[str]:
-        """One greedy episode per seed, rendered, to ``<seed dir>/videos/step-<t>.mp4``: the first episode of
-        the evaluation just run (same reset seed), on envs of its own, so no RNG or metric changes."""
-        from coopac import policy as policy_mod
-
-        policy_mod.default_render_backend()
-        envs = [[envs_mod.make_env(self.cfg.env, render_mode="rgb_array")] for _ in self.cfg.seeds]
-        try:
-            seeds = [[envs_mod.eval_reset_seed(seed, self.eval_index - 1, 0)] for seed in self.cfg.seeds]
-            *_, frames = envs_mod.run_episodes(
-                lambda obs: self.seeds.act_eval(self.states, obs),
-                envs,
-                seeds,
-                self.scaler.to_env,
-                self.learner.n_actors,
-                policy_mod.render,
-            )
-        finally:
-            for group in envs:
-                group[0].close()
-        paths = []
-        for s, (d, group) in enumerate(zip(self.dirs, envs)):
-            paths.append(os.path.join(d, "videos", f"step-{self.t}.mp4"))
-            policy_mod.write_video(paths[-1], frames[s, 0], int(group[0].metadata.get("render_fps") or 30))
-        return paths
+    def _act_eval(self, obs):
+        return self.seeds.act_eval(self.states, obs)
 
     def _evaluate_and_log(self, bar) -> None:
-        now = time.time()
+        now, c = time.time(), self.collector
         # steps/s of training alone: the window ends before this evaluation and began after the last one
         sps = (self.t - self.mark[0]) / max(now - self.mark[1], 1e-9)
-        returns, lengths, eval_picks = self.evaluate()
+        returns, lengths, eval_picks = self.evaluator.run(self._act_eval)
         if self.video_every and self.t % self.video_every == 0:
-            self.film()
+            self.evaluator.film(self._act_eval, [os.path.join(d, "videos", f"step-{self.t}.mp4") for d in self.dirs])
         eval_seconds = time.time() - now
         stats = self.seeds.stats(self.states)
         for s in range(self.S):
+            seed_stats = {k: v[s] for k, v in stats.items()}
             try:
                 row = tracking.metrics_row(
-                    self.t,
-                    returns[s],
-                    lengths[s],
-                    self.window_returns[s],
-                    self.picks[s],
-                    eval_picks[s],
-                    {k: v[s] for k, v in stats.items()},
-                    self.learner.train_value,
-                    self.cfg.seeds[s],
-                )
+                    self.t, returns[s], lengths[s], c.window_returns[s], c.picks[s], eval_picks[s], seed_stats,
+                    self.learner.train_value, self.cfg.seeds[s],
+                )  # fmt: skip
             except NumericalError as exc:
                 raise NumericalError(f"{exc}{self._kept()}") from None
             self.log.append(s, row, sps, eval_seconds, time.time() - self.wall0)
@@ -414,20 +261,13 @@ class Trainer:
         if bar is None and not self.progress:  # --no-progress: one line per evaluation instead of a bar
             text = ", ".join(f"{r.mean():.1f}" for r in returns)
             print(f"step {self.t}/{self.cfg.steps}: return {text}; {sps:.0f} steps/s", flush=True)
-        self.window_returns = [[] for _ in self.cfg.seeds]
-        self.picks[:] = 0
+        c.end_window()
         self.states = self.seeds.reset_stats(self.states)
         if bar is not None:
             bar.set_postfix(eval=f"{returns.mean():.1f}", sps=f"{sps:.0f}")
         self.mark = (self.t, time.time())
 
     # -- checkpoints ----------------------------------------------------------------------------------
-    def _check_finite_params(self, trees) -> None:
-        for name in ("actor", "critic"):
-            for leaf in jax.tree.leaves([getattr(t, name) for t in trees]):
-                if not np.all(np.isfinite(leaf)):
-                    raise NumericalError(f"non-finite {name} parameters at step {self.t}{self._kept()}")
-
     def _save_best(self, returns) -> None:
         """``checkpoint/best`` of every seed whose evaluation just now beats its best so far (SB3's
         EvalCallback keeps the same): ``coopac eval --checkpoint best``. It only reads the state."""
@@ -437,7 +277,7 @@ class Trainer:
         trees = jax.device_get(self.seeds.trees(self.states))
         for s in better:
             self.best[s] = float(returns[s].mean())
-            meta = {"step": self.t, "eval_index": self.eval_index, "return_mean": self.best[s]}
+            meta = {"step": self.t, "eval_index": self.evaluator.index, "return_mean": self.best[s]}
             policy = {k: v for k, v in ckpt.flatten(trees[s]).items() if ckpt.POLICY_LEAF.match(k)}
             ckpt.save_best(os.path.join(self.dirs[s], "checkpoint"), policy, meta)
 
@@ -448,54 +288,21 @@ class Trainer:
 
     def save_checkpoint(self) -> None:
         trees = jax.device_get(self.seeds.trees(self.states))
-        self._check_finite_params(trees)
+        for name in ("actor", "critic"):
+            if not all(np.all(np.isfinite(leaf)) for leaf in jax.tree.leaves([getattr(t, name) for t in trees])):
+                raise NumericalError(f"non-finite {name} parameters at step {self.t}{self._kept()}")
+        run = {"t": self.t, "iteration": self.iteration, "eval_index": self.evaluator.index}
         for s, d in enumerate(self.dirs):
-            self.buffers[s].flush()
-            state = ckpt.flatten(trees[s])
-            host = {
-                "obs": self.obs[s],
-                "pending": self.pending[s],
-                "pending_pick": self.pending_pick[s],
-                "picks": self.picks[s],
-                "ep_return": self.ep_return[s],
-                "ep_length": self.ep_length[s],
-                "window_returns": np.array(self.window_returns[s], np.float64),
-                **resume_mod.staged_arrays(self.staged[s], self.obs_dim, self.act_dim),
-            }
-            meta = {
-                "t": self.t,
-                "iteration": self.iteration,
-                "eval_index": self.eval_index,
-                "rng": self.rngs[s].bit_generator.state,
-                "buffer": self.buffers[s].state(),
-                "env": resume_mod.jsonable(self._env_state(s, d)),
-                "config": self.cfg.run_key(),
-                "version": coopac.__version__,
-            }
+            host = self.collector.host(s)
+            meta = {**run, **self.collector.meta(s), "config": self.cfg.run_key(), "version": coopac.__version__}
             root = os.path.join(d, "checkpoint")
-            ckpt.save(root, self.t, state, host, meta, keep=self.keep_checkpoints)
-            self.buffers[s].prune_undo(ckpt.oldest_buffer_added(root))
+            ckpt.save(root, self.t, ckpt.flatten(trees[s]), host, meta, keep=self.keep_checkpoints)
+            self.collector.buffers[s].prune_undo(ckpt.oldest_buffer_added(root))
         self.saved_at = self.t
         if self.mirror is not None:
             self.mirror.push(self.dirs)
 
-    def _env_state(self, s: int, seed_dir: str) -> dict:
-        """Seed ``s``'s env snapshot; where it cannot hold the env's own state, said once per run and recorded
-        in the segment: the resume from this checkpoint will not be bit-exact."""
-        snap = envs_mod.get_env_state(self.envs[s])
-        if not envs_mod.state_saved(snap) and not getattr(self, "_said_env_state", False):
-            self._said_env_state = True
-            print(
-                f"coopac: warning: {self.cfg.env} keeps its state where coopac cannot save it (no MuJoCo data, "
-                f"no .state, no {' / '.join(envs_mod.STATE_HOOK)} methods): a resume of this run will not be "
-                "bit-exact (docs/extending.md: the env state hook)",
-                file=sys.stderr,
-            )
-            for d in self.dirs:
-                rundir.note_segment(d, env_state="not saved: resume not bit-exact")
-        return snap
-
-    def _restore(self) -> None:
+    def _restore(self, budgets: list[set]) -> None:
         roots = [os.path.join(d, "checkpoint") for d in self.dirs]
         intact = resume_mod.intact_checkpoints(self.cfg.seeds, roots)
         step = resume_mod.resume_step(self.cfg.seeds, roots, intact)
@@ -506,17 +313,10 @@ class Trainer:
         per_seed = []
         for s, r in enumerate(roots):
             arrays, host, meta = intact[s][step]
-            resume_mod.check_written_by(meta, self.cfg.run_key(), r, self.budgets[s])
+            resume_mod.check_written_by(meta, self.cfg.run_key(), r, budgets[s])
             per_seed.append(ckpt.unflatten_like(template, arrays, r))
-            self.obs[s] = host["obs"]
-            self.pending[s], self.pending_pick[s] = host["pending"], int(host["pending_pick"])
-            self.picks[s], self.ep_return[s], self.ep_length[s] = host["picks"], host["ep_return"], host["ep_length"]
-            self.window_returns[s] = [float(x) for x in host["window_returns"]]
-            self.staged[s] = resume_mod.staged_from(host)
-            self.rngs[s].bit_generator.state = meta["rng"]
-            self.buffers[s].restore(meta["buffer"])
-            envs_mod.set_env_state(self.envs[s], resume_mod.from_jsonable(meta["env"]))
-            self.t, self.iteration, self.eval_index = meta["t"], meta["iteration"], meta["eval_index"]
+            self.collector.restore(s, host, meta)
+            self.t, self.iteration, self.evaluator.index = meta["t"], meta["iteration"], meta["eval_index"]
         self.saved_at = self.t
         self.states = self.seeds.from_trees(per_seed)
         tracking.RunLog.truncate(self.dirs, step)
@@ -527,33 +327,97 @@ class Trainer:
 
     # -- end ----------------------------------------------------------------------------------------
     def _close(self) -> None:
-        for buffer in getattr(self, "buffers", []):
-            buffer.close()
-        if getattr(self, "log", None) is not None:
-            self.log.close()
-        for env in getattr(self, "envs", []):
-            env.close()
-        for group in getattr(self, "eval_envs", []):
-            for env in group:
-                env.close()
+        for piece in (getattr(self, "collector", None), getattr(self, "log", None), getattr(self, "evaluator", None)):
+            if piece is not None:
+                piece.close()
 
-    def _finish(self) -> list[dict]:
-        window = final_window(self.cfg.steps, self.cfg.eval_every)
-        records = []
-        for s, d in enumerate(self.dirs):
-            rows = rundir.read_csv(os.path.join(d, "metrics.csv"))
-            last = [float(r["return_mean"]) for r in rows if int(r["step"]) > self.cfg.steps - window]
-            record = {
-                "seed": self.cfg.seeds[s],
-                "steps": self.cfg.steps,
-                "final_return": float(np.mean(last)),
-                "final_window": window,
-                "evaluations": len(rows),
-                "last_return": float(rows[-1]["return_mean"]),
-            }
-            rundir.write_json(os.path.join(d, "done.json"), record)
-            records.append(record)
-        return records
+
+def write_done(cfg: Config, dirs: list[str]) -> list[dict]:
+    """``done.json`` of every seed of a finished run (its final return: ``final_window``), returned."""
+    window = final_window(cfg.steps, cfg.eval_every)
+    records = []
+    for seed, d in zip(cfg.seeds, dirs):
+        rows = rundir.read_csv(os.path.join(d, "metrics.csv"))
+        last = [float(r["return_mean"]) for r in rows if int(r["step"]) > cfg.steps - window]
+        record = {
+            "seed": seed,
+            "steps": cfg.steps,
+            "final_return": float(np.mean(last)),
+            "final_window": window,
+            "evaluations": len(rows),
+            "last_return": float(rows[-1]["return_mean"]),
+        }
+        rundir.write_json(os.path.join(d, "done.json"), record)
+        records.append(record)
+    return records
+
+
+def progress_bar(cfg: Config, t: int):
+    """The tqdm bar of a run of ``cfg`` at step ``t`` (on stderr)."""
+    from tqdm import tqdm
+
+    desc = f"{cfg.env} {rundir.method_label(cfg.algo, cfg.coop, cfg.pairs)} x{len(cfg.seeds)}"
+    return tqdm(total=cfg.steps, initial=t, unit="step", dynamic_ncols=True, file=sys.stderr, desc=desc)
+
+
+def checkpoint_period(cfg: Config) -> int:
+    """Steps between checkpoints: ``--checkpoint-every``, else the evaluation period; 0: none."""
+    return cfg.eval_every if cfg.checkpoint_every is None else cfg.checkpoint_every
+
+
+def _limit(max_memory: int | str | None) -> int | None:
+    limit = resources.default_limit() if max_memory == "auto" else max_memory
+    return resources.parse_size(limit) if isinstance(limit, str) else limit
+
+
+def preflight(cfg: Config, stop_at, keep_checkpoints, track, video_every, stop_by, mirror, max_memory) -> RunPlan:
+    """``cfg``'s run plan, once the options of how it runs are checked (``check_run_options``, the stop and
+    checkpoint periods, ``--mirror``) and its memory estimate is within ``max_memory``; warns where the update
+    will be costly to compile."""
+    limit = _limit(max_memory)
+    check_run_options(cfg, stop_at, keep_checkpoints, track, video_every)
+    if mirror is not None and keep_checkpoints < 2:  # storage keeps the previous one while a push runs
+        raise UserError("--mirror needs --keep-checkpoints of at least 2 (the default)")
+    every = checkpoint_period(cfg)
+    if stop_at is not None and stop_at < cfg.steps and every and stop_at % every:
+        raise UserError(
+            f"--stop-at {stop_at} must be a multiple of the checkpoint period ({every}), "
+            "so that the run can be resumed from there"
+        )
+    if stop_by is not None and not every:
+        raise UserError("--stop-by needs checkpoints to resume from; drop --checkpoint-every 0")
+    p = plan(cfg)
+    resources.check_memory(p.memory, limit)
+    n = p.learner.n_actors
+    if n > 8 and cfg.coop != "none":  # the cost grows with n^2: say so before compiling
+        print(
+            f"coopac: note: {n} pairs with --coop {cfg.coop}: each update evaluates every pair's networks for "
+            f"every pair ({n**2} actor and critic passes and more); estimated memory "
+            f"{p.memory['total'] / 2**30:.1f} GiB; expect minutes of compilation before the first learning step",
+            file=sys.stderr,
+        )
+    return p
+
+
+def run_record(p: RunPlan, seed: int) -> dict:
+    """``config.json`` of seed ``seed`` of the run ``p``: its config, versions and what the names resolved to."""
+    return {
+        "config": p.cfg.to_dict(),
+        "seed": seed,
+        "env_origin": plugins.env_origin(p.cfg.env),  # None: no plugin registered or changed the env id
+        "versions": rundir.versions(),
+        "method": {
+            "name": p.method.name,
+            "title": p.method.title,
+            "module": methods.module_of(p.method.name),  # None: built in
+            "constants": p.consts,
+            "actors": p.learner.n_actors,
+            "critics": p.learner.n_critics,
+            "actor_delay": p.learner.actor_delay,
+            "confidence": p.method.confidence,
+        },
+        "variant": {"name": p.variant.name, "module": variants.module_of(p.variant.name)},
+    }
 
 
 def _best_return(seed_dir: str) -> float:

@@ -168,14 +168,21 @@ def make_report(
     return written
 
 
+class _Stage:
+    """The directory a report is written into, and the names written so far."""
+
+    def __init__(self, path: str):
+        self.path = path
+        self.written: list[str] = []
+
+    def write(self, name: str, text: str) -> None:
+        self.written.append(name)
+        rundir.atomic_write_text(os.path.join(self.path, name), text)
+
+
 def _build(root, runs, skipped, stage, reps, min_seeds, normalise, bold, interval) -> list[str]:
     """Every file of the report written into ``stage``; returns their names."""
-    written: list[str] = []
-
-    def write(name: str, text: str) -> None:
-        written.append(name)
-        rundir.atomic_write_text(os.path.join(stage, name), text)
-
+    out = _Stage(stage)
     parts = [f"# coopac report: {root}\n", __doc__.split("\n\n", 1)[1], ""]
     most_seeds = max(len(v) for v in group(runs).values())
     if most_seeds == 1:
@@ -185,6 +192,31 @@ def _build(root, runs, skipped, stage, reps, min_seeds, normalise, bold, interva
             "interval, nothing is bold, and no aggregates are computed from one seed).\n",
             "",
         ]
+    tables_md = _tables(out, runs, reps, min_seeds, bold, interval)
+    md = seeds_markdown(runs)
+    out.write("seeds.md", md)
+    out.write("seeds.csv", seeds_csv(runs, root))
+    seeds_part = [md, ""]
+    md = provenance_markdown(runs)
+    out.write("provenance.md", md)
+    seeds_part += [md, ""]
+    agg, agg_part = _aggregates(out, runs, reps, min_seeds, normalise)
+    if agg is not None and len(agg["tasks"]) > 1:  # over several tasks the aggregate is the headline
+        parts += agg_part + tables_md + seeds_part
+    else:
+        parts += tables_md + seeds_part + agg_part
+    for algo in sorted({r.algo for r in runs}):
+        if learning_curves(runs, os.path.join(stage, f"curves_{algo}.png"), algo):
+            parts.append(f"![{algo} learning curves](curves_{algo}.png)\n")
+            out.written.append(f"curves_{algo}.png")
+    if skipped:
+        parts += ["**Skipped**:", ""] + [f"- `{path}`: {reason}" for path, reason in skipped] + [""]
+    out.write("report.md", "\n".join(parts))
+    return out.written
+
+
+def _tables(out: _Stage, runs, reps, min_seeds, bold, interval) -> list[str]:
+    """Tables 1 and 2 (md, tex, csv), the readings, the summary and the published numbers; their markdown."""
     built = []
     for name, variants, heading in (
         ("table1", ("none", "I", "II"), "Table 1 (final return)"),
@@ -199,57 +231,44 @@ def _build(root, runs, skipped, stage, reps, min_seeds, normalise, bold, interva
         md = markdown(rows, envs, heading, runs, with_paper=True, bold=bold, min_seeds=min_seeds, interval=interval)
         tex = latex(rows, envs, heading, runs, bold=bold, interval=interval)
         for ext, text in (("md", md), ("tex", tex), ("csv", table_csv(rows))):
-            write(f"{name}.{ext}", text)
+            out.write(f"{name}.{ext}", text)
         tables_md += [md, ""]
     if any(d.tested for _, _, rows, _ in built for row in rows for d in row.diffs.values()):
         md = readings_markdown([rows for _, _, rows, _ in built], [envs for _, _, _, envs in built], family)
-        write("readings.md", md)
+        out.write("readings.md", md)
         tables_md += [md, ""]
     if built:
-        write("summary.md", summary_markdown([b[2] for b in built], [b[3] for b in built], runs))
+        out.write("summary.md", summary_markdown([b[2] for b in built], [b[3] for b in built], runs))
     md = published_markdown(runs)
     if md:
-        write("published.md", md)
+        out.write("published.md", md)
         tables_md += [md, ""]
-    md = seeds_markdown(runs)
-    write("seeds.md", md)
-    write("seeds.csv", seeds_csv(runs, root))
-    seeds_part = [md, ""]
-    md = provenance_markdown(runs)
-    write("provenance.md", md)
-    seeds_part += [md, ""]
-    agg_part: list[str] = []
+    return tables_md
+
+
+def _aggregates(out: _Stage, runs, reps, min_seeds, normalise) -> tuple[dict | None, list[str]]:
+    """The cross-task aggregates (md, csv, performance profiles): (them or None without rliable, markdown)."""
+    part: list[str] = []
     agg = None
     try:
         with warnings.catch_warnings():  # rliable hands arch a RandomState, which arch now deprecates
             warnings.simplefilter("ignore", FutureWarning)
             agg = aggregates(runs, reps=reps, min_seeds=min_seeds, normalise=normalise)
     except ImportError:
-        agg_part.append("(aggregates need rliable: pip install 'coopac[report]')\n")
+        part.append("(aggregates need rliable: pip install 'coopac[report]')\n")
     if agg is not None and agg["iqm"]:
         md = aggregates_markdown(agg)
-        agg_part += [md, ""]
+        part += [md, ""]
         lines = [["kind", "name", "point", "ci_low", "ci_high"]]
         lines += [["iqm", k, *v] for k, v in agg["iqm"].items()] + [["poi", k, *v] for k, v in agg["poi"].items()]
-        write("aggregates.md", md)
-        write("aggregates.csv", "\n".join(",".join(map(str, r)) for r in lines) + "\n")
-        if profile_plot(agg, os.path.join(stage, "profiles.png")):
-            agg_part.append("![performance profiles](profiles.png)\n")
-            written.append("profiles.png")
+        out.write("aggregates.md", md)
+        out.write("aggregates.csv", "\n".join(",".join(map(str, r)) for r in lines) + "\n")
+        if profile_plot(agg, os.path.join(out.path, "profiles.png")):
+            part.append("![performance profiles](profiles.png)\n")
+            out.written.append("profiles.png")
     elif agg is not None:
-        agg_part += [no_aggregates_reason(runs, min_seeds), ""]
-    if agg is not None and len(agg["tasks"]) > 1:  # over several tasks the aggregate is the headline
-        parts += agg_part + tables_md + seeds_part
-    else:
-        parts += tables_md + seeds_part + agg_part
-    for algo in sorted({r.algo for r in runs}):
-        if learning_curves(runs, os.path.join(stage, f"curves_{algo}.png"), algo):
-            parts.append(f"![{algo} learning curves](curves_{algo}.png)\n")
-            written.append(f"curves_{algo}.png")
-    if skipped:
-        parts += ["**Skipped**:", ""] + [f"- `{path}`: {reason}" for path, reason in skipped] + [""]
-    write("report.md", "\n".join(parts))
-    return written
+        part += [no_aggregates_reason(runs, min_seeds), ""]
+    return agg, part
 
 
 def add_parser(sub) -> None:

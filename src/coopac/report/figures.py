@@ -17,7 +17,19 @@ DPI = 300
 PANEL = (3.4, 2.8)  # inches: one panel per env, a paper column wide
 
 
+def _curve_order(label):
+    """Curves by configuration: the base method first, then the variants in the paper's order."""
+    coop, pairs, tag, coop_tag = label
+    return (tag, variant_rank(coop), pairs or 0, coop, coop_tag)
+
+
+def _curve_label(r: Run) -> tuple:
+    return (r.coop, r.pairs, r.tag, r.coop_tag)
+
+
 def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
+    """``algo``'s curves, one panel per env: the mean over seeds with a 95% bootstrap band and the paper's
+    published points (squares). False where no run of ``algo`` has an evaluation."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -27,66 +39,13 @@ def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
     envs = sorted({r.env for r in mine})
     if not envs:
         return False
-
-    def order(label):  # by configuration, the base method first, then the variants in the paper's order
-        coop, pairs, tag, coop_tag = label
-        return (
-            tag,
-            variant_rank(coop),
-            pairs or 0,
-            coop,
-            coop_tag,
-        )
-
-    def label_of(r):
-        return (r.coop, r.pairs, r.tag, r.coop_tag)
-
     # one colour per variant in every panel, so a variant missing from one env does not shift the others
-    colours = {label: f"C{k % 10}" for k, label in enumerate(sorted({label_of(r) for r in mine}, key=order))}
-    published = False
+    labels = sorted({_curve_label(r) for r in mine}, key=_curve_order)
+    colours = {label: f"C{k % 10}" for k, label in enumerate(labels)}
     fig, axes = plt.subplots(1, len(envs), figsize=PANEL, squeeze=False)
+    published = False
     for ax, env in zip(axes[0], envs):
-        by_label = defaultdict(list)
-        for r in mine:
-            if r.env == env:
-                by_label[label_of(r)].append(r)
-        marked: dict = defaultdict(int)  # published points per step so far: each next one moves left
-        for label, every in sorted(by_label.items(), key=lambda kv: order(kv[0])):
-            coop = label[0]
-            members = shown(every)  # as the table's cells
-            steps = sorted(set.intersection(*[{s for s, _ in r.evals} for r in members]))
-            if not steps:
-                continue
-            curves = np.array([[dict(r.evals)[s] for s in steps] for r in members])
-            mean, lo, hi = stats.bootstrap_mean_band(curves)
-            name = variant_name(algo, *label)
-            seeds = f"{len(members)} seed" + ("s" if len(members) > 1 else "")
-            seeds += f", +{len(every) - len(members)} going" if len(every) > len(members) else ""
-            (line,) = ax.plot(steps, mean, label=f"{name} ({seeds})", color=colours[label])
-            if len(members) > 1:
-                ax.fill_between(steps, lo, hi, alpha=0.2, color=line.get_color())
-            budget = max(r.steps for r in members)
-            for step, ref_mean, ref_std, text in paper.curve_points(algo, coop, env_family(env), budget):
-                published = True
-                shift = 0.025 * budget * marked[step]  # several variants' points at one step stay apart
-                marked[step] += 1
-                ax.errorbar(
-                    [step - shift],
-                    [ref_mean],
-                    yerr=[ref_std],
-                    fmt="s",
-                    ms=4,
-                    capsize=3,
-                    color=line.get_color(),
-                    markerfacecolor="white",
-                    label=f"{name}: {text}",
-                )
-        ax.set_title(env, fontsize=8)
-        ax.set_xlabel("environment steps", fontsize=7)
-        ax.set_ylabel("evaluation return", fontsize=7)
-        ax.tick_params(labelsize=6)
-        ax.xaxis.get_offset_text().set_fontsize(6)
-        ax.grid(alpha=0.3)
+        published |= _curve_panel(ax, [r for r in mine if r.env == env], env, algo, colours)
     handles: dict = {}
     for ax in axes[0]:
         for h, text in zip(*ax.get_legend_handles_labels()):
@@ -103,6 +62,52 @@ def learning_curves(runs: list[Run], path: str, algo: str) -> bool:
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return True
+
+
+def _curve_panel(ax, runs: list[Run], env: str, algo: str, colours: dict) -> bool:
+    """One env's panel; True where it shows a published point."""
+    by_label = defaultdict(list)
+    for r in runs:
+        by_label[_curve_label(r)].append(r)
+    published = False
+    marked: dict = defaultdict(int)  # published points per step so far: each next one moves left
+    for label, every in sorted(by_label.items(), key=lambda kv: _curve_order(kv[0])):
+        coop = label[0]
+        members = shown(every)  # as the table's cells
+        steps = sorted(set.intersection(*[{s for s, _ in r.evals} for r in members]))
+        if not steps:
+            continue
+        curves = np.array([[dict(r.evals)[s] for s in steps] for r in members])
+        mean, lo, hi = stats.bootstrap_mean_band(curves)
+        name = variant_name(algo, *label)
+        seeds = f"{len(members)} seed" + ("s" if len(members) > 1 else "")
+        seeds += f", +{len(every) - len(members)} going" if len(every) > len(members) else ""
+        (line,) = ax.plot(steps, mean, label=f"{name} ({seeds})", color=colours[label])
+        if len(members) > 1:
+            ax.fill_between(steps, lo, hi, alpha=0.2, color=line.get_color())
+        budget = max(r.steps for r in members)
+        for step, ref_mean, ref_std, text in paper.curve_points(algo, coop, env_family(env), budget):
+            published = True
+            shift = 0.025 * budget * marked[step]  # several variants' points at one step stay apart
+            marked[step] += 1
+            ax.errorbar(
+                [step - shift],
+                [ref_mean],
+                yerr=[ref_std],
+                fmt="s",
+                ms=4,
+                capsize=3,
+                color=line.get_color(),
+                markerfacecolor="white",
+                label=f"{name}: {text}",
+            )
+    ax.set_title(env, fontsize=8)
+    ax.set_xlabel("environment steps", fontsize=7)
+    ax.set_ylabel("evaluation return", fontsize=7)
+    ax.tick_params(labelsize=6)
+    ax.xaxis.get_offset_text().set_fontsize(6)
+    ax.grid(alpha=0.3)
+    return published
 
 
 def profile_plot(agg: dict, path: str) -> bool:

@@ -119,70 +119,40 @@ def _finite(x: float) -> float | None:
     return x if math.isfinite(x) else None  # not compared: a cell whose seeds are all still going
 
 
+TABLE_CSV_COLUMNS = (
+    "method", "algo", "coop", "env", "mean", "std_pooled", "std_over_seed_finals", "seeds", "going", "partial",
+    "bold", "diff_to_base", "diff_ci_low", "diff_ci_high", "interval", "p_welch", "p_holm", "paper_claim",
+    "seeds_needed_observed", "seeds_needed_claimed", "base_seeds", "poi", "poi_ci_low", "poi_ci_high",
+    "paper_mean", "paper_std",
+)  # fmt: skip
+
+
+def _opt(x) -> str:
+    return "" if x is None else repr(x)
+
+
+def _diff_columns(d) -> list:
+    """The difference-to-base columns of one cell (empty for a base row)."""
+    if d is None:
+        return [""] * 13
+    need = d.seeds_needed() if d.tested else {}
+    cols = [_opt(_finite(d.diff)), _opt(d.lo), _opt(d.hi), d.interval if d.tested else "", _opt(d.p)]
+    cols += [_opt(d.p_holm), _opt(d.claim), _opt(need.get("observed")), _opt(need.get("claimed")), d.base_seeds]
+    return cols + (["", "", ""] if d.poi is None else [repr(x) for x in d.poi])
+
+
 def table_csv(rows) -> str:
+    """A table's rows as CSV (``TABLE_CSV_COLUMNS``), every number at full precision."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(
-        [
-            "method",
-            "algo",
-            "coop",
-            "env",
-            "mean",
-            "std_pooled",
-            "std_over_seed_finals",
-            "seeds",
-            "going",
-            "partial",
-            "bold",
-            "diff_to_base",
-            "diff_ci_low",
-            "diff_ci_high",
-            "interval",
-            "p_welch",
-            "p_holm",
-            "paper_claim",
-            "seeds_needed_observed",
-            "seeds_needed_claimed",
-            "base_seeds",
-            "poi",
-            "poi_ci_low",
-            "poi_ci_high",
-            "paper_mean",
-            "paper_std",
-        ]
-    )
-    opt = lambda x: "" if x is None else repr(x)  # noqa: E731
+    w.writerow(TABLE_CSV_COLUMNS)
     for row in rows:
         for env, c in row.cells.items():
             ref = paper.lookup(row.algo, row.coop, env_family(env))
-            d = row.diffs.get(env)
-            if d is None:
-                diff = [""] * 10
-            else:
-                need = d.seeds_needed() if d.tested else {}
-                diff = [opt(_finite(d.diff)), opt(d.lo), opt(d.hi), d.interval if d.tested else "", opt(d.p)]
-                diff += [opt(d.p_holm), opt(d.claim), opt(need.get("observed")), opt(need.get("claimed"))]
-                diff += [d.base_seeds]
-            poi = ["", "", ""] if d is None or d.poi is None else [repr(x) for x in d.poi]
             w.writerow(
-                [
-                    row.name,
-                    row.algo,
-                    row.coop,
-                    env,
-                    repr(c.mean),
-                    repr(c.std),
-                    repr(c.seed_std),
-                    c.seeds,
-                    c.going,
-                    int(c.partial),
-                    int(row.better.get(env, False)),
-                    *diff,
-                    *poi,
-                    "" if ref is None else ref[0],
-                    "" if ref is None else ref[1],
-                ]
+                [row.name, row.algo, row.coop, env, repr(c.mean), repr(c.std), repr(c.seed_std), c.seeds, c.going]
+                + [int(c.partial), int(row.better.get(env, False)), *_diff_columns(row.diffs.get(env))]
+                + (["", ""] if ref is None else [ref[0], ref[1]])
             )
     return buf.getvalue()
 

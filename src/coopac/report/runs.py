@@ -213,72 +213,92 @@ def scan(root: str, skipped: list | None = None) -> list[Run]:
         dirnames[:] = sorted(d for d in dirnames if not d.startswith(".") and d not in ("checkpoint", "tb", "replay"))
         if "config.json" not in filenames:
             continue
-        try:
-            record = rundir.read_json(os.path.join(dirpath, "config.json"))
-            cfg = record["config"]
-            origin = record.get("env_origin") or {}
-            env = cfg["env"] + (f" [{origin['module']}]" if origin.get("replaced") else "")  # not the built-in
-            run = Run(
-                dirpath,
-                env,
-                cfg["algo"],
-                cfg["coop"],
-                cfg.get("pairs"),
-                int(record["seed"]),
-                int(cfg["steps"]),
-                int(cfg["eval_every"]),
-                settings=settings_of(cfg, record.get("method")),
-                imports=[m for m in cfg.get("imports") or [] if isinstance(m, str)],
-            )
-            if run.eval_every < 1 or run.steps < 1:
-                raise ValueError
-        except (UserError, KeyError, TypeError, ValueError):
-            skipped.append((os.path.join(dirpath, "config.json"), "unreadable config.json; run left out"))
-            continue
-        run.done = os.path.exists(os.path.join(dirpath, "done.json"))
-        run.segments = rundir.read_segments(dirpath) or [
-            {"first_step": 0, "versions": record.get("versions", {}), "derived": True}
-        ]
-        if os.path.exists(os.path.join(dirpath, "replaced.json")):
-            try:
-                run.replaced = list(rundir.read_json(os.path.join(dirpath, "replaced.json"))["replacements"])
-            except (UserError, KeyError, TypeError):
-                skipped.append((os.path.join(dirpath, "replaced.json"), "unreadable; its disclosure left out"))
-        metrics_path = os.path.join(dirpath, "metrics.csv")
-        if not os.path.exists(metrics_path):
-            if run.done:
-                skipped.append((metrics_path, "missing although the run finished (done.json): damaged; run left out"))
-                continue
-            skipped.append((metrics_path, "missing: the run has no evaluations yet"))
-        bad, non_finite = [], []
-        for line, row in enumerate(rundir.read_csv(metrics_path), start=2):
-            try:
-                step, ret = int(row["step"]), float(row["return_mean"])
-            except (KeyError, TypeError, ValueError):
-                bad.append(f"line {line}: unreadable")  # a torn last line is already dropped by read_csv
-                continue
-            if None in row or not (0 < step <= run.steps) or (step % run.eval_every and step != run.steps):
-                bad.append(f"line {line}: step {step} is not on the run's evaluation grid")
-                continue
-            if run.evals and step <= run.evals[-1][0]:
-                bad.append(f"line {line}: step {step} does not follow step {run.evals[-1][0]}")
-                continue
-            if not np.isfinite(ret):
-                non_finite.append(step)
-            run.evals.append((step, ret))
-        if bad:
-            skipped.append((metrics_path, f"{len(bad)} row(s) ignored ({'; '.join(bad[:3])})"))
-        if non_finite:
-            run.error = f"non-finite return_mean at step {', '.join(map(str, non_finite[:3]))}; run left out"
-            skipped.append((metrics_path, run.error))
-            continue
-        runs.append(run)
+        run = _read_run(dirpath, skipped)
+        if run is not None and _read_evals(run, skipped):
+            runs.append(run)
     label_settings(runs)
+    return _one_copy(runs, skipped)
+
+
+def _read_run(dirpath: str, skipped: list) -> Run | None:
+    """The run of seed directory ``dirpath`` without its evaluations (config, segments, replacements), or None
+    (said in ``skipped``) where its config.json is unreadable."""
+    try:
+        record = rundir.read_json(os.path.join(dirpath, "config.json"))
+        cfg = record["config"]
+        origin = record.get("env_origin") or {}
+        env = cfg["env"] + (f" [{origin['module']}]" if origin.get("replaced") else "")  # not the built-in
+        run = Run(
+            dirpath,
+            env,
+            cfg["algo"],
+            cfg["coop"],
+            cfg.get("pairs"),
+            int(record["seed"]),
+            int(cfg["steps"]),
+            int(cfg["eval_every"]),
+            settings=settings_of(cfg, record.get("method")),
+            imports=[m for m in cfg.get("imports") or [] if isinstance(m, str)],
+        )
+        if run.eval_every < 1 or run.steps < 1:
+            raise ValueError
+    except (UserError, KeyError, TypeError, ValueError):
+        skipped.append((os.path.join(dirpath, "config.json"), "unreadable config.json; run left out"))
+        return None
+    run.done = os.path.exists(os.path.join(dirpath, "done.json"))
+    run.segments = rundir.read_segments(dirpath) or [
+        {"first_step": 0, "versions": record.get("versions", {}), "derived": True}
+    ]
+    if os.path.exists(os.path.join(dirpath, "replaced.json")):
+        try:
+            run.replaced = list(rundir.read_json(os.path.join(dirpath, "replaced.json"))["replacements"])
+        except (UserError, KeyError, TypeError):
+            skipped.append((os.path.join(dirpath, "replaced.json"), "unreadable; its disclosure left out"))
+    return run
+
+
+def _read_evals(run: Run, skipped: list) -> bool:
+    """``run.evals`` from its metrics.csv, rows off its grid or out of order said in ``skipped``; False where
+    the run is left out (finished without metrics, or a non-finite return)."""
+    metrics_path = os.path.join(run.path, "metrics.csv")
+    if not os.path.exists(metrics_path):
+        if run.done:
+            skipped.append((metrics_path, "missing although the run finished (done.json): damaged; run left out"))
+            return False
+        skipped.append((metrics_path, "missing: the run has no evaluations yet"))
+    bad, non_finite = [], []
+    for line, row in enumerate(rundir.read_csv(metrics_path), start=2):
+        try:
+            step, ret = int(row["step"]), float(row["return_mean"])
+        except (KeyError, TypeError, ValueError):
+            bad.append(f"line {line}: unreadable")  # a torn last line is already dropped by read_csv
+            continue
+        if None in row or not (0 < step <= run.steps) or (step % run.eval_every and step != run.steps):
+            bad.append(f"line {line}: step {step} is not on the run's evaluation grid")
+            continue
+        if run.evals and step <= run.evals[-1][0]:
+            bad.append(f"line {line}: step {step} does not follow step {run.evals[-1][0]}")
+            continue
+        if not np.isfinite(ret):
+            non_finite.append(step)
+        run.evals.append((step, ret))
+    if bad:
+        skipped.append((metrics_path, f"{len(bad)} row(s) ignored ({'; '.join(bad[:3])})"))
+    if non_finite:
+        run.error = f"non-finite return_mean at step {', '.join(map(str, non_finite[:3]))}; run left out"
+        skipped.append((metrics_path, run.error))
+        return False
+    return True
+
+
+def _one_copy(runs: list[Run], skipped: list) -> list[Run]:
+    """``runs`` with one copy of each (configuration, seed): the finished one, then the longer, then the first
+    in ``os.walk``'s sorted order; the others said in ``skipped``."""
     copies: dict[tuple, list[tuple[int, Run]]] = defaultdict(list)
-    for k, r in enumerate(runs):  # os.walk order is sorted: among equal copies the first counts, every time
+    for k, r in enumerate(runs):
         copies[r.key + (r.seed,)].append((k, r))
     kept = {}
-    for key, indexed in copies.items():  # of two copies of a seed, the finished one, then the longer, counts
+    for key, indexed in copies.items():
         kept[key] = max(indexed, key=lambda kr: (not kr[1].partial, kr[1].reached, -kr[0]))[1]
         for _, r in indexed:
             if r is not kept[key]:
