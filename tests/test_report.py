@@ -243,6 +243,23 @@ def test_three_seed_aggregates_equal_rliable_called_directly(tmp_path):
     assert again["iqm"] == agg["iqm"] and again["poi"] == agg["poi"]  # a rebuilt report prints the same
 
 
+def test_poi_statistic_is_rliables_to_the_last_bit():
+    """The report's P(X > Y) per bootstrap sample (a count of pairs) is rliable's metric (scipy's
+    Mann-Whitney U) exactly, with ties, equal columns, unequal run counts and several tasks; and by hand."""
+    from rliable import metrics
+
+    from coopac.report.aggregates import poi_statistic
+
+    rng = np.random.default_rng(0)
+    for trial in range(200):
+        nx, ny, tasks = rng.integers(1, 7), rng.integers(1, 7), rng.integers(1, 4)
+        x = rng.integers(0, 4, (nx, tasks)).astype(float)  # few values: many ties
+        y = rng.integers(0, 4, (ny, tasks)).astype(float) if trial % 5 else x.copy()
+        assert poi_statistic(x, y) == metrics.probability_of_improvement(x, y), (x, y)
+    x, y = np.array([[3.0], [1.0], [2.0]]), np.array([[2.0], [0.0]])
+    assert poi_statistic(x, y) == (1 + 1 + 0 + 1 + 0.5 + 1) / 6  # 3>2, 3>0, 1<2, 1>0, 2=2 (a half), 2>0
+
+
 def test_normalisations_by_hand():
     from coopac import stats
 

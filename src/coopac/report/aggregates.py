@@ -28,17 +28,32 @@ def rliable_seeded(seed: int = 0):
         np.random.set_state(state)
 
 
+def poi_statistic(x: np.ndarray, y: np.ndarray) -> float:
+    """rliable's ``metrics.probability_of_improvement`` of ``x`` over ``y`` (each [runs, tasks]), to the last
+    bit: per task the Mann-Whitney U of x over y divided by runs_x * runs_y (0.5 where the two columns are
+    equal), averaged over tasks. rliable gets U from ``scipy.stats.mannwhitneyu``, which also computes an
+    exact p-value every bootstrap sample discards (about 4 ms a call); U alone is a count of pairs."""
+    per_task = []
+    for task in range(x.shape[1]):
+        a, b = x[:, task], y[:, task]
+        if np.array_equal(a, b):
+            per_task.append(0.5)
+            continue
+        u = np.sum(a[:, None] > b[None, :]) + 0.5 * np.sum(a[:, None] == b[None, :])
+        per_task.append(float(u) / (len(a) * len(b)))
+    return float(np.mean(per_task))
+
+
 def probability_of_improvement(x: np.ndarray, y: np.ndarray, reps: int, seed: int = 0) -> tuple[float, float, float]:
     """P(X > Y) of ``x`` over ``y`` (each [runs, tasks]) and its 95% stratified-bootstrap interval (rliable,
     a fresh generator seeded ``seed`` per call): the one estimate of a cell's table and of the aggregates,
     so over one task the two print the same interval."""
     from rliable import library as rly
-    from rliable import metrics
 
     with rliable_seeded(seed) as rng:
         point, ci = rly.get_interval_estimates(
             {"p": [x, y]},
-            lambda a, b: np.array([metrics.probability_of_improvement(a, b)]),
+            lambda a, b: np.array([poi_statistic(a, b)]),
             reps=reps,
             random_state=rng,
         )
