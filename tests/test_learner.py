@@ -157,6 +157,18 @@ def test_nstep_v_n_fits_its_bootstrap_first_and_follows_its_target_copy():
     assert tree_equal(ctx.aux["vn"], new.aux["vn"]["params"])
 
 
+def test_a_methods_auxiliary_net_must_be_fitted_before_the_pairs():
+    import dataclasses
+
+    from coopac.methods import nstep
+
+    after = dataclasses.replace(nstep.V_N, stage="after")
+    method = dataclasses.replace(methods.get("nstep"), aux=(after,))
+    cfg = Config(algo="nstep", env="Pendulum-v1", coop="I", hidden=[16, 16], value_hidden=[16, 16])
+    with pytest.raises(ValueError, match="stage 'before'"):
+        Learner(method, "I", cfg, OBS, ACT, resolve("nstep", "HalfCheetah-v5"))
+
+
 def test_value_net_skip_builds_no_value_network():
     assert make("td3", "II", pairs=2).init(jax.random.PRNGKey(0)).aux == {}
     assert set(make("td3", "II", pairs=2, value_net="train").init(jax.random.PRNGKey(0)).aux) == {"v"}

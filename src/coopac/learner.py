@@ -209,6 +209,8 @@ class Learner:
         self.coop, self.cfg, self.consts = self.variant.name, cfg, consts
         self.coop_reduction = cfg.coop_reduction
         self.train_value = self.variant.value_net and cfg.value_net == "train"
+        if any(net.stage != "before" for net in m.aux):  # "after" is fed the variant's v_hat, only for its V
+            raise ValueError(f"{m.name}: a method's auxiliary nets are fitted before the pairs (stage 'before')")
         self.aux = m.aux + ((value_net.V,) if self.train_value else ())  # coopac.value_net
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.layout = Layout(obs_dim, act_dim)
