@@ -4,10 +4,11 @@
 #   ./scripts/test.sh --fast   everything but the tests marked slow (learning to thresholds, crash/resume in
 #                              subprocesses, sweeps), on one pytest-xdist worker per core
 #                              (COOPAC_TEST_WORKERS=N to choose): the edit-test loop; other arguments go to pytest
+# Tests of one xdist_group (a module's shared fixture) run on one worker: the fixture is built once.
 set -euo pipefail
 source "$(dirname "$0")/_venv.sh" test,ray
 if [ "${1:-}" = "--fast" ]; then
   shift
-  exec "$VENV/bin/python" -m pytest -q -m "not slow" -n "${COOPAC_TEST_WORKERS:-auto}" "$@"
+  exec "$VENV/bin/python" -m pytest -q -m "not slow" -n "${COOPAC_TEST_WORKERS:-auto}" --dist loadgroup "$@"
 fi
-exec "$VENV/bin/python" -m pytest -q -n "${COOPAC_TEST_WORKERS:-auto}" "$@"
+exec "$VENV/bin/python" -m pytest -q -n "${COOPAC_TEST_WORKERS:-auto}" --dist loadgroup "$@"

@@ -40,12 +40,13 @@ class UnboundedEnv(ConstantRewardEnv):
         self.action_space = gym.spaces.Box(-np.inf, np.inf, (1,), np.float32)
 
 
-def jax_cache_dir() -> str:
-    """The tests' persistent JAX compilation cache: one per JAX version, CPU kind and CPU count (an
-    executable is reused only where it would compile the same), kept between runs for the edit-test loop."""
+def jax_cache_dir(cpus: int | None = None) -> str:
+    """The tests' persistent JAX compilation cache: one per JAX version, CPU kind and CPU count (this
+    process's, unless ``cpus``; an executable is reused only where it would compile the same), kept between
+    runs for the edit-test loop."""
     from coopac import rundir
 
-    key = f"jax{jax.__version__}-{rundir.cpu_kind()}-{len(os.sched_getaffinity(0))}cpus"
+    key = f"jax{jax.__version__}-{rundir.cpu_kind()}-{cpus or len(os.sched_getaffinity(0))}cpus"
     return os.path.join(tempfile.gettempdir(), "coopac-test-jax-cache", key)
 
 
@@ -53,9 +54,9 @@ def pytest_configure(config):
     # Many tests compile the same small learners: share compiled executables across tests, xdist workers and
     # the `coopac` subprocesses the tests start (JAX reads the variables), within a run and between runs.
     cache = os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", jax_cache_dir())
-    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     jax.config.update("jax_compilation_cache_dir", cache)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
     # Ray runs task workers at nice 15: beside the other xdist worker's tests they would get a few % of a core
     os.environ.setdefault("RAY_worker_niceness", "0")
     if "coopac-test/ConstantReward-v0" not in gym.envs.registry:

@@ -222,10 +222,13 @@ def test_value_net_fits_the_first_pairs_minibatch_where_each_pair_draws_its_own(
     assert float(lrn.update(state, other, False, False)[1]["value_loss"]) == float(metrics["value_loss"])
 
 
-@pytest.mark.parametrize("algo", ["td3", "darc", "sd3", "cal"])
+@pytest.mark.parametrize(
+    "algo", ["td3", "darc", pytest.param("sd3", marks=pytest.mark.slow), pytest.param("cal", marks=pytest.mark.slow)]
+)
 def test_value_net_train_and_skip_give_bit_identical_pairs(algo):
     """V is never read (it cancels from Eq. 8), so training it changes no actor, critic or target: a few
-    hundred iterations on the schedule of a real run, bit for bit."""
+    hundred iterations on the schedule of a real run, bit for bit. Four compiled programs a method: the
+    fast tier runs TD3 (a delayed actor) and DARC (double actors), the full suite SD3 and CAL too."""
     pairs = 2 if algo == "td3" else None
     runs = {}
     for mode in ("skip", "train"):

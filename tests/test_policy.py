@@ -15,6 +15,8 @@ from coopac.errors import UserError
 from coopac.rundir import read_csv
 from coopac.train import Trainer
 
+pytestmark = pytest.mark.xdist_group("trained")  # one worker trains the module's runs (--dist loadgroup)
+
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):

@@ -2,7 +2,12 @@
 
 Actor and targets update on every iteration (``actor_delay=1``, ``target_period=1``): one compiled step per
 configuration, the one that holds every part of the update (the critic-only step of a delayed schedule is
-that step less its actor and target parts, run by the learner, resume and reference tests)."""
+that step less its actor and target parts, run by the learner, resume and reference tests).
+
+The fast tier trains a covering set: every method once, every variant with two methods (variant k of
+method k, round robin; N-Step meets Implementation II, the one combination of two auxiliary nets). The
+other 40 combinations are marked slow: each is a compiled program of its own (about 7 s cold), and the
+full suite trains all 50."""
 
 import csv
 import os
@@ -14,9 +19,21 @@ from coopac import methods
 from coopac.coop import BUILT_IN
 from coopac.train import Trainer
 
+COVERING = [(algo, BUILT_IN[i % len(BUILT_IN)]) for i, algo in enumerate(methods.ALGOS)]
+COMBINATIONS = [
+    pytest.param(algo, coop, id=f"{algo}-{coop}", marks=() if (algo, coop) in COVERING else pytest.mark.slow)
+    for algo in methods.ALGOS
+    for coop in BUILT_IN
+]
 
-@pytest.mark.parametrize("coop", BUILT_IN)
-@pytest.mark.parametrize("algo", methods.ALGOS)
+
+def test_the_fast_tier_covers_every_method_and_every_variant():
+    assert {a for a, _ in COVERING} == set(methods.ALGOS)
+    assert all(sum(c == coop for _, c in COVERING) >= 2 for coop in BUILT_IN)
+    assert ("nstep", "II") in COVERING
+
+
+@pytest.mark.parametrize("algo, coop", COMBINATIONS)
 def test_method_with_coop_variant_on_hopper(make_config, algo, coop):
     cfg = make_config(
         algo=algo,

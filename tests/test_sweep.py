@@ -10,7 +10,7 @@ import sys
 import time
 
 import pytest
-from conftest import small_flags
+from conftest import jax_cache_dir, small_flags
 
 from coopac.config import Config
 from coopac.sweep import build_jobs
@@ -208,8 +208,8 @@ def test_pin_modes_place_the_job_and_record_xla_s_cpus(tmp_path, monkeypatch, pi
     from coopac import sweep
     from coopac.resources import allowed_cpus
 
-    if pin == "isolate":  # compiled for another CPU count: not from the tests' cache (conftest.jax_cache_dir)
-        monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR")
+    if pin == "isolate":  # XLA sees one CPU: its programs compile differently, so a cache of their own
+        monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", jax_cache_dir(cpus=1))
 
     cpu = str(max(allowed_cpus()))
     cfg = Config(env="Pendulum-v1", steps=300, warmup=100, eval_every=100, eval_episodes=1, batch_size=32)
