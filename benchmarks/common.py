@@ -113,6 +113,7 @@ def learner(algo: str, coop: str = "none", env: str = "HalfCheetah-v5", obs_dim:
     """A ``Learner`` for ``algo`` x ``coop`` at an environment's sizes (HalfCheetah-v5's by default), with the
     method's constants for that environment and any other ``Config`` fields in ``config``: how every
     benchmark that times the compiled update builds one, without an environment."""
+    from coopac import coop as variants
     from coopac import methods
     from coopac.config import Config
     from coopac.learner import Learner
@@ -120,7 +121,7 @@ def learner(algo: str, coop: str = "none", env: str = "HalfCheetah-v5", obs_dim:
 
     method = methods.get(algo)
     cfg = Config(algo=algo, coop=coop, env=env, **config)
-    return Learner(method, coop, cfg, obs_dim, act_dim, resolve(method, env))
+    return Learner(method, variants.get(coop), cfg, obs_dim, act_dim, resolve(method, env))
 
 
 def runner(algo: str, coop: str = "none", **config):

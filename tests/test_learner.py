@@ -19,7 +19,7 @@ OBS, ACT, B = 3, 2, 16
 def make(algo="td3", coop="none", pairs=None, **kw):
     cfg = Config(algo=algo, env="Pendulum-v1", coop=coop, pairs=pairs, hidden=[16, 16], value_hidden=[16, 16], **kw)
     consts = resolve(algo, "HalfCheetah-v5")
-    return Learner(methods.get(algo), coop, cfg, OBS, ACT, consts)
+    return Learner(methods.get(algo), coop_mod.get(coop), cfg, OBS, ACT, consts)
 
 
 def batch_for(learner, seed=0):
@@ -166,7 +166,7 @@ def test_a_methods_auxiliary_net_must_be_fitted_before_the_pairs():
     method = dataclasses.replace(methods.get("nstep"), aux=(after,))
     cfg = Config(algo="nstep", env="Pendulum-v1", coop="I", hidden=[16, 16], value_hidden=[16, 16])
     with pytest.raises(ValueError, match="stage 'before'"):
-        Learner(method, "I", cfg, OBS, ACT, resolve("nstep", "HalfCheetah-v5"))
+        Learner(method, coop_mod.get("I"), cfg, OBS, ACT, resolve("nstep", "HalfCheetah-v5"))
 
 
 def test_value_net_skip_builds_no_value_network():

@@ -434,6 +434,7 @@ def test_memory_estimate_refuses_a_layout_past_the_limit(tmp_path, capsys):
 
 
 def test_memory_estimate_grows_with_pairs_seeds_and_replay():
+    from coopac import coop as variants
     from coopac import methods, seeds
     from coopac.config import Config
     from coopac.learner import Learner
@@ -442,7 +443,7 @@ def test_memory_estimate_grows_with_pairs_seeds_and_replay():
 
     def est(pairs, seeds=1, capacity=1000, coop="II"):
         cfg = Config(algo="td3", coop=coop, pairs=pairs, env="HalfCheetah-v5")
-        lrn = Learner(methods.get("td3"), coop, cfg, 17, 6, resolve("td3", "HalfCheetah-v5"))
+        lrn = Learner(methods.get("td3"), variants.get(coop), cfg, 17, 6, resolve("td3", "HalfCheetah-v5"))
         return estimate_memory(lrn, cfg, seeds, capacity)
 
     small, big = est(2), est(64)
@@ -452,7 +453,7 @@ def test_memory_estimate_grows_with_pairs_seeds_and_replay():
     assert est(2, coop="I")["temporaries"] < small["temporaries"]
     # the seed runner says how many seeds' temporaries exist at once: vmap all, loop one
     cfg = Config(algo="td3", coop="II", env="HalfCheetah-v5")
-    lrn = Learner(methods.get("td3"), "II", cfg, 17, 6, resolve("td3", "HalfCheetah-v5"))
+    lrn = Learner(methods.get("td3"), variants.get("II"), cfg, 17, 6, resolve("td3", "HalfCheetah-v5"))
     vmap, loop = seeds.runner(lrn, "vmap"), seeds.runner(lrn, "loop")
     wide = estimate_memory(lrn, cfg, 5, 1000, vmap.concurrent(5))["temporaries"]
     assert wide == 5 * estimate_memory(lrn, cfg, 5, 1000, loop.concurrent(5))["temporaries"]

@@ -14,7 +14,7 @@ import os
 import sys
 import typing
 
-from coopac import plugins, presets, rundir
+from coopac import presets, rundir
 from coopac.config import Config, parse_seeds
 from coopac.errors import UserError
 
@@ -145,7 +145,8 @@ def config_from_args(args: argparse.Namespace, base: Config | None = None) -> Co
 
 
 def train_setup(args: argparse.Namespace) -> tuple[Config, dict]:
-    """``coopac train``'s validated Config and the keyword arguments of its ``Trainer``."""
+    """``coopac train``'s Config and the keyword arguments of its ``Trainer``, which settles it (``plugins.settle``):
+    the recorded config on ``--resume``, else the ``--config`` file < the env's preset < the flags."""
     options = dict(
         progress=not args.no_progress and sys.stderr.isatty(),  # a log file gets no bar redrawn in it
         tensorboard=not args.no_tensorboard,
@@ -159,8 +160,8 @@ def train_setup(args: argparse.Namespace) -> tuple[Config, dict]:
     )
     if args.resume is None:
         base, file_keys = load_config_file(args.config) if args.config else (None, set())
-        cfg = presets.apply(config_from_args(args, base), given_fields(args) | file_keys)
-        return plugins.settle(cfg), dict(options, overwrite=args.overwrite)
+        cfg = config_from_args(args, base)
+        return presets.apply(cfg, given_fields(args) | file_keys), dict(options, overwrite=args.overwrite)
     run_dir = resume_seed_dir(args.resume)
     cfg = resume_config(run_dir)
     if given_fields(args) - {"steps"}:
@@ -177,7 +178,7 @@ def train_setup(args: argparse.Namespace) -> tuple[Config, dict]:
             )
         extend_from, cfg = cfg.steps, dataclasses.replace(cfg, steps=args.steps)
     run_root = os.path.dirname(os.path.abspath(run_dir))
-    return plugins.settle(cfg), dict(options, resume=True, run_root=run_root, extend_from=extend_from)
+    return cfg, dict(options, resume=True, run_root=run_root, extend_from=extend_from)
 
 
 def load_config_file(path: str) -> tuple[Config, set]:
@@ -228,7 +229,6 @@ def resume_config(run_dir: str) -> Config:
         cfg = Config.from_record(record["config"])
     except (KeyError, TypeError) as exc:
         raise UserError(f"{path} is not a coopac config ({exc})") from None
-    plugins.settle(cfg)
     # The run is resumed where it is now (its seeds are the siblings seed<k> of RUN_DIR), even if it was moved
     # out of <out>/<env>/<method>/; out is where that would be, for the record.
     name = os.path.basename(os.path.normpath(run_dir))

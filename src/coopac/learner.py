@@ -31,7 +31,6 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from coopac import coop as variants
 from coopac import nets, value_net
 from coopac.buffer import Layout
 from coopac.coop import Variant, compete, coop_loss
@@ -198,14 +197,15 @@ def act(st: TrainState, obs: jax.Array, explore: bool, noise_std: float, noise_b
 class Learner:
     """n actors x m critics for one method and one coop variant: ``init``, ``update``, ``act`` of one seed.
 
-    ``coop``: a registered ``coopac.coop.Variant`` or its name. ``n_actors``/``n_critics``: the method's own
+    ``variant``: a registered ``coopac.coop.Variant`` (``coop.get(name)``), resolved by the caller as the method
+    is (``coopac.train.plan``); ``cfg.coop`` is not read. ``n_actors``/``n_critics``: the method's own
     layout for the base method (``"none"``) with ``pairs`` unset, else ``pairs`` (or the method's
     ``wrapped_pairs``) of each.
     """
 
-    def __init__(self, method: Method, coop: str | Variant, cfg, obs_dim: int, act_dim: int, consts: dict):
+    def __init__(self, method: Method, variant: Variant, cfg, obs_dim: int, act_dim: int, consts: dict):
         self.method = m = method.resolved(consts)
-        self.variant = variants.get(coop) if isinstance(coop, str) else coop
+        self.variant = variant
         self.coop, self.cfg, self.consts = self.variant.name, cfg, consts
         self.coop_reduction = cfg.coop_reduction
         self.train_value = self.variant.value_net and cfg.value_net == "train"

@@ -5,6 +5,9 @@ marks uncertain carry a ``?`` in ``UNCERTAIN``; "Our N-Step (II)" is missing fro
 """
 
 ENVS = ("HalfCheetah", "Hopper", "Walker2d", "Ant")
+# The variants each table compares, the base of its differences first: Table 1 Our X (I) and (II) against X,
+# Table 2 the ablations against Our X (I).
+TABLE_VARIANTS = {1: ("none", "I", "II"), 2: ("I", "actor", "critic")}
 
 
 def _row(*cells):

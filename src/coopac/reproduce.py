@@ -37,7 +37,6 @@ from coopac.flags import Parser, add_command, add_config_flags, add_stop_by_flag
 KEPT_FILES = ("config.json", "metrics.csv", "timing.csv", "done.json", rundir.SEGMENTS)
 REPLACED = "replaced.json"  # what collect replaced: the evidence's rows that a rerun from zero differed from
 ENV_IDS = {"HalfCheetah": "HalfCheetah-v5", "Hopper": "Hopper-v5", "Walker2d": "Walker2d-v5", "Ant": "Ant-v5"}
-TABLE_VARIANTS = {1: ("none", "II", "I"), 2: ("I", "actor", "critic")}
 
 # The seed paper's protocol (spec 1.3), written out so that a campaign does not move when a default does.
 PROTOCOL_1M = (
@@ -89,15 +88,15 @@ def _grid(envs, algos, coops) -> tuple:
 
 
 def paper_cells(tables=(1, 2)) -> tuple:
-    """Every (env id, algo, coop) of the paper's tables (spec section 5), Table 1's variants none, II, I and
-    Table 2's ablations; "Our N-Step (II)", missing from the paper, included (it has no published number)."""
+    """Every (env id, algo, coop) of the paper's tables (spec section 5), in ``paper.TABLE_VARIANTS``' order;
+    "Our N-Step (II)", missing from the paper, included (it has no published number)."""
     cells = []
     for table in tables:
         source = paper.TABLE1 if table == 1 else paper.TABLE2
         algos = dict.fromkeys(a for a, _ in source)
         for env in ENV_IDS.values():
             for algo in algos:
-                for coop in TABLE_VARIANTS[table]:
+                for coop in paper.TABLE_VARIANTS[table]:
                     if (env, algo, coop) not in cells:
                         cells.append((env, algo, coop))
     return tuple(cells)

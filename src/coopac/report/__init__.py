@@ -53,7 +53,7 @@ import shutil
 import tempfile
 import warnings
 
-from coopac import rundir, stats
+from coopac import paper, rundir, stats
 from coopac.errors import StorageError, UserError, storage_error
 from coopac.flags import add_command
 from coopac.report.aggregates import (
@@ -219,8 +219,8 @@ def _tables(out: _Stage, runs, reps, min_seeds, bold, interval) -> list[str]:
     """Tables 1 and 2 (md, tex, csv), the readings, the summary and the published numbers; their markdown."""
     built = []
     for name, variants, heading in (
-        ("table1", ("none", "I", "II"), "Table 1 (final return)"),
-        ("table2", ("I", "actor", "critic"), "Table 2 (ablations, Implementation I)"),
+        ("table1", paper.TABLE_VARIANTS[1], "Table 1 (final return)"),
+        ("table2", paper.TABLE_VARIANTS[2], "Table 2 (ablations, Implementation I)"),
     ):
         rows, envs = table(runs, variants, variants[0], min_seeds=min_seeds, bold=bold, reps=reps, interval=interval)
         if rows:
