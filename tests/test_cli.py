@@ -9,6 +9,7 @@ import pytest
 from conftest import small_flags
 
 from coopac.cli import main
+from coopac.rundir import read_json
 
 SMALL = small_flags(steps=400, eval_episodes=1, buffer_size=None)
 
@@ -82,7 +83,8 @@ def test_existing_run_is_refused_and_undamaged(capsys, tmp_path):
     assert main(["train", "--env", "Pendulum-v1", *SMALL, "--out", out]) == 0
     capsys.readouterr()
     before = tree_digest(out)
-    rc, err = run_cli(capsys, ["train", "--env", "Pendulum-v1", *SMALL, "--gamma", "0.9", "--out", out])
+    other = ["--warmup", "100"]  # another config with the same compiled programs
+    rc, err = run_cli(capsys, ["train", "--env", "Pendulum-v1", *SMALL, *other, "--out", out])
     assert rc == 2 and "already holds a run" in err and "--resume" in err
     assert tree_digest(out) == before
     seed_dir = os.path.join(out, "Pendulum-v1", "td3", "seed0")
@@ -92,7 +94,8 @@ def test_existing_run_is_refused_and_undamaged(capsys, tmp_path):
     rc, err = run_cli(capsys, ["train", "--resume", str(tmp_path / "nowhere")])
     assert rc == 2 and "no config.json" in err
     # --overwrite replaces it
-    assert main(["train", "--env", "Pendulum-v1", *SMALL, "--gamma", "0.9", "--out", out, "--overwrite"]) == 0
+    assert main(["train", "--env", "Pendulum-v1", *SMALL, *other, "--out", out, "--overwrite"]) == 0
+    assert read_json(os.path.join(seed_dir, "config.json"))["config"]["warmup"] == 100
 
 
 def test_python_m_coopac_help_and_error_line():
