@@ -1,8 +1,8 @@
 """Flags from the configuration: one home for turning :class:`coopac.config.Config` fields into argparse flags
 and back, and for the value parsers they use, shared by ``coopac train`` (``cli.py``) and ``coopac sweep``
-(``sweep.py``), which both build on it and so need not import each other. ``train_setup`` settles
+(``sweep.py``), which both build on it and so need not import each other. ``train_setup`` builds
 ``coopac train``'s configuration once: a resumed run's recorded config, or ``--config`` file, preset and
-flags, in that order of precedence from low to high.
+flags, in that order of precedence from low to high; the Trainer settles it (``plugins.settle``).
 """
 
 from __future__ import annotations
