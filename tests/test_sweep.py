@@ -226,12 +226,12 @@ def test_a_ray_task_asks_for_its_threads_memory_and_gpu_share():
     """One task = one job: num_cpus its threads, memory the run's own estimate (so that Ray packs no more
     jobs on a node than it holds), num_gpus the --gpus-per-job fraction (left out at 0)."""
     from coopac import sweep
+    from coopac.plan import resolve
     from coopac.resources import estimate_memory
-    from coopac.train import plan
 
     cfg = Config(env="Pendulum-v1", algo="td3", coop="II", seeds=[0, 1], buffer_size=3000, out="/nowhere")
     job = sweep.Job(cfg)
-    p = plan(cfg)
+    p = resolve(cfg)
     want = estimate_memory(p.learner, cfg, 2, 3000, p.seeds.concurrent(2))["total"]
     assert sweep.job_resources(job, 2, 0.25) == {"num_cpus": 2, "memory": want, "num_gpus": 0.25}
     assert sweep.job_resources(job, 1, 0.0) == {"num_cpus": 1, "memory": want}

@@ -64,7 +64,7 @@ def _add_train(sub) -> None:
 
 
 def _add_run_flags(train) -> None:
-    """How a run is carried out, not what it computes (``train.check_run_options``)."""
+    """How a run is carried out, not what it computes (``plan.RunOptions``)."""
     train.add_argument(
         "--keep-checkpoints",
         type=strict_int,

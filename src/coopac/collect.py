@@ -25,8 +25,8 @@ class Collector:
     and ``pending_pick [S]`` the next action and the pair that chose it. N-Step's smoothed rewards
     (``method.episode_rewards``) hold an episode in ``staged[s]`` until it ends."""
 
-    def __init__(self, plan, dirs: list[str], budgets: list[set], keep_replay: bool):
-        cfg = plan.cfg
+    def __init__(self, plan, budgets: list[set], keep_replay: bool):
+        cfg, dirs = plan.cfg, plan.dirs
         self.cfg, self.method, self.consts, self.scaler = cfg, plan.method, plan.consts, plan.scaler
         self.obs_dim, self.act_dim, S = plan.obs_dim, plan.act_dim, len(cfg.seeds)
         self.dirs, self.said_env_state = dirs, False

@@ -103,6 +103,11 @@ class Variant:
     live_q: bool = False
     value_net: bool = False
 
+    @property
+    def cooperates(self) -> bool:
+        """It adds a collaborative loss (else the run is the base method's: ``--coop none``)."""
+        return self.per_partner is not None
+
     def title(self, base: str) -> str:
         """The report's name of method ``base`` with this variant: "Our TD3 (II)"."""
         return self.label.format(X=base, name=self.name)

@@ -2,7 +2,7 @@
 and back, and for the value parsers they use, shared by ``coopac train`` (``cli.py``) and ``coopac sweep``
 (``sweep.py``), which both build on it and so need not import each other. ``train_setup`` builds
 ``coopac train``'s configuration once: a resumed run's recorded config, or ``--config`` file, preset and
-flags, in that order of precedence from low to high; the Trainer settles it (``plugins.settle``).
+flags, in that order of precedence from low to high; the run plan settles it (``coopac.plan.build``).
 """
 
 from __future__ import annotations
@@ -129,24 +129,26 @@ def add_config_flags(parser: argparse.ArgumentParser, skip: tuple = ()) -> None:
             parser.add_argument(flag, type=conv, default=None, help=f"{help_text} (default: {default})")
 
 
+def flag_values(args: argparse.Namespace) -> dict[str, typing.Any]:
+    """The Config fields set by a flag on this command line, with their values."""
+    values = {f.name: getattr(args, f.name, None) for f in dataclasses.fields(Config)}
+    return {k: dict(v) if k == "method_args" else v for k, v in values.items() if v is not None}
+
+
 def given_fields(args: argparse.Namespace) -> set:
     """The Config fields set by a flag on this command line."""
-    return {f.name for f in dataclasses.fields(Config) if getattr(args, f.name, None) is not None}
+    return set(flag_values(args))
 
 
 def config_from_args(args: argparse.Namespace, base: Config | None = None) -> Config:
     """``base`` (default: the defaults) with every Config flag that was given set on it."""
-    changes: dict[str, typing.Any] = {}
-    for f in dataclasses.fields(Config):
-        value = getattr(args, f.name, None)
-        if value is not None:
-            changes[f.name] = dict(value) if f.name == "method_args" else value
-    return dataclasses.replace(base or Config(), **changes)
+    return dataclasses.replace(base or Config(), **flag_values(args))
 
 
 def train_setup(args: argparse.Namespace) -> tuple[Config, dict]:
-    """``coopac train``'s Config and the keyword arguments of its ``Trainer``, which settles it (``plugins.settle``):
+    """``coopac train``'s Config and the keyword arguments of its ``Trainer``, whose plan settles it:
     the recorded config on ``--resume``, else the ``--config`` file < the env's preset < the flags."""
+    given = flag_values(args)
     options = dict(
         progress=not args.no_progress and sys.stderr.isatty(),  # a log file gets no bar redrawn in it
         tensorboard=not args.no_tensorboard,
@@ -159,12 +161,12 @@ def train_setup(args: argparse.Namespace) -> tuple[Config, dict]:
         mirror=args.mirror,
     )
     if args.resume is None:
-        base, file_keys = load_config_file(args.config) if args.config else (None, set())
-        cfg = config_from_args(args, base)
-        return presets.apply(cfg, given_fields(args) | file_keys), dict(options, overwrite=args.overwrite)
+        base, file_keys = load_config_file(args.config) if args.config else (Config(), set())
+        cfg = presets.apply(dataclasses.replace(base, **given), set(given) | file_keys)
+        return cfg, dict(options, overwrite=args.overwrite)
     run_dir = resume_seed_dir(args.resume)
     cfg = resume_config(run_dir)
-    if given_fields(args) - {"steps"}:
+    if set(given) - {"steps"}:
         raise UserError(
             "--resume takes the configuration from RUN_DIR/config.json; drop the other flags "
             "(--steps N alone extends the budget)"

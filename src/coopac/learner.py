@@ -198,12 +198,14 @@ class Learner:
     """n actors x m critics for one method and one coop variant: ``init``, ``update``, ``act`` of one seed.
 
     ``variant``: a registered ``coopac.coop.Variant`` (``coop.get(name)``), resolved by the caller as the method
-    is (``coopac.train.plan``); ``cfg.coop`` is not read. ``n_actors``/``n_critics``: the method's own
+    is (``coopac.plan.resolve``); ``cfg.coop`` is not read. ``n_actors``/``n_critics``: the method's own
     layout for the base method (``"none"``) with ``pairs`` unset, else ``pairs`` (or the method's
     ``wrapped_pairs``) of each.
     """
 
     def __init__(self, method: Method, variant: Variant, cfg, obs_dim: int, act_dim: int, consts: dict):
+        if not isinstance(variant, Variant):  # a name would fail later, far from here
+            raise TypeError(f"Learner takes a registered coopac.coop.Variant (coop.get(name)), got {variant!r}")
         self.method = m = method.resolved(consts)
         self.variant = variant
         self.coop, self.cfg, self.consts = self.variant.name, cfg, consts
@@ -214,7 +216,7 @@ class Learner:
         self.aux = m.aux + ((value_net.V,) if self.train_value else ())  # coopac.value_net
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.layout = Layout(obs_dim, act_dim)
-        if self.variant.per_partner is None and cfg.pairs is None:
+        if not self.variant.cooperates and cfg.pairs is None:
             self.n_actors, self.n_critics = m.actors, m.critics
         else:
             self.n_actors = self.n_critics = cfg.pairs or m.wrapped_pairs

@@ -17,8 +17,8 @@ from __future__ import annotations
 import os
 import shutil
 import sys
-from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -27,6 +27,9 @@ from coopac import checkpoint as ckpt
 from coopac import rundir
 from coopac.config import Config
 from coopac.errors import UserError
+
+if TYPE_CHECKING:
+    from coopac.plan import RunOptions, RunPlan
 
 
 @dataclass
@@ -40,29 +43,21 @@ class RunDirs:
     records: list[dict]
 
 
-def prepare(
-    cfg: Config,
-    resume: bool,
-    overwrite: bool,
-    run_root: str | None,
-    record: Callable[[int], dict],
-    extend: bool = False,
-) -> RunDirs:
-    """Lock and check ``cfg``'s seed directories (under ``cfg.out``, or ``run_root/seed<k>`` for a run resumed
-    where it now is), then create them with ``record(seed)`` as their config.json. A directory holding a run
-    is refused without ``resume`` or ``overwrite``; ``resume`` needs every seed's directory (or none) and the
-    same configuration (``extend``: or the same with a smaller ``steps``, which becomes ``cfg.steps``);
-    ``overwrite`` removes what is there. A refusal leaves every lock file as it was."""
-    if run_root is None:
+def prepare(plan: RunPlan, options: RunOptions) -> RunDirs:
+    """Lock and check ``plan``'s seed directories, then create them with the plan's records as their
+    config.json. A directory holding a run is refused without ``options.resume`` or ``options.overwrite``;
+    ``resume`` needs every seed's directory (or none) and the same configuration (``options.extend_from``: or
+    the same with a smaller ``steps``, which becomes ``cfg.steps``); ``overwrite`` removes what is there. A
+    refusal leaves every lock file as it was."""
+    cfg, dirs = plan.cfg, plan.dirs
+    if options.run_root is None:
         rundir.check_out_dir(cfg.out)
-        dirs = [rundir.run_path(cfg.out, cfg.env, cfg.algo, cfg.coop, cfg.pairs, s) for s in cfg.seeds]
-    else:
-        dirs = [os.path.join(run_root, f"seed{s}") for s in cfg.seeds]
     locks: list = []
     try:
         for d in dirs:  # before anything in them is read or changed
             locks.append(rundir.RunLock(d))
-        resuming = _check_and_make(cfg, dirs, resume, overwrite, record, extend)
+        extend = options.extend_from is not None
+        resuming = _check_and_make(cfg, dirs, options.resume, options.overwrite, plan.records, extend)
         records = [rundir.read_json(os.path.join(d, "config.json")) for d in dirs]
     except BaseException:  # refused: every lock file as it was, none left for seeds never trained
         for lock in locks:
@@ -71,7 +66,7 @@ def prepare(
     return RunDirs(dirs, locks, resuming, records)
 
 
-def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool, record, extend: bool) -> bool:
+def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool, records, extend: bool) -> bool:
     key = cfg.run_key()
     existing = [d for d in dirs if os.path.exists(os.path.join(d, "config.json"))]
     if existing and not (resume or overwrite):
@@ -102,13 +97,13 @@ def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool,
     if overwrite:
         for d in existing:
             shutil.rmtree(d)
-    for d, seed in zip(dirs, cfg.seeds):
+    for d, record in zip(dirs, records):
         try:
             os.makedirs(d, exist_ok=True)
         except OSError as exc:
             raise UserError(f"cannot create the run directory {d!r}: {exc.strerror}") from None
         if not os.path.exists(os.path.join(d, "config.json")):
-            rundir.write_json(os.path.join(d, "config.json"), record(seed))
+            rundir.write_json(os.path.join(d, "config.json"), record)
     return resume and len(existing) == len(dirs)
 
 
@@ -130,16 +125,6 @@ def _extend_record(seed_dir: str, record: dict, steps: int) -> None:
 def earlier_budgets(record: dict) -> set[int]:
     """The budgets (``steps``) a run had before ``--resume --steps`` extended it (its config.json)."""
     return {int(e["from"]) for e in record.get("extended", [])}
-
-
-def check_extension(method, budget: int, steps: int) -> None:
-    """``--resume RUN --steps N`` extending a run of ``budget`` steps: not for a method whose update reads the
-    budget (``Method.reads_budget``)."""
-    if method.reads_budget:
-        raise UserError(
-            f"{method.title}'s update reads the budget (--steps {budget}): an extended run would not be the run "
-            f"trained to {steps}; train a new run with --steps {steps}"
-        )
 
 
 def how_to_continue(seeds: list[int], dirs: list[str]) -> str:
@@ -194,7 +179,7 @@ def resume_step(seeds: list[int], roots: list[str], intact: list[dict]) -> int |
     return step
 
 
-def check_written_by(meta: dict, run_key: dict, root: str, budgets: set[int] = frozenset()) -> None:
+def check_written_by(meta: dict, run_key: dict, root: str, budgets: frozenset[int] | set[int] = frozenset()) -> None:
     """The checkpoint's own record of its config and coopac version must match this run's (its ``steps`` may
     be one of the run's earlier ``budgets``)."""
     written = Config.stored_run_key(meta.get("config") or {})

@@ -396,9 +396,9 @@ def ray_task(job: Job, threads: int, deadline: float | None) -> Outcome:
 def job_resources(job: Job, threads: int, gpus: float) -> dict:
     """What one job asks of Ray: ``threads`` CPUs, the memory ``resources.estimate_memory`` gives for it
     (so that a node is not packed with more jobs than it holds) and ``gpus`` (a fraction: jobs share one)."""
-    from coopac.train import plan
+    from coopac.plan import resolve
 
-    need = {"num_cpus": threads, "memory": int(plan(job.cfg).memory["total"])}
+    need = {"num_cpus": threads, "memory": int(resolve(job.cfg).memory["total"])}
     if gpus:
         need["num_gpus"] = gpus
     return need

@@ -9,119 +9,42 @@ which seeds share the process.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import math
 import os
 import sys
 import time
-import warnings
 
 import jax
 import numpy as np
 
 import coopac
 from coopac import checkpoint as ckpt
-from coopac import coop as variants
-from coopac import envs as envs_mod
-from coopac import methods, plugins, resources, rundir, stopping, tracking
 from coopac import mirror as mirror_mod
+from coopac import resources, rundir, stopping, tracking
 from coopac import resume as resume_mod
-from coopac import seeds as seeds_mod
 from coopac.collect import Collector, Evaluator
 from coopac.config import Config
 from coopac.errors import NumericalError, UserError
-from coopac.learner import Learner
-from coopac.methods.constants import resolve as resolve_constants
+from coopac.plan import RunOptions, build
 from coopac.rundir import final_window
-
-
-@dataclasses.dataclass(frozen=True)
-class RunPlan:
-    """What a run of ``cfg`` needs, resolved once (``plan``): the method and its constants, the variant,
-    the learner, the env's dimensions and action scaling, the seed runner and the memory estimate. ``cfg``
-    is the config as recorded (``--pairs`` equal to the default layout dropped: one name per run)."""
-
-    cfg: Config
-    method: methods.Method
-    consts: dict
-    variant: variants.Variant
-    learner: Learner
-    obs_dim: int
-    act_dim: int
-    scaler: envs_mod.ActionScaler
-    seeds: seeds_mod.Loop
-    memory: dict
-
-
-def plan(cfg: Config) -> RunPlan:
-    """``cfg``'s run plan; the warnings of the method's constants for this env are printed once, here."""
-    method = methods.get(cfg.algo)
-    try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            consts = resolve_constants(method, cfg.env, cfg.method_args)
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
-    for w in caught:
-        print(f"coopac: warning: {w.message}", file=sys.stderr)
-    try:
-        layout = method.resolved(consts)
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
-    if cfg.pairs is not None and (  # --pairs equal to the default layout is the default run
-        (cfg.coop != "none" and cfg.pairs == layout.wrapped_pairs)
-        or (cfg.coop == "none" and cfg.pairs == layout.actors == layout.critics)
-    ):
-        cfg = dataclasses.replace(cfg, pairs=None)
-    probe = envs_mod.make_env(cfg.env)
-    obs_dim, act_dim = envs_mod.dims(probe)
-    scaler = envs_mod.ActionScaler(probe.action_space)
-    probe.close()
-    variant = variants.get(cfg.coop)
-    learner = Learner(method, variant, cfg, obs_dim, act_dim, consts)
-    S = len(cfg.seeds)
-    runner = seeds_mod.runner(learner, cfg.seed_batching)
-    memory = resources.estimate_memory(learner, cfg, S, min(cfg.buffer_size, cfg.steps), runner.concurrent(S))
-    return RunPlan(cfg, method, consts, variant, learner, obs_dim, act_dim, scaler, runner, memory)
 
 
 class Trainer:
     """Train ``cfg.seeds`` of one configuration: the loop collect -> learn -> evaluate -> checkpoint over a
-    ``Collector`` (envs, buffers, generators), the learner states of every seed (``plan(cfg).seeds``), an
-    ``Evaluator`` and the run's log. ``resume=True`` continues from the seed dirs' checkpoints;
-    ``overwrite=True`` replaces existing run directories. ``run_root`` (the directory holding ``seed<k>/``)
-    defaults to ``<out>/<env>/<method>``; a resume passes where the run is now, so a moved run resumes in
-    place. A run directory is locked for the Trainer's life (``rundir.RunLock``): one writer per run."""
+    ``Collector`` (envs, buffers, generators), the learner states of every seed (the plan's seed runner), an
+    ``Evaluator`` and the run's log. ``options`` are :class:`coopac.plan.RunOptions`' fields (``resume``,
+    ``overwrite``, ``stop_at``, ...); ``progress`` draws a bar, ``tensorboard`` writes its event files. A run
+    directory is locked for the Trainer's life (``rundir.RunLock``): one writer per run."""
 
-    def __init__(
-        self,
-        cfg: Config,
-        resume: bool = False,
-        overwrite: bool = False,
-        progress: bool = True,
-        tensorboard: bool = True,
-        run_root: str | None = None,
-        max_memory: int | str | None = "auto",
-        track: str = "none",
-        video_every: int = 0,
-        stop_at: int | None = None,
-        keep_checkpoints: int = 2,
-        stop_by: float | None = None,
-        extend_from: int | None = None,
-        mirror: str | None = None,
-    ):
-        self.progress, self.tensorboard, self.track, self.video_every = progress, tensorboard, track, video_every
-        self.stop_at, self.stop_by, self.keep_checkpoints = stop_at, stop_by, keep_checkpoints
-        self.stopped: str | None = None  # why the run stopped before its budget: "deadline", "SIGTERM"
-        options = (stop_at, keep_checkpoints, track, video_every, stop_by, mirror, max_memory)
-        self.plan = p = preflight(plugins.settle(cfg), *options)
-        if extend_from is not None:  # --resume RUN --steps N: the run's budget was extend_from
-            resume_mod.check_extension(p.method, extend_from, p.cfg.steps)
+    def __init__(self, cfg: Config, progress: bool = True, tensorboard: bool = True, **options):
+        self.progress, self.tensorboard, self.options = progress, tensorboard, RunOptions(**options)
+        p = build(cfg, self.options)
+        self.plan = p
         self.cfg, self.method, self.consts, self.learner, self.seeds = p.cfg, p.method, p.consts, p.learner, p.seeds
-        self.S, self.ckpt_every = len(p.cfg.seeds), checkpoint_period(p.cfg)
-        self.mirror = None if mirror is None else mirror_mod.RunMirror(mirror)
-        record = lambda seed: run_record(p, seed)  # noqa: E731
-        run = resume_mod.prepare(p.cfg, resume, overwrite, run_root, record, extend_from is not None)
+        self.S, self.ckpt_every = len(p.cfg.seeds), p.checkpoint_every
+        self.stopped: str | None = None  # why the run stopped before its budget: "deadline", "SIGTERM"
+        self.mirror = None if self.options.mirror is None else mirror_mod.RunMirror(self.options.mirror)
+        run = resume_mod.prepare(p, self.options)
         self.dirs, self.locks, self.resuming, self.records = run.dirs, run.locks, run.resuming, run.records
 
     # -- setup --------------------------------------------------------------------------------------
@@ -130,7 +53,7 @@ class Trainer:
         if cpus is not None:  # before the first compile; the numbers stay those of an unbound run
             resources.bind_threads(cpus)
         budgets = [resume_mod.earlier_budgets(r) for r in self.records]  # before an extension
-        self.collector = Collector(self.plan, self.dirs, budgets, keep_replay=self.ckpt_every > 0)
+        self.collector = Collector(self.plan, budgets, keep_replay=self.ckpt_every > 0)
         self.evaluator = Evaluator(self.plan)
         self.states = self.seeds.init(self.cfg.seeds)
         self.collector.reset()
@@ -140,8 +63,9 @@ class Trainer:
         else:
             tracking.RunLog.remove(self.dirs)
         self.best = [_best_return(d) for d in self.dirs]  # what checkpoint/best holds (-inf: nothing yet)
-        records = self.records if self.track != "none" else None
-        self.log = tracking.RunLog(self.dirs, self.learner.n_actors, self.t, self.tensorboard, self.track, records)
+        track = self.options.track
+        records = self.records if track != "none" else None
+        self.log = tracking.RunLog(self.dirs, self.learner.n_actors, self.t, self.tensorboard, track, records)
 
     @property
     def buffers(self) -> list:
@@ -179,8 +103,8 @@ class Trainer:
         end = "error"
         self.wall0 = time.time()
         self.mark = (self.t, time.time())
-        last = cfg.steps if self.stop_at is None else min(cfg.steps, self.stop_at)
-        stop = stopping.Stop(self.stop_by, catch_term=self.ckpt_every > 0)
+        last = cfg.steps if self.options.stop_at is None else min(cfg.steps, self.options.stop_at)
+        stop = stopping.Stop(self.options.stop_by, catch_term=self.ckpt_every > 0)
         try:
             with stop:
                 for t in range(self.t + 1, last + 1):
@@ -242,7 +166,7 @@ class Trainer:
         # steps/s of training alone: the window ends before this evaluation and began after the last one
         sps = (self.t - self.mark[0]) / max(now - self.mark[1], 1e-9)
         returns, lengths, eval_picks = self.evaluator.run(self._act_eval)
-        if self.video_every and self.t % self.video_every == 0:
+        if self.options.video_every and self.t % self.options.video_every == 0:
             self.evaluator.film(self._act_eval, [os.path.join(d, "videos", f"step-{self.t}.mp4") for d in self.dirs])
         eval_seconds = time.time() - now
         stats = self.seeds.stats(self.states)
@@ -296,7 +220,7 @@ class Trainer:
             host = self.collector.host(s)
             meta = {**run, **self.collector.meta(s), "config": self.cfg.run_key(), "version": coopac.__version__}
             root = os.path.join(d, "checkpoint")
-            ckpt.save(root, self.t, ckpt.flatten(trees[s]), host, meta, keep=self.keep_checkpoints)
+            ckpt.save(root, self.t, ckpt.flatten(trees[s]), host, meta, keep=self.options.keep_checkpoints)
             self.collector.buffers[s].prune_undo(ckpt.oldest_buffer_added(root))
         self.saved_at = self.t
         if self.mirror is not None:
@@ -360,66 +284,6 @@ def progress_bar(cfg: Config, t: int):
     return tqdm(total=cfg.steps, initial=t, unit="step", dynamic_ncols=True, file=sys.stderr, desc=desc)
 
 
-def checkpoint_period(cfg: Config) -> int:
-    """Steps between checkpoints: ``--checkpoint-every``, else the evaluation period; 0: none."""
-    return cfg.eval_every if cfg.checkpoint_every is None else cfg.checkpoint_every
-
-
-def _limit(max_memory: int | str | None) -> int | None:
-    limit = resources.default_limit() if max_memory == "auto" else max_memory
-    return resources.parse_size(limit) if isinstance(limit, str) else limit
-
-
-def preflight(cfg: Config, stop_at, keep_checkpoints, track, video_every, stop_by, mirror, max_memory) -> RunPlan:
-    """``cfg``'s run plan, once the options of how it runs are checked (``check_run_options``, the stop and
-    checkpoint periods, ``--mirror``) and its memory estimate is within ``max_memory``; warns where the update
-    will be costly to compile."""
-    limit = _limit(max_memory)
-    check_run_options(cfg, stop_at, keep_checkpoints, track, video_every)
-    if mirror is not None and keep_checkpoints < 2:  # storage keeps the previous one while a push runs
-        raise UserError("--mirror needs --keep-checkpoints of at least 2 (the default)")
-    every = checkpoint_period(cfg)
-    if stop_at is not None and stop_at < cfg.steps and every and stop_at % every:
-        raise UserError(
-            f"--stop-at {stop_at} must be a multiple of the checkpoint period ({every}), "
-            "so that the run can be resumed from there"
-        )
-    if stop_by is not None and not every:
-        raise UserError("--stop-by needs checkpoints to resume from; drop --checkpoint-every 0")
-    p = plan(cfg)
-    resources.check_memory(p.memory, limit)
-    n = p.learner.n_actors
-    if n > 8 and cfg.coop != "none":  # the cost grows with n^2: say so before compiling
-        print(
-            f"coopac: note: {n} pairs with --coop {cfg.coop}: each update evaluates every pair's networks for "
-            f"every pair ({n**2} actor and critic passes and more); estimated memory "
-            f"{p.memory['total'] / 2**30:.1f} GiB; expect minutes of compilation before the first learning step",
-            file=sys.stderr,
-        )
-    return p
-
-
-def run_record(p: RunPlan, seed: int) -> dict:
-    """``config.json`` of seed ``seed`` of the run ``p``: its config, versions and what the names resolved to."""
-    return {
-        "config": p.cfg.to_dict(),
-        "seed": seed,
-        "env_origin": plugins.env_origin(p.cfg.env),  # None: no plugin registered or changed the env id
-        "versions": rundir.versions(),
-        "method": {
-            "name": p.method.name,
-            "title": p.method.title,
-            "module": methods.module_of(p.method.name),  # None: built in
-            "constants": p.consts,
-            "actors": p.learner.n_actors,
-            "critics": p.learner.n_critics,
-            "actor_delay": p.learner.actor_delay,
-            "confidence": p.method.confidence,
-        },
-        "variant": {"name": p.variant.name, "module": variants.module_of(p.variant.name)},
-    }
-
-
 def _best_return(seed_dir: str) -> float:
     """The mean evaluation return of ``seed_dir``'s ``checkpoint/best``, -inf where there is none (or it is
     unreadable: the next evaluation replaces it)."""
@@ -427,29 +291,3 @@ def _best_return(seed_dir: str) -> float:
         return float(ckpt.load_best(os.path.join(seed_dir, "checkpoint"))[1]["return_mean"])
     except (UserError, KeyError, TypeError, ValueError):
         return -math.inf
-
-
-def check_run_options(cfg: Config, stop_at, keep_checkpoints, track, video_every) -> None:
-    """How a run is carried out (not what it computes), checked before it writes anything: one line each."""
-    if stop_at is not None and (not isinstance(stop_at, int) or isinstance(stop_at, bool) or stop_at < 1):
-        raise UserError(f"--stop-at must be a positive step, got {stop_at!r}")
-    if stop_at is not None and stop_at > cfg.steps:
-        raise UserError(
-            f"--stop-at {stop_at} is past the run's budget (--steps {cfg.steps}); leave it out to train to the end"
-        )
-    if not isinstance(keep_checkpoints, int) or isinstance(keep_checkpoints, bool) or keep_checkpoints < 1:
-        raise UserError(f"--keep-checkpoints must be a positive integer, got {keep_checkpoints!r}")
-    if track not in tracking.TRACKERS:
-        raise UserError(f"unknown --track {track!r}; choose one of {', '.join(tracking.TRACKERS)}")
-    if not isinstance(video_every, int) or video_every < 0:
-        raise UserError(f"--video-every must be an integer >= 0, got {video_every!r}")
-    if video_every and video_every % cfg.eval_every:
-        raise UserError(
-            f"--video-every {video_every} must be a multiple of --eval-every ({cfg.eval_every}): it films an "
-            "evaluation episode"
-        )
-    if video_every:
-        try:
-            import imageio  # noqa: F401  (checked now, before the run writes anything)
-        except ImportError:
-            raise UserError("--video-every needs imageio: pip install 'coopac[video]'") from None
