@@ -94,7 +94,8 @@ class RunOptions:
 class RunPlan:
     """What a run of ``cfg`` needs, resolved once (``resolve``). ``cfg`` is the config as recorded
     (``--pairs`` equal to the default layout dropped: one name per run); ``dirs[k]`` is seed
-    ``cfg.seeds[k]``'s directory and ``records[k]`` the config.json a new one gets (``run_record``)."""
+    ``cfg.seeds[k]``'s directory and ``records[k]`` the config.json a new one gets: the config, the versions
+    and what the names resolved to."""
 
     cfg: Config
     method: methods.Method
