@@ -36,7 +36,7 @@ class Trainer:
     ``overwrite``, ``stop_at``, ...); ``progress`` draws a bar, ``tensorboard`` writes its event files. A run
     directory is locked for the Trainer's life (``rundir.RunLock``): one writer per run."""
 
-    def __init__(self, cfg: Config, progress: bool = True, tensorboard: bool = True, **options):
+    def __init__(self, cfg: Config, *, progress: bool = True, tensorboard: bool = True, **options):
         self.progress, self.tensorboard, self.options = progress, tensorboard, RunOptions(**options)
         p = build(cfg, self.options)
         self.plan = p
