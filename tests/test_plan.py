@@ -26,7 +26,8 @@ def test_the_plan_resolves_names_layout_dirs_and_records(tmp_path):
     first = p.records[0]
     assert first["config"] == p.cfg.to_dict() and first["env_origin"] is None
     assert first["method"]["actors"] == 2 and first["variant"] == {"name": "I", "module": None}
-    moved = plan.resolve(cfg, run_root=str(tmp_path / "elsewhere"))
+    moved = plan.resolve(cfg, RunOptions(run_root=str(tmp_path / "elsewhere")))
+    assert moved.options.run_root == str(tmp_path / "elsewhere") and p.options == RunOptions()
     assert moved.dirs == [str(tmp_path / "elsewhere" / "seed3"), str(tmp_path / "elsewhere" / "seed5")]
 
 
@@ -42,6 +43,19 @@ def test_a_trainer_writes_the_plan_s_records_as_config_json(tmp_path):
     finally:
         for lock in trainer.locks:
             lock.release()
+
+
+def test_a_trainer_of_a_plan_runs_as_the_plan_s_options_say(tmp_path):
+    from coopac.train import Trainer
+
+    p = plan.build(small_config(tmp_path), RunOptions(stop_at=200, keep_checkpoints=1))
+    with pytest.raises(TypeError, match="takes its options from the plan, not stop_at"):
+        Trainer(p, stop_at=400)
+    trainer = Trainer(p, progress=False, tensorboard=False)
+    assert trainer.options is p.options
+    assert trainer.run() == []  # stopped at 200 of 600: resumable, no done.json
+    steps = [n for n in os.listdir(os.path.join(trainer.dirs[0], "checkpoint")) if n.startswith("step-")]
+    assert trainer.t == 200 and steps == ["step-200"]
 
 
 def test_a_plan_past_its_memory_limit_is_refused_before_anything_is_written(tmp_path):

@@ -229,10 +229,12 @@ def cmd_export(args) -> int:
 
 def cmd_train(args) -> int:
     from coopac.flags import train_setup
+    from coopac.plan import RunOptions, build
     from coopac.train import Trainer
 
-    cfg, options = train_setup(args)
-    trainer = Trainer(cfg, **options)
+    cfg, options, display = train_setup(args)
+    plan = build(cfg, RunOptions(**options))
+    trainer = Trainer(plan, **display)
     from coopac.resume import how_to_continue
 
     try:

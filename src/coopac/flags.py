@@ -2,7 +2,7 @@
 and back, and for the value parsers they use, shared by ``coopac train`` (``cli.py``) and ``coopac sweep``
 (``sweep.py``), which both build on it and so need not import each other. ``train_setup`` builds
 ``coopac train``'s configuration once: a resumed run's recorded config, or ``--config`` file, preset and
-flags, in that order of precedence from low to high; the run plan settles it (``coopac.plan.build``).
+flags, in that order of precedence from low to high; ``coopac.plan.build`` settles it and plans the run.
 """
 
 from __future__ import annotations
@@ -145,13 +145,16 @@ def config_from_args(args: argparse.Namespace, base: Config | None = None) -> Co
     return dataclasses.replace(base or Config(), **flag_values(args))
 
 
-def train_setup(args: argparse.Namespace) -> tuple[Config, dict]:
-    """``coopac train``'s Config and the keyword arguments of its ``Trainer``, whose plan settles it:
-    the recorded config on ``--resume``, else the ``--config`` file < the env's preset < the flags."""
+def train_setup(args: argparse.Namespace) -> tuple[Config, dict, dict]:
+    """``coopac train``'s Config (the recorded config on ``--resume``, else the ``--config`` file < the
+    env's preset < the flags), the fields of its ``plan.RunOptions`` (the plan settles the config) and how
+    the ``Trainer`` shows the run (``progress``, ``tensorboard``)."""
     given = flag_values(args)
-    options = dict(
+    display = dict(
         progress=not args.no_progress and sys.stderr.isatty(),  # a log file gets no bar redrawn in it
         tensorboard=not args.no_tensorboard,
+    )
+    options = dict(
         max_memory=None if args.max_memory in ("none", "off") else args.max_memory,
         track=args.track,
         video_every=args.video_every,
@@ -163,7 +166,7 @@ def train_setup(args: argparse.Namespace) -> tuple[Config, dict]:
     if args.resume is None:
         base, file_keys = load_config_file(args.config) if args.config else (Config(), set())
         cfg = presets.apply(dataclasses.replace(base, **given), set(given) | file_keys)
-        return cfg, dict(options, overwrite=args.overwrite)
+        return cfg, dict(options, overwrite=args.overwrite), display
     run_dir = resume_seed_dir(args.resume)
     cfg = resume_config(run_dir)
     if set(given) - {"steps"}:
@@ -180,7 +183,7 @@ def train_setup(args: argparse.Namespace) -> tuple[Config, dict]:
             )
         extend_from, cfg = cfg.steps, dataclasses.replace(cfg, steps=args.steps)
     run_root = os.path.dirname(os.path.abspath(run_dir))
-    return cfg, dict(options, resume=True, run_root=run_root, extend_from=extend_from)
+    return cfg, dict(options, resume=True, run_root=run_root, extend_from=extend_from), display
 
 
 def load_config_file(path: str) -> tuple[Config, set]:

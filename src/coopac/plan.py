@@ -3,9 +3,10 @@
 ``build(cfg, options)`` settles the config (``plugins.settle``: its imports loaded, the environment read, the
 config validated), checks how it is to run (``RunOptions.check``), then ``resolve`` looks every name up once:
 the method and its constants, the pair layout, the variant, the env's dimensions and action scaling, the
-learner, the seed runner, the memory estimate, the seed directories and their config.json records. The
-Trainer, ``coopac sweep`` (a job's resources) and the tests take a plan; nothing downstream looks a name up
-again or changes the config.
+learner, the seed runner, the memory estimate, the seed directories and their config.json records; the plan
+keeps its options. ``coopac train`` builds the plan and hands it to the Trainer (``Trainer(plan)``; a
+``Trainer(cfg, **options)`` builds its own); ``coopac sweep`` (a job's resources) and the tests take a plan;
+nothing downstream looks a name up again or changes the config.
 """
 
 from __future__ import annotations
@@ -95,7 +96,7 @@ class RunPlan:
     """What a run of ``cfg`` needs, resolved once (``resolve``). ``cfg`` is the config as recorded
     (``--pairs`` equal to the default layout dropped: one name per run); ``dirs[k]`` is seed
     ``cfg.seeds[k]``'s directory and ``records[k]`` the config.json a new one gets: the config, the versions
-    and what the names resolved to."""
+    and what the names resolved to; ``options``: how the run is carried out (checked against ``cfg``)."""
 
     cfg: Config
     method: methods.Method
@@ -109,6 +110,7 @@ class RunPlan:
     memory: dict
     dirs: list[str]
     records: list[dict]
+    options: RunOptions = RunOptions()
 
     @property
     def checkpoint_every(self) -> int:
@@ -119,9 +121,8 @@ def build(cfg: Config, options: RunOptions) -> RunPlan:
     """``cfg`` settled and planned for a run carried out as ``options``: within its memory limit, a budget
     extension allowed by its method; warns where the update will be costly to compile."""
     cfg = plugins.settle(cfg)
-    limit = options.memory_limit()
     options.check(cfg)
-    p = resolve(cfg, options.run_root, limit)
+    p = resolve(cfg, options)
     n = p.learner.n_actors
     if n > 8 and p.variant.cooperates:  # the cost grows with n^2: say so before compiling
         print(
@@ -138,10 +139,11 @@ def build(cfg: Config, options: RunOptions) -> RunPlan:
     return p
 
 
-def resolve(cfg: Config, run_root: str | None = None, max_memory: int | None = None) -> RunPlan:
-    """The plan of a settled ``cfg`` (its seeds under ``run_root/seed<k>`` where given; its memory estimate
-    within ``max_memory`` bytes where given); the warnings of the method's constants for this env are
-    printed once, here."""
+def resolve(cfg: Config, options: RunOptions | None = None) -> RunPlan:
+    """The plan of a settled ``cfg`` run as ``options`` (its seeds under ``options.run_root/seed<k>`` where
+    given; its memory estimate within ``options.memory_limit()``; no options: the default run root and no
+    memory limit); the warnings of the method's constants for this env are printed once, here."""
+    run_root, max_memory = (None, None) if options is None else (options.run_root, options.memory_limit())
     origin = plugins.env_origin(cfg.env)  # None: no plugin registered or changed the env id
     method = methods.get(cfg.algo)
     try:
@@ -193,7 +195,10 @@ def resolve(cfg: Config, run_root: str | None = None, max_memory: int | None = N
         "variant": {"name": variant.name, "module": variants.module_of(variant.name)},
     }
     records = [{**record, "seed": s} for s in cfg.seeds]
-    return RunPlan(cfg, method, consts, variant, learner, obs_dim, act_dim, scaler, runner, memory, dirs, records)
+    return RunPlan(
+        cfg, method, consts, variant, learner, obs_dim, act_dim, scaler, runner, memory, dirs, records,
+        options or RunOptions(),
+    )  # fmt: skip
 
 
 def checkpoint_period(cfg: Config) -> int:

@@ -29,7 +29,7 @@ from coopac.config import Config
 from coopac.errors import UserError
 
 if TYPE_CHECKING:
-    from coopac.plan import RunOptions, RunPlan
+    from coopac.plan import RunPlan
 
 
 @dataclass
@@ -43,13 +43,13 @@ class RunDirs:
     records: list[dict]
 
 
-def prepare(plan: RunPlan, options: RunOptions) -> RunDirs:
+def prepare(plan: RunPlan) -> RunDirs:
     """Lock and check ``plan``'s seed directories, then create them with the plan's records as their
-    config.json. A directory holding a run is refused without ``options.resume`` or ``options.overwrite``;
-    ``resume`` needs every seed's directory (or none) and the same configuration (``options.extend_from``: or
-    the same with a smaller ``steps``, which becomes ``cfg.steps``); ``overwrite`` removes what is there. A
+    config.json. A directory holding a run is refused without ``plan.options.resume`` or ``.overwrite``;
+    ``resume`` needs every seed's directory (or none) and the same configuration (``.extend_from``: or the
+    same with a smaller ``steps``, which becomes ``cfg.steps``); ``overwrite`` removes what is there. A
     refusal leaves every lock file as it was."""
-    cfg, dirs = plan.cfg, plan.dirs
+    cfg, dirs, options = plan.cfg, plan.dirs, plan.options
     if options.run_root is None:
         rundir.check_out_dir(cfg.out)
     locks: list = []

@@ -25,27 +25,29 @@ from coopac import resume as resume_mod
 from coopac.collect import Collector, Evaluator
 from coopac.config import Config
 from coopac.errors import NumericalError, UserError
-from coopac.plan import RunOptions, build
+from coopac.plan import RunOptions, RunPlan, build
 from coopac.rundir import final_window
 
 
 class Trainer:
-    """Train ``cfg.seeds`` of one configuration: the loop collect -> learn -> evaluate -> checkpoint over a
+    """Train the seeds of one run plan: the loop collect -> learn -> evaluate -> checkpoint over a
     ``Collector`` (envs, buffers, generators), the learner states of every seed (the plan's seed runner), an
-    ``Evaluator`` and the run's log. ``options`` are :class:`coopac.plan.RunOptions`' fields (``resume``,
+    ``Evaluator`` and the run's log. ``run``: a :class:`coopac.plan.RunPlan` (``plan.build``), or a
+    ``Config`` planned here with ``options``, :class:`coopac.plan.RunOptions`' fields (``resume``,
     ``overwrite``, ``stop_at``, ...); ``progress`` draws a bar, ``tensorboard`` writes its event files. A run
     directory is locked for the Trainer's life (``rundir.RunLock``): one writer per run."""
 
-    def __init__(self, cfg: Config, *, progress: bool = True, tensorboard: bool = True, **options):
-        self.progress, self.tensorboard, self.options = progress, tensorboard, RunOptions(**options)
-        p = build(cfg, self.options)
-        self.plan = p
+    def __init__(self, run: Config | RunPlan, *, progress: bool = True, tensorboard: bool = True, **options):
+        if isinstance(run, RunPlan) and options:
+            raise TypeError(f"Trainer(plan) takes its options from the plan, not {', '.join(sorted(options))}")
+        p = run if isinstance(run, RunPlan) else build(run, RunOptions(**options))
+        self.plan, self.options, self.progress, self.tensorboard = p, p.options, progress, tensorboard
         self.cfg, self.method, self.consts, self.learner, self.seeds = p.cfg, p.method, p.consts, p.learner, p.seeds
         self.S, self.ckpt_every = len(p.cfg.seeds), p.checkpoint_every
         self.stopped: str | None = None  # why the run stopped before its budget: "deadline", "SIGTERM"
         self.mirror = None if self.options.mirror is None else mirror_mod.RunMirror(self.options.mirror)
-        run = resume_mod.prepare(p, self.options)
-        self.dirs, self.locks, self.resuming, self.records = run.dirs, run.locks, run.resuming, run.records
+        ready = resume_mod.prepare(p)
+        self.dirs, self.locks, self.resuming, self.records = ready.dirs, ready.locks, ready.resuming, ready.records
 
     # -- setup --------------------------------------------------------------------------------------
     def _setup(self) -> None:
