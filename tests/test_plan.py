@@ -27,7 +27,7 @@ def test_the_plan_resolves_names_layout_dirs_and_records(tmp_path):
     assert first["config"] == p.cfg.to_dict() and first["env_origin"] is None
     assert first["method"]["actors"] == 2 and first["variant"] == {"name": "I", "module": None}
     moved = plan.resolve(cfg, RunOptions(run_root=str(tmp_path / "elsewhere")))
-    assert moved.options.run_root == str(tmp_path / "elsewhere") and p.options == RunOptions()
+    assert moved.options.run_root == str(tmp_path / "elsewhere") and p.options == RunOptions(max_memory=None)
     assert moved.dirs == [str(tmp_path / "elsewhere" / "seed3"), str(tmp_path / "elsewhere" / "seed5")]
 
 

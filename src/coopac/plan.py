@@ -142,8 +142,10 @@ def build(cfg: Config, options: RunOptions) -> RunPlan:
 def resolve(cfg: Config, options: RunOptions | None = None) -> RunPlan:
     """The plan of a settled ``cfg`` run as ``options`` (its seeds under ``options.run_root/seed<k>`` where
     given; its memory estimate within ``options.memory_limit()``; no options: the default run root and no
-    memory limit); the warnings of the method's constants for this env are printed once, here."""
-    run_root, max_memory = (None, None) if options is None else (options.run_root, options.memory_limit())
+    memory limit, as the plan records them); the warnings of the method's constants for this env are printed
+    once, here."""
+    options = RunOptions(max_memory=None) if options is None else options
+    run_root, max_memory = options.run_root, options.memory_limit()
     origin = plugins.env_origin(cfg.env)  # None: no plugin registered or changed the env id
     method = methods.get(cfg.algo)
     try:
@@ -196,8 +198,7 @@ def resolve(cfg: Config, options: RunOptions | None = None) -> RunPlan:
     }
     records = [{**record, "seed": s} for s in cfg.seeds]
     return RunPlan(
-        cfg, method, consts, variant, learner, obs_dim, act_dim, scaler, runner, memory, dirs, records,
-        options or RunOptions(),
+        cfg, method, consts, variant, learner, obs_dim, act_dim, scaler, runner, memory, dirs, records, options
     )  # fmt: skip
 
 
