@@ -65,6 +65,16 @@ def pytest_configure(config):
         gym.register("coopac-test/Unbounded-v0", entry_point=UnboundedEnv, max_episode_steps=20)
 
 
+def pytest_collection_modifyitems(config, items):
+    # Without most of XLA's optimisations (./scripts/test.sh --fast) the programs may round differently from
+    # those a run compiles: a test of the optimised programs' bit-identity waits for the full suite.
+    if jax.config.read("jax_disable_most_optimizations"):
+        skip = pytest.mark.skip(reason="JAX_DISABLE_MOST_OPTIMIZATIONS: checks XLA's optimised programs")
+        for item in items:
+            if "optimized" in item.keywords:
+                item.add_marker(skip)
+
+
 # A short, cheap run: tiny networks and few steps (tests override what they need).
 SMALL_RUN = dict(
     steps=600, warmup=200, eval_every=200, eval_episodes=2, batch_size=32, buffer_size=10_000, hidden=[32, 32]

@@ -83,23 +83,35 @@ def test_eval_text_output_and_bad_input(trained, capsys):
         assert message in err and len(err.strip().splitlines()) == 1, (argv, err)
 
 
+def own_actions(policy, obs):
+    """The run's own actors and selection, computed op by op from the checkpoint's arrays."""
+    from coopac import nets
+    from coopac.coop import select_pair
+
+    a = nets.actors_apply(policy.params, obs)
+    pick = select_pair(policy.critic_params, obs, a, policy.selection)
+    return np.asarray(a)[np.asarray(pick), np.arange(len(obs))]
+
+
+@pytest.mark.optimized
+@pytest.mark.parametrize("algo", ["td3", "cal"])
+def test_a_loaded_policy_acts_as_the_runs_actors_and_selection_to_the_bit(trained, algo):
+    policy = load_policy(trained[algo])
+    obs = np.random.default_rng(0).normal(size=(64, 3)).astype(np.float32)
+    np.testing.assert_array_equal(policy.act(obs)[0], own_actions(policy, obs))
+
+
 @pytest.mark.parametrize("algo", ["td3", "cal"])
 def test_load_policy_and_export_round_trip(trained, tmp_path, capsys, algo):
     import jax
-
-    from coopac import nets
-    from coopac.coop import select_pair
 
     d = trained[algo]
     policy = load_policy(d)
     assert policy.env_id == "Pendulum-v1" and policy.act_dim == 1 and policy.n_pairs == 2
     rng = np.random.default_rng(0)
     obs = rng.normal(size=(64, 3)).astype(np.float32)
-    # the run's own actors and selection, computed here from the checkpoint's arrays
-    a = nets.actors_apply(policy.params, obs)
-    pick = select_pair(policy.critic_params, obs, a, policy.selection)
-    expected = np.asarray(a)[np.asarray(pick), np.arange(64)]
-    np.testing.assert_array_equal(policy.act(obs)[0], expected)
+    expected = own_actions(policy, obs)  # to the bit where XLA optimises: the test above
+    np.testing.assert_allclose(policy.act(obs)[0], expected, rtol=1e-6)
     one_action, one_pick = policy.act(obs[5])  # one observation: the same rule as policy(obs[5])
     row_action, row_pick = policy.act(obs[5:6])  # a batch of one computes the same, to the bit
     assert one_action.shape == (1,) and np.ndim(one_pick) == 0 and int(one_pick) == int(row_pick[0])
