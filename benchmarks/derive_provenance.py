@@ -2,7 +2,7 @@
 derived from each seed's ``timing.csv``, ``config.json`` and the git history, every record marked
 ``"derived": true``.
 
-    python benchmarks/derive_provenance.py benchmarks/results/mujoco/paper-sw-halfcheetah-1m
+    python benchmarks/derive_provenance.py benchmarks/results/mujoco/paper
 
 * segments: a new process restarts ``timing.csv``'s ``wall_time`` clock, so each drop of it starts a segment
   (its first step is the evaluation before the drop, where the resumed checkpoint was, or 0); the first

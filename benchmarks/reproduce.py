@@ -1,9 +1,9 @@
 """The repository's campaigns: ``coopac reproduce`` with the evidence kept in this repository.
 
-    python benchmarks/reproduce.py run paper-sw-halfcheetah-1m --workers 2   # = coopac reproduce run ... \\
+    python benchmarks/reproduce.py run paper --cells sw:Hopper --workers 2   # = coopac reproduce run ... \\
                                                   #   --results benchmarks/results/mujoco
-    python benchmarks/reproduce.py status paper-sw-halfcheetah-1m --workers 2
-    python benchmarks/reproduce.py collect paper-sw-halfcheetah-1m
+    python benchmarks/reproduce.py status paper --cells sw:Hopper --workers 2
+    python benchmarks/reproduce.py collect paper --cells sw:Hopper
 
 Everything else is ``coopac reproduce`` (``coopac reproduce --help``). Never run from CI: a campaign is hours
 of CPU.

@@ -25,7 +25,7 @@ def test_the_paper_campaign_holds_every_cell_of_both_tables():
 
 
 def test_stages_run_base_and_II_before_I():
-    jobs = reproduce.CAMPAIGNS["paper-sw-halfcheetah-1m"].jobs()
+    jobs = reproduce.select(reproduce.CAMPAIGNS["paper"], cells="sw:HalfCheetah")
     assert [(c, s) for _, _, c, s in jobs[:4]] == [("none", 0), ("II", 0), ("none", 1), ("II", 1)]
     assert [(c, s) for _, _, c, s in jobs[10:]] == [("I", s) for s in range(5)]
 
@@ -43,7 +43,7 @@ def test_list_names_every_campaign_and_the_published_cells():
 def test_selections():
     paper = reproduce.CAMPAIGNS["paper"]
     one = reproduce.select(paper, cells="sw:HalfCheetah")
-    assert sorted(one) == sorted(reproduce.CAMPAIGNS["paper-sw-halfcheetah-1m"].jobs())
+    assert sorted(one) == sorted(("HalfCheetah-v5", "sw", c, s) for c in ("none", "I", "II") for s in range(5))
     t2 = reproduce.select(paper, tables="2", envs="Hopper", seeds="0")
     assert sorted((a, c) for _, a, c, _ in t2) == sorted(
         (a, c) for a in ("cal", "mc") for c in ("I", "actor", "critic")
@@ -142,7 +142,7 @@ def test_collect_from_a_missing_run_root_is_an_error(capsys, tmp_path):
     from coopac.cli import main
 
     results = tmp_path / "results"
-    args = ["reproduce", "collect", "paper-sw-halfcheetah-1m", "--runs", str(tmp_path / "typo"), "--results"]
+    args = ["reproduce", "collect", "paper", "--cells", "sw:HalfCheetah", "--runs", str(tmp_path / "typo"), "--results"]
     assert main([*args, str(results)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("coopac: error: --runs") and "no such run root" in err and "\n" not in err

@@ -57,8 +57,8 @@ LEGACY_CPUS = 2
 REPRODUCED = [
     ("td3-paper-100k", "HalfCheetah-v5/td3/seed0"),
     ("coop-td3-100k", "HalfCheetah-v5/td3-II/seed0"),
-    ("paper-sw-halfcheetah-1m", "HalfCheetah-v5/sw/seed0"),
-    ("paper-sw-halfcheetah-1m", "HalfCheetah-v5/sw/seed1"),  # made on AVX2: the guard runs on either CPU kind
+    ("paper", "HalfCheetah-v5/sw/seed0"),
+    ("paper", "HalfCheetah-v5/sw/seed1"),  # made on AVX2: the guard runs on either CPU kind
     ("coop-darc-100k", "HalfCheetah-v5/darc-I/seed4"),  # AVX2: the guard of Implementation I
 ]
 PINNED = ("mujoco", "jax", "gymnasium", "numpy")  # the versions a bit-exact rerun needs (constraints.txt)
@@ -89,6 +89,7 @@ def test_constraints_pin_the_versions_of_the_committed_evidence():
 
 
 @pytest.mark.slow
+@pytest.mark.optimized  # the rows were computed by optimised programs
 @pytest.mark.parametrize("campaign, seed_dir", REPRODUCED, ids=[f"{c}:{d}" for c, d in REPRODUCED])
 def test_committed_results_reproduce(tmp_path, campaign, seed_dir):
     """A committed seed rerun from its config.json up to its first evaluation after learning began (the

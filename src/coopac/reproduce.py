@@ -1,13 +1,12 @@
 """``coopac reproduce``: the seed paper's MuJoCo experiment as data, run locally or on a Ray cluster.
 
     coopac reproduce list                                   # campaigns, and the paper's cells with their numbers
-    coopac reproduce run paper-sw-halfcheetah-1m --workers 2
-    coopac reproduce run paper-sw-halfcheetah-1m --stop-by 13:30   # checkpoint, collect and stop at 13:30
-    coopac reproduce run paper --cells sw:HalfCheetah       # one Table-1 cell: SW, Our SW (I) and (II), 5 seeds
+    coopac reproduce run paper --cells sw:HalfCheetah --workers 2   # one Table-1 cell: SW, Our SW (I), (II)
+    coopac reproduce run paper --cells sw:HalfCheetah --stop-by 13:30   # checkpoint, collect, stop at 13:30
     coopac reproduce run paper --table 1 --backend ray --ray-address auto   # all of Table 1 on a cluster
-    coopac reproduce status paper-sw-halfcheetah-1m --workers 2
-    coopac reproduce collect paper-sw-halfcheetah-1m        # the evidence: config, metrics, timing of each seed
-    coopac report results/paper-sw-halfcheetah-1m --out report/   # tables beside the paper's numbers
+    coopac reproduce status paper --cells sw:HalfCheetah --workers 2
+    coopac reproduce collect paper --cells sw:HalfCheetah   # the evidence: config, metrics, timing of each seed
+    coopac report results/paper --out report/               # tables beside the paper's numbers
 
 A campaign is a list of jobs (env, method, coop variant, seed) and the flags they train with; ``paper`` is
 every cell of Tables 1 and 2 at the seed paper's protocol (spec 1.3: 256-256 networks, batch 256, 10k uniform
@@ -112,14 +111,6 @@ CAMPAIGNS = {
             "1M steps.",
             paper_cells(),
             stages=(("none", "II"), ("I", "actor", "critic")),
-        ),
-        Campaign(
-            "paper-sw-halfcheetah-1m",
-            "Table 1's SW / HalfCheetah cell at the paper's budget: SW vs Our SW "
-            "(II) vs Our SW (I), the seed protocol exactly; final return = mean of the evaluations in "
-            "(900k, 1M]. SW and Our SW (II) first, then Our SW (I).",
-            _grid(["HalfCheetah-v5"], ["sw"], ["none", "II", "I"]),
-            stages=(("none", "II"), ("I",)),
         ),
         Campaign(
             "td3-paper-100k",
