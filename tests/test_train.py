@@ -170,7 +170,7 @@ def test_track_wandb_offline_smoke(tmp_path, monkeypatch):
                 "train",
                 "--env",
                 "Pendulum-v1",
-                *small_flags(False, steps=400, eval_episodes=1, batch_size=16, hidden=[8, 8], buffer_size=None),
+                *small_flags(False, steps=400, eval_episodes=1, buffer_size=None),  # test_cli's run: its programs
                 "--no-progress",  # TensorBoard stays on: it is written beside W&B
                 "--track",
                 "wandb",
