@@ -136,6 +136,27 @@ def test_iqm_and_probability_of_improvement_match_rliable_and_hand(runs):
     assert lo <= hand <= hi
 
 
+def test_a_variant_over_fewer_tasks_than_the_base_says_so(tmp_path):
+    """Table 1 has no Our N-Step (II): over SW and N-Step, II's IQM and P(II > none) cover SW's task only, and
+    the aggregates say which, beside a tasks column; none's covers both."""
+    root = str(tmp_path / "runs")
+    for seed, (sw, sw2, ns) in enumerate([(2.0, 3.0, 4.0), (4.0, 5.0, 6.0), (6.0, 7.0, 8.0)]):
+        write_run(root, "Hopper-v5", "sw", "sw", "none", seed, 1000, 100, [0.0] * 9 + [sw])
+        write_run(root, "Hopper-v5", "sw-II", "sw", "II", seed, 1000, 100, [0.0] * 9 + [sw2])
+        write_run(root, "Hopper-v5", "nstep", "nstep", "none", seed, 1000, 100, [0.0] * 9 + [ns])
+    agg = report.aggregates(report.scan(root), reps=100, min_seeds=3, normalise="none")
+    assert agg["covers"] == {
+        "none": [("Hopper-v5", "nstep"), ("Hopper-v5", "sw")],
+        "II": [("Hopper-v5", "sw")],
+        "II > none": [("Hopper-v5", "sw")],
+    }
+    assert agg["iqm"]["II"][0] == pytest.approx(5.0)  # the IQM of 3, 5, 7 (rliable's trimmed mean): 5
+    assert agg["poi"]["II > none"][0] == pytest.approx(6 / 9)  # 3 > 2; 5 > 2, 4; 7 > 2, 4, 6: 6 of 9 pairs
+    md = report.aggregates_markdown(agg)
+    assert "Over fewer tasks than the base" in md and "II: Hopper-v5 sw (1 of 2)" in md
+    assert "| none | 2 |" in md and "| II | 1 |" in md and "| II > none | 1 |" in md
+
+
 def test_coop_runs_without_their_base_method_report_without_comparison(tmp_path):
     root = str(tmp_path / "runs")
     write_run(root, "Hopper-v5", "sd3-II", "sd3", "II", 0, 1000, 50, [0.0] * 18 + [3.0, 5.0])

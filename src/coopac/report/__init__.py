@@ -259,8 +259,9 @@ def _aggregates(out: _Stage, runs, reps, min_seeds, normalise) -> tuple[dict | N
     if agg is not None and agg["iqm"]:
         md = aggregates_markdown(agg)
         part += [md, ""]
-        lines = [["kind", "name", "point", "ci_low", "ci_high"]]
-        lines += [["iqm", k, *v] for k, v in agg["iqm"].items()] + [["poi", k, *v] for k, v in agg["poi"].items()]
+        lines: list[list] = [["kind", "name", "point", "ci_low", "ci_high", "tasks"]]
+        for kind in ("iqm", "poi"):
+            lines += [[kind, k, *v, len(agg["covers"][k])] for k, v in agg[kind].items()]
         out.write("aggregates.md", md)
         out.write("aggregates.csv", "\n".join(",".join(map(str, r)) for r in lines) + "\n")
         if profile_plot(agg, os.path.join(out.path, "profiles.png")):

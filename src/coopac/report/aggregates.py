@@ -90,6 +90,7 @@ def aggregates(runs: list[Run], reps: int = 2000, seed: int = 0, min_seeds: int 
     norm, refs, few = normalised_finals(runs, normalise, min_seeds)
     coops = sorted({k[2] for k in norm}, key=variant_rank)
     base_tasks = sorted({(k[0], k[1]) for k in norm if k[2] == "none"})
+    covers: dict[str, list] = {}  # {IQM variant or "X > none": the (env, algo) tasks it is computed over}
     result = {
         "iqm": {},
         "poi": {},
@@ -99,6 +100,7 @@ def aggregates(runs: list[Run], reps: int = 2000, seed: int = 0, min_seeds: int 
         "left_out": few,
         "normalise": normalise,
         "min_seeds": min_seeds,
+        "covers": covers,
     }
     matrices = {}
     for coop in coops:
@@ -106,6 +108,7 @@ def aggregates(runs: list[Run], reps: int = 2000, seed: int = 0, min_seeds: int 
         m = score_matrix(norm, coop, tasks)
         if m is not None and m.size:
             matrices[coop] = m
+            covers[coop] = tasks
     if not matrices:
         return result
     with rliable_seeded(seed) as rng:
@@ -130,6 +133,7 @@ def _aggregate(result: dict, norm: dict, matrices: dict, rng, reps: int) -> dict
             continue
         n = min(len(x), len(y))
         result["poi"][f"{coop} > none"] = probability_of_improvement(x[:n], y[:n], reps)
+        result["covers"][f"{coop} > none"] = tasks
     taus = profile_taus(matrices, anchor=1.0 if result["normalise"] == "base" else None)
     profiles, bands = rly.create_performance_profile(matrices, taus, reps=min(reps, 500))
     result["profiles"] = {"taus": taus, "curves": profiles, "bands": bands}
@@ -183,13 +187,26 @@ def aggregates_markdown(agg: dict) -> str:
             + ".",
             "",
         ]
-    lines += ["| variant | IQM | 95% CI |", "|---|---|---|"]
+    covers = agg.get("covers", {})
+    fewer = [
+        f"{name}: {', '.join(' '.join(t) for t in covers[name])} ({len(covers[name])} of {len(agg['tasks'])})"
+        for name in [*agg["iqm"], *agg["poi"]]
+        if name in covers and len(covers[name]) < len(agg["tasks"])
+    ]
+    if fewer:  # a row over other tasks than the base's is not comparable with the base's row
+        lines += [
+            "Over fewer tasks than the base (the others have no cell of enough finished seeds): "
+            + "; ".join(fewer)
+            + ".",
+            "",
+        ]
+    lines += ["| variant | tasks | IQM | 95% CI |", "|---|---|---|---|"]
     for coop, (p, lo, hi) in agg["iqm"].items():
-        lines.append(f"| {coop} | {p:.3f} | [{lo:.3f}, {hi:.3f}] |")
+        lines.append(f"| {coop} | {len(covers.get(coop, ()))} | {p:.3f} | [{lo:.3f}, {hi:.3f}] |")
     if agg["poi"]:
-        lines += ["", "| probability of improvement | P(X > Y) | 95% CI |", "|---|---|---|"]
+        lines += ["", "| probability of improvement | tasks | P(X > Y) | 95% CI |", "|---|---|---|---|"]
         for name, (p, lo, hi) in agg["poi"].items():
-            lines.append(f"| {name} | {p:.3f} | [{lo:.3f}, {hi:.3f}] |")
+            lines.append(f"| {name} | {len(covers.get(name, ()))} | {p:.3f} | [{lo:.3f}, {hi:.3f}] |")
     return "\n".join(lines) + "\n"
 
 
