@@ -187,11 +187,11 @@ def aggregates_markdown(agg: dict) -> str:
             + ".",
             "",
         ]
-    covers = agg.get("covers", {})
+    covers = agg["covers"]
     fewer = [
         f"{name}: {', '.join(' '.join(t) for t in covers[name])} ({len(covers[name])} of {len(agg['tasks'])})"
         for name in [*agg["iqm"], *agg["poi"]]
-        if name in covers and len(covers[name]) < len(agg["tasks"])
+        if len(covers[name]) < len(agg["tasks"])
     ]
     if fewer:  # a row over other tasks than the base's is not comparable with the base's row
         lines += [
@@ -202,11 +202,11 @@ def aggregates_markdown(agg: dict) -> str:
         ]
     lines += ["| variant | tasks | IQM | 95% CI |", "|---|---|---|---|"]
     for coop, (p, lo, hi) in agg["iqm"].items():
-        lines.append(f"| {coop} | {len(covers.get(coop, ()))} | {p:.3f} | [{lo:.3f}, {hi:.3f}] |")
+        lines.append(f"| {coop} | {len(covers[coop])} | {p:.3f} | [{lo:.3f}, {hi:.3f}] |")
     if agg["poi"]:
         lines += ["", "| probability of improvement | tasks | P(X > Y) | 95% CI |", "|---|---|---|---|"]
         for name, (p, lo, hi) in agg["poi"].items():
-            lines.append(f"| {name} | {len(covers.get(name, ()))} | {p:.3f} | [{lo:.3f}, {hi:.3f}] |")
+            lines.append(f"| {name} | {len(covers[name])} | {p:.3f} | [{lo:.3f}, {hi:.3f}] |")
     return "\n".join(lines) + "\n"
 
 
