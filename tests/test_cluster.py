@@ -51,6 +51,27 @@ def _procs_in(ns: str) -> list[tuple[int, str]]:
     return out
 
 
+def _kill_session(session: str, namespaces: list) -> None:
+    """SIGKILL the processes, in these mount namespaces, whose command lines name this Ray session directory."""
+    for ns in namespaces:
+        for pid, cmd in _procs_in(ns):
+            if session in cmd and pid != os.getpid():
+                with contextlib.suppress(OSError):
+                    os.kill(pid, signal.SIGKILL)
+
+
+def _ray_logs(session: str, tail: int = 20) -> str:
+    """The last lines of every error log Ray wrote below its session directory: why a start failed."""
+    out = []
+    for root, _, files in os.walk(session):
+        for name in sorted(f for f in files if f.endswith((".err", ".out", ".log"))):
+            with contextlib.suppress(OSError):
+                lines = open(os.path.join(root, name), errors="replace").read().splitlines()[-tail:]
+                if lines:
+                    out.append(f"--- {name}\n" + "\n".join(lines))
+    return "\n".join(out)
+
+
 def _can_isolate() -> bool:
     if not sys.platform.startswith("linux") or shutil.which("unshare") is None:
         return False
@@ -67,14 +88,23 @@ def test_a_killed_node_s_job_resumes_elsewhere_from_storage_with_the_same_rows(t
     storage, scratch = tmp_path / "storage", tmp_path / "scratch"
     scratch.mkdir()
     env = dict(os.environ, COOPAC_SCRATCH=str(scratch), RAY_USAGE_STATS_ENABLED="0")
-    port = _free_port()
-    address = f"127.0.0.1:{port}"
-    session = tempfile.mkdtemp(prefix="cr", dir="/tmp")  # short: Ray's socket paths live below it
-    common = ["--num-cpus", "1", "--node-ip-address", "127.0.0.1", "--disable-usage-stats", "--temp-dir", session]
-    second, ns = None, None
+    second, ns, sessions = None, None, []
     try:
-        head = [ray_bin, "start", "--head", "--port", str(port), "--include-dashboard", "false", *common]
-        subprocess.run(head, env=env, check=True, capture_output=True, timeout=120)
+        for attempt in range(3):  # a free port can be taken before the head binds it (other tests start Rays)
+            port = _free_port()
+            address = f"127.0.0.1:{port}"
+            session = tempfile.mkdtemp(prefix="cr", dir="/tmp")  # short: Ray's socket paths live below it
+            sessions.append(session)
+            common = ["--num-cpus", "1", "--node-ip-address", "127.0.0.1", "--disable-usage-stats", "--temp-dir",
+                      session]  # fmt: skip
+            head = [ray_bin, "start", "--head", "--port", str(port), "--include-dashboard", "false", *common]
+            started = subprocess.run(head, env=env, capture_output=True, text=True, timeout=180)
+            if started.returncode == 0:
+                break
+            why = f"head start {attempt + 1}: exit {started.returncode}\n{started.stderr[-3000:]}\n{_ray_logs(session)}"
+            print(why)
+            _kill_session(session, [_mnt(os.getpid())])
+        assert started.returncode == 0, "the head node did not start in three tries; the last:\n" + why
         node = f"mount -t tmpfs tmpfs {scratch} && exec {ray_bin} start --address {address} {' '.join(common)} --block"
         second = subprocess.Popen(
             ["unshare", "-m", "sh", "-c", node], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
@@ -109,14 +139,13 @@ def test_a_killed_node_s_job_resumes_elsewhere_from_storage_with_the_same_rows(t
         print(f"killed the second node's raylet while seed {killed[0]} ran (storage at {killed[1]})\n" + out)
         assert driver.returncode == 0 and "4/4 jobs done, 0 failed" in out, out
     finally:  # this cluster's processes only (their command lines name its session directory): not other Rays
-        for pid, cmd in _procs_in(_mnt(os.getpid())) + (_procs_in(ns) if ns else []):
-            if session in cmd and pid != os.getpid():
-                with contextlib.suppress(OSError):
-                    os.kill(pid, signal.SIGKILL)
+        for session in sessions:
+            _kill_session(session, [_mnt(os.getpid())] + ([ns] if ns else []))
         if second is not None:
             second.kill()
             second.wait()
-        shutil.rmtree(session, ignore_errors=True)
+        for session in sessions:
+            shutil.rmtree(session, ignore_errors=True)
     segments = [
         json.loads(line) for line in open(storage / "Pendulum-v1" / "td3" / f"seed{killed[0]}" / "segments.jsonl")
     ]
