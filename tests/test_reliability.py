@@ -48,6 +48,43 @@ def test_missing_seed_directory_is_refused_and_the_survivor_untouched(tmp_path, 
     assert not (run / "seed1").exists()
 
 
+def test_resume_refuses_to_train_over_rows_it_cannot_continue(tmp_path, capsys):
+    """Rows with no checkpoint to continue from (committed evidence keeps its rows and done.json, no
+    checkpoint; a run stopped before its first checkpoint) are refused by --resume and --resume --steps N, one
+    line, every file byte-identical; the stop's advice and a sweep's retry use --overwrite instead. With no
+    row yet, --resume starts again in place and gives the run's rows."""
+    from coopac.config import Config
+    from coopac.resume import how_to_continue
+    from coopac.sweep import Job
+
+    out = tmp_path / "runs"
+    assert train(out) == 0
+    run, seed = out / "Pendulum-v1" / "td3", out / "Pendulum-v1" / "td3" / "seed0"
+    rows = open(seed / "metrics.csv").read()
+    shutil.rmtree(seed / "checkpoint")
+    resume = ["train", "--resume", str(seed), "--no-progress", "--no-tensorboard"]
+    for state, extra in (("a finished run", []), ("a finished run", ["--steps", "800"]), ("a run", [])):
+        if state == "a run":
+            os.unlink(seed / "done.json")
+        before = tree_digest(run)
+        rc = main([*resume, *extra])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and len(err.splitlines()) == 1, err
+        assert f"{seed} holds {state} with 3 evaluation rows (to step 600) and no seed has a checkpoint" in err
+        assert tree_digest(run) == before  # config.json keeps its budget too
+    assert how_to_continue([0], [str(seed)]).startswith("the same command with --overwrite")
+    job = Job(Config.from_record(json.load(open(seed / "config.json"))["config"]))
+    assert job.dirs == [str(seed)] and job.status() == "resume"
+    argv = job.argv()
+    assert argv[:2] == ["train", "--config"] and "--overwrite" in argv and "--resume" not in argv
+    header = rows.splitlines(keepends=True)[0]
+    (seed / "metrics.csv").write_text(header)  # killed before its first evaluation: nothing to keep
+    assert how_to_continue([0], [str(seed)]) == f"coopac train --resume {seed}"
+    assert job.argv()[:3] == ["train", "--resume", str(seed)]
+    assert main(resume) == 0
+    assert open(seed / "metrics.csv").read() == rows  # started again in place: the same rows
+
+
 @pytest.mark.parametrize(
     "key, value, message",
     [
@@ -209,8 +246,9 @@ def test_a_job_another_process_locks_after_the_check_is_busy_not_failed(tmp_path
 
 def test_a_job_started_again_never_overwrites_work_and_resolves_its_paths_on_the_driver(tmp_path, monkeypatch):
     """A job's command is decided where and when it runs (a Ray retry after a lost node): a finished job is
-    not started, a checkpointed one resumes, --overwrite only clears a start killed before any checkpoint,
-    and a relative --out is the driver's directory, not the node's."""
+    not started, a checkpointed one resumes, --overwrite only clears a start killed before its first
+    checkpoint (a best policy saved at an evaluation is not one), and a relative --out is the driver's
+    directory, not the node's."""
     from coopac import rundir
     from coopac.config import Config
     from coopac.sweep import build_jobs, run_job_process
@@ -222,7 +260,10 @@ def test_a_job_started_again_never_overwrites_work_and_resolves_its_paths_on_the
     os.makedirs(job.dirs[0])
     rundir.write_json(os.path.join(job.dirs[0], "config.json"), {"config": {}})  # killed while creating seeds
     assert job.status() == "new" and "--overwrite" in job.argv()
-    os.makedirs(os.path.join(job.dirs[0], "checkpoint"))  # ... but with work in it: never overwritten
+    os.makedirs(os.path.join(job.dirs[0], "checkpoint", "best"))  # a best policy alone: no step to resume
+    assert "--overwrite" in job.argv()
+    os.makedirs(os.path.join(job.dirs[0], "checkpoint", "step-200"))  # ... a checkpoint: never overwritten
+    rundir.write_json(os.path.join(job.dirs[0], "checkpoint", "step-200", "meta.json"), {"t": 200})
     assert "--overwrite" not in job.argv()
     for d in job.dirs:
         os.makedirs(d, exist_ok=True)

@@ -78,6 +78,14 @@ def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool,
             "of the run together; the other seeds' files are untouched. Put the directory back, "
             "or train the missing seed on its own"
         )
+    if resume and existing:
+        kept = work_without_checkpoint(existing)
+        if kept:
+            raise UserError(
+                f"cannot resume: {kept} and no seed has a checkpoint to continue from, so --resume would train "
+                "it again from step 0 over them; nothing was changed (to train it again, move the run away and "
+                "run its command again)"
+            )
     if resume:
         grow = []
         for d in existing:
@@ -127,11 +135,28 @@ def earlier_budgets(record: dict) -> set[int]:
     return {int(e["from"]) for e in record.get("extended", [])}
 
 
+def work_without_checkpoint(dirs: list[str]) -> str | None:
+    """Where no seed directory in ``dirs`` holds a checkpoint, what a start from step 0 would replace (the
+    first seed with evaluation rows or a done.json, described); None where a checkpoint exists or nothing is
+    there yet (a run killed before its first evaluation starts again in place). Committed evidence keeps its
+    rows and no checkpoint, as does a ``--checkpoint-every 0`` run."""
+    if any(ckpt.steps(os.path.join(d, "checkpoint")) for d in dirs):
+        return None
+    for d in dirs:
+        rows = rundir.read_csv(os.path.join(d, "metrics.csv"))
+        finished = os.path.exists(os.path.join(d, "done.json"))
+        if rows or finished:
+            last = f" (to step {rows[-1]['step']})" if rows else ""
+            return f"{d} holds {'a finished run' if finished else 'a run'} with {len(rows)} evaluation rows{last}"
+    return None
+
+
 def how_to_continue(seeds: list[int], dirs: list[str]) -> str:
     """What continues a run stopped by an error or an interrupt: ``--resume`` where its seeds share a
-    checkpoint (or none has one yet: the resume starts again in place), else a restart with ``--overwrite``."""
+    checkpoint (or none has one and nothing was evaluated yet: the resume starts again in place), else a
+    restart with ``--overwrite``."""
     have = [set(ckpt.steps(os.path.join(d, "checkpoint"))) for d in dirs]
-    if set.intersection(*have) or not any(have):
+    if set.intersection(*have) or not (any(have) or work_without_checkpoint(dirs)):
         return f"coopac train --resume {dirs[0]}"
     missing = [str(s) for s, h in zip(seeds, have) if not h]
     which = f"seed {', '.join(missing)} has no checkpoint yet" if missing else "its seeds share no checkpoint"

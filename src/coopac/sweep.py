@@ -72,15 +72,19 @@ class Job:
     def argv(self, status: str | None = None) -> list[str]:
         """The train command for the job's ``status`` (its current one by default: decided when it starts,
         so a retry resumes). Work is never overwritten: ``--overwrite`` only replaces what a start killed
-        before its first checkpoint left (some seeds' config.json)."""
+        before its first checkpoint left (some seeds' config.json, the rows of its first evaluations), which
+        ``--resume`` refuses to train over."""
+        from coopac.checkpoint import steps
+        from coopac.resume import work_without_checkpoint
+
         status = status or self.status()
-        if status == "resume":
+        if status == "resume" and not work_without_checkpoint(self.dirs):
             return ["train", "--resume", self.dirs[0], "--no-progress", *self.train_flags]
         path = os.path.join(self.cfg.out, SWEEP_DIR, "configs", f"{self.name}.json")
         os.makedirs(os.path.dirname(path), exist_ok=True)
         rundir.write_json(path, self.cfg.to_dict())
         started = [d for d in self.dirs if os.path.exists(os.path.join(d, "config.json"))]
-        untrained = not any(os.path.isdir(os.path.join(d, "checkpoint")) for d in started)
+        untrained = not any(steps(os.path.join(d, "checkpoint")) for d in started)
         overwrite = ["--overwrite"] if started and untrained else []
         return ["train", "--config", path, *overwrite, "--no-progress", *self.train_flags]
 
