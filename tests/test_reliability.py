@@ -85,6 +85,31 @@ def test_resume_refuses_to_train_over_rows_it_cannot_continue(tmp_path, capsys):
     assert open(seed / "metrics.csv").read() == rows  # started again in place: the same rows
 
 
+def test_no_run_sweep_campaign_or_video_is_written_inside_a_run_directory(tmp_path, capsys):
+    """A run directory (config.json beside its rows) is written by its own trainer only: train, sweep and
+    reproduce roots and an eval's video inside one (any depth, or through a symlink) are one line, exit 2,
+    every file as it was."""
+    seed = tmp_path / "evidence" / "HalfCheetah-v5" / "sw" / "seed0"  # as committed: rows, no checkpoint
+    seed.mkdir(parents=True)
+    (seed / "config.json").write_text(json.dumps({"config": {}, "seed": 0}))
+    (seed / "metrics.csv").write_text("step,return_mean\n5000,-1.5\n")
+    os.symlink(seed, tmp_path / "link")
+    before = tree_digest(tmp_path / "evidence")
+    commands = [
+        ["train", "--env", "Pendulum-v1", *SMALL, "--out", str(seed / "inner")],
+        ["train", "--env", "Pendulum-v1", *SMALL, "--out", str(tmp_path / "link" / "deep" / "er")],
+        ["sweep", "--envs", "Pendulum-v1", "--algos", "td3", *SMALL, "--out", str(seed)],
+        ["reproduce", "run", "paper", "--cells", "sw:HalfCheetah", "--coops", "none", "--seeds", "0", "--runs",
+         str(seed / "runs"), "--results", str(tmp_path / "results")],
+        ["eval", str(seed), "--video", str(seed / "videos" / "again.mp4")],
+    ]  # fmt: skip
+    for argv in commands:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and f"is inside the run directory {os.path.realpath(seed)}" in err, err
+    assert tree_digest(tmp_path / "evidence") == before and not (tmp_path / "results").exists()
+
+
 @pytest.mark.parametrize(
     "key, value, message",
     [

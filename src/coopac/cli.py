@@ -180,6 +180,7 @@ def cmd_eval(args) -> int:
     import json
 
     from coopac import policy as policy_mod
+    from coopac import rundir
 
     env_seed = args.env_seed
     if env_seed != "run":
@@ -194,6 +195,9 @@ def cmd_eval(args) -> int:
     if args.video is not None and not args.video.lower().endswith(".mp4"):
         raise UserError(f"--video must name an .mp4 file, got {args.video!r}")
     if args.video is not None:
+        inside = rundir.enclosing_run(args.video)
+        if inside is not None:  # the run's own videos are there: only its writer writes them
+            raise UserError(f"--video {args.video!r} is inside the run directory {inside}; film elsewhere")
         try:
             os.makedirs(os.path.dirname(os.path.abspath(args.video)), exist_ok=True)
         except OSError as exc:

@@ -749,7 +749,7 @@ def _run(jobs: list, args, runs: str, results: str, workers: int, storage=None) 
             mirror.fetch_rows(storage, runs)
         collect(runs, results, notes, jobs)
 
-    rundir.check_out_dir(runs)
+    rundir.check_out_dir(runs, "--runs")
     foreign = foreign_seeds(jobs, runs, results)
     if foreign:
         raise UserError(

@@ -147,9 +147,6 @@ def make_report(
         plugins.load(recorded)
         skipped = []
         runs = scan(root, skipped)
-    inside = rundir.enclosing_run(out)
-    if inside is not None:
-        raise UserError(f"--out {out!r} is inside the run directory {inside}; write the report elsewhere")
     rundir.check_out_dir(out)
     os.makedirs(out, exist_ok=True)
     stage = tempfile.mkdtemp(dir=out, prefix=".tmp-report-")  # every file first here: all of them or none
