@@ -106,9 +106,8 @@ def test_a_killed_node_s_job_resumes_elsewhere_from_storage_with_the_same_rows(t
             _kill_session(session, [_mnt(os.getpid())])
         assert started.returncode == 0, "the head node did not start in three tries; the last:\n" + why
         node = f"mount -t tmpfs tmpfs {scratch} && exec {ray_bin} start --address {address} {' '.join(common)} --block"
-        second = subprocess.Popen(
-            ["unshare", "-m", "sh", "-c", node], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-        )
+        second_log = open(tmp_path / "second-node.log", "w")  # its start's output, for a failure's message
+        second = subprocess.Popen(["unshare", "-m", "sh", "-c", node], env=env, stdout=second_log, stderr=second_log)
         time.sleep(3)
         ns = _mnt(second.pid)
         assert ns is not None and ns != _mnt(os.getpid())
@@ -135,7 +134,8 @@ def test_a_killed_node_s_job_resumes_elsewhere_from_storage_with_the_same_rows(t
                         break
             time.sleep(0.1)
         out, _ = driver.communicate(timeout=600)
-        assert killed is not None, "no job ran on the second node: " + out
+        node_log = (tmp_path / "second-node.log").read_text()[-3000:]
+        assert killed is not None, f"no job ran on the second node: {out}\nits start:\n{node_log}"
         print(f"killed the second node's raylet while seed {killed[0]} ran (storage at {killed[1]})\n" + out)
         assert driver.returncode == 0 and "4/4 jobs done, 0 failed" in out, out
     finally:  # this cluster's processes only (their command lines name its session directory): not other Rays
@@ -144,6 +144,7 @@ def test_a_killed_node_s_job_resumes_elsewhere_from_storage_with_the_same_rows(t
         if second is not None:
             second.kill()
             second.wait()
+            second_log.close()
         for session in sessions:
             shutil.rmtree(session, ignore_errors=True)
     segments = [
