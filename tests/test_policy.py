@@ -3,6 +3,8 @@ videos are readable MP4s."""
 
 import json
 import os
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -190,12 +192,33 @@ def test_eval_of_an_exported_policy_needs_an_env_seed(tmp_path, capsys):
     assert "--env-seed run needs a run directory" in capsys.readouterr().err
 
 
+# gymnasium's OffScreenViewer.__del__ frees a GL context its failed __init__ never made (AttributeError
+# 'opengl_context'): its own noise after coopac's one line, not coopac's error
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_missing_render_backend_is_one_clear_line(tmp_path, capsys, monkeypatch):
+    """MuJoCo loaded, then a backend it cannot render with: eval --video says so in one line."""
     pytest.importorskip("imageio.v2")
+    import mujoco  # noqa: F401  (loaded with this process's MUJOCO_GL, as in a run that renders later)
+
     monkeypatch.setenv("MUJOCO_GL", "no-such-backend")
     assert main(["eval", random_mujoco_policy(tmp_path), "--env-seed", "0", "--video", str(tmp_path / "v.mp4")]) == 2
     err = capsys.readouterr().err
     assert "cannot render" in err and "MUJOCO_GL" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_mujoco_gl_that_mujoco_refuses_is_one_line_and_spares_other_envs(tmp_path):
+    """MuJoCo raises on import for a MUJOCO_GL it does not know: a MuJoCo env is then one line, exit 2, before
+    anything is written; an env without MuJoCo is made as usual (fresh processes: MuJoCo reads it once)."""
+    env = dict(os.environ, MUJOCO_GL="no-such-backend")
+    train = [sys.executable, "-m", "coopac", "train", "--env", "InvertedPendulum-v5", "--out", str(tmp_path / "r")]
+    proc = subprocess.run(train, env=env, capture_output=True, text=True, timeout=300)
+    err = proc.stderr.strip()
+    assert proc.returncode == 2 and len(err.splitlines()) == 1, err
+    assert "MuJoCo does not load (invalid value for environment variable MUJOCO_GL: no-such-backend)" in err
+    assert not (tmp_path / "r").exists()
+    probe = "from coopac.envs import make_env; e = make_env('Pendulum-v1'); print(e.observation_space.shape)"
+    other = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, timeout=300)
+    assert other.returncode == 0 and other.stdout.strip() == "(3,)", other.stderr
 
 
 def test_train_films_an_evaluation_episode_every_k_steps(tmp_path, monkeypatch):

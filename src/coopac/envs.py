@@ -26,13 +26,18 @@ def _mujoco_warning(message: str) -> None:
         print(f"coopac: MuJoCo warning: {message}", file=sys.stderr)
 
 
-def _route_mujoco_warnings() -> None:
+def _route_mujoco_warnings() -> str | None:
+    """MuJoCo's warnings through ``_mujoco_warning``; returns why MuJoCo does not load (it raises on import
+    for a ``MUJOCO_GL`` it does not know), else None."""
     try:
         import mujoco
     except ImportError:
-        return
+        return None
+    except RuntimeError as exc:
+        return str(exc)
     if mujoco.get_mju_user_warning() is None:
         mujoco.set_mju_user_warning(_mujoco_warning)
+    return None
 
 
 def _registered_ids() -> list[str]:
@@ -45,13 +50,20 @@ def make_env(env_id: str, **kwargs) -> gym.Env:
         close = difflib.get_close_matches(env_id, _registered_ids(), n=3, cutoff=0.6)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
         raise UserError(f"unknown environment id {env_id!r}{hint}")
-    _route_mujoco_warnings()
+    mujoco_broken = _route_mujoco_warnings()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             env = gym.make(env_id, **kwargs)
     except gym.error.DependencyNotInstalled as exc:
         raise UserError(f"environment {env_id!r} needs a missing dependency: {exc}") from None
+    except RuntimeError:
+        if mujoco_broken is None:
+            raise
+        raise UserError(
+            f"cannot make environment {env_id!r}: MuJoCo does not load ({mujoco_broken}); set MUJOCO_GL=egl or "
+            "osmesa on a headless machine, or leave it unset"
+        ) from None
     except (ImportError, gym.error.Error, TypeError, ValueError) as exc:  # e.g. the mujoco-py -v2/-v3 envs
         hint = ""
         if re.search(r"-v[23]$", env_id):
