@@ -66,6 +66,34 @@ def test_bad_input_one_line_exit_2_nothing_written(capsys, tmp_path, extra, mess
     assert not out.exists() or not any(out.iterdir())
 
 
+@pytest.mark.parametrize("platform", ["nosuch", "cuda"])
+def test_a_jax_platform_jax_cannot_start_is_one_line_exit_2(tmp_path, platform):
+    """JAX_PLATFORMS naming a backend JAX cannot start (an unknown one; cuda without the CUDA plugin, where
+    JAX fails with a bare AssertionError) is one line naming it, exit 2, nothing written (a fresh process:
+    JAX starts its backend once)."""
+    import importlib.util
+
+    if platform == "cuda" and importlib.util.find_spec("jax_cuda12_plugin") is not None:
+        pytest.skip("the CUDA plugin is installed: JAX may start cuda here")
+    env = dict(os.environ, JAX_PLATFORMS=platform)
+    argv = [
+        sys.executable,
+        "-m",
+        "coopac",
+        "train",
+        "--env",
+        "Pendulum-v1",
+        *small_flags(),
+        "--out",
+        str(tmp_path / "r"),
+    ]
+    proc = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=300)
+    err = proc.stderr.strip()
+    assert proc.returncode == 2 and len(err.splitlines()) == 1, err
+    assert err.startswith(f"coopac: error: JAX cannot start a backend for JAX_PLATFORMS='{platform}' (")
+    assert not (tmp_path / "r").exists()
+
+
 def test_out_is_a_file(capsys, tmp_path):
     path = tmp_path / "file"
     path.write_text("x")

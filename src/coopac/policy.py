@@ -53,6 +53,9 @@ class Policy:
     info: dict
 
     def __post_init__(self):
+        from coopac.resources import jax_backend
+
+        jax_backend()  # the first device arrays: a backend JAX cannot start is one line
         self.params = jax.tree.map(jnp.asarray, self.params)
         if self.critic_params is not None:
             self.critic_params = jax.tree.map(jnp.asarray, self.critic_params)

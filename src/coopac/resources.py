@@ -108,15 +108,29 @@ def job_cpus() -> set[int] | None:
 _XLA_CPUS: int | None = None
 
 
+def jax_backend() -> str:
+    """JAX's default backend (``cpu``, ``gpu``, ...), started here if it is not yet: the first place a
+    process touches JAX's devices. A ``JAX_PLATFORMS`` that JAX cannot start (``cuda`` without the CUDA
+    plugin fails with a bare AssertionError in JAX) is one line."""
+    import jax
+
+    try:
+        return jax.default_backend()
+    except (AssertionError, RuntimeError) as exc:
+        why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise UserError(
+            f"JAX cannot start a backend for JAX_PLATFORMS={os.environ.get('JAX_PLATFORMS', '')!r} ({why}); "
+            "for a GPU: pip install 'coopac[cuda]'; else unset JAX_PLATFORMS"
+        ) from None
+
+
 def xla_cpus() -> int:
     """The CPUs this process could use when JAX's CPU client started. XLA sizes its thread pool by them and
     partitions compiled loops by that size, so a run's last bits depend on it (1 against 2 CPUs: measured);
     runs record it (``versions.cpus``)."""
     global _XLA_CPUS
     if _XLA_CPUS is None:
-        import jax
-
-        jax.devices()
+        jax_backend()
         _XLA_CPUS = len(allowed_cpus())
     return _XLA_CPUS
 

@@ -29,14 +29,14 @@ import numpy as np
 
 from coopac.config import SEED_BATCHING, one_of
 from coopac.learner import STAT_KEYS, Learner
-from coopac.resources import seed_threads
+from coopac.resources import jax_backend, seed_threads
 
 
 def choose(choice: str) -> str:
     """The runner ``choice`` names; ``auto``: ``vmap`` on an accelerator, else ``threads`` with more than one
     core (it gives loop's numbers) and ``loop`` with one."""
     if choice == "auto":
-        if jax.default_backend() != "cpu":
+        if jax_backend() != "cpu":
             return "vmap"
         return "threads" if seed_threads() > 1 else "loop"
     if choice not in SEED_BATCHING:
