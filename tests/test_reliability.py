@@ -350,6 +350,7 @@ BAD_TRAIN = [  # (extra train argv, text the one line must contain)
     (["--eval-episodes", "0"], "--eval-episodes"),
     (["--resume", "/nonexistent/seed0"], "--resume"),
     (["--seeds", "99999999999999999999"], "--seeds must be in [0, 2^32)"),
+    (["--seeds", "0-100000000"], "names more than 1000 seeds"),  # refused before the range is expanded
     (["--max-memory", "inf"], "--max-memory must be a positive, finite size"),
     (["--max-memory", "1e400"], "--max-memory must be a positive, finite size"),
     (["--max-memory", "1M"], "more than --max-memory 1.0 MB"),
@@ -367,6 +368,7 @@ BAD_CONFIG = [  # (config file fields, text)
     ({"gamma": "0.9"}, "gamma"),
     ({"method_args": {"lambda": [1]}}, "--method-arg"),
     ({"steps": True}, "steps"),
+    ({"seeds": list(range(1001))}, "--seeds lists 1001 seeds; at most 1000"),
 ]
 BAD_OTHER = [  # (full argv with {out} and {runs}, text)
     (["sweep", "--envs", "Pendulum-v1", "--algos", "td3", "--workers", "0", "--out", "{out}"], "--workers"),
@@ -450,7 +452,7 @@ def test_bad_seed_threads_variable_is_one_line(tmp_path, capsys, monkeypatch, va
     _assert_one_line_and_nothing_written(capsys, rc, "COOPAC_SEED_THREADS must be a positive integer", tmp_path, {})
 
 
-@pytest.mark.parametrize("value", ["abc", "1-", "99999", "0,,1"])
+@pytest.mark.parametrize("value", ["abc", "1-", "99999", "0,,1", "0-100000000"])
 def test_bad_coopac_cpus_variable_is_one_line(tmp_path, capsys, monkeypatch, value):
     monkeypatch.setenv("COOPAC_CPUS", value)
     rc = main(["train", "--env", "Pendulum-v1", *SMALL, "--out", str(tmp_path / "out")])

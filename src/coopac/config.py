@@ -19,6 +19,7 @@ RECORDED_BEFORE_FIELD = {"value_net": "train"}
 
 
 SEED_BATCHING = ("auto", "loop", "threads", "vmap")  # how a run's seeds are stepped (coopac.seeds)
+MAX_SEEDS = 1000  # in one run or sweep: a range is checked before it is expanded (0-100000000 is 6 GB in 30 s)
 
 
 def _f(default, help: str, **kw):
@@ -170,6 +171,8 @@ class Config:
             raise UserError(f"--checkpoint-every must be >= 0, got {self.checkpoint_every}")
         if not self.seeds:
             raise UserError("--seeds is empty")
+        if len(self.seeds) > MAX_SEEDS:
+            raise UserError(f"--seeds lists {len(self.seeds)} seeds; at most {MAX_SEEDS} in one run or sweep")
         if len(set(self.seeds)) != len(self.seeds):
             raise UserError(f"--seeds lists a seed twice: {self.seeds}")
         if any(s < 0 or s >= 2**32 for s in self.seeds):
@@ -297,6 +300,10 @@ def parse_seeds(text: str) -> list[int]:
                 lo_i, hi_i = int(lo), int(hi)
                 if hi_i < lo_i:
                     raise ValueError
+                if len(seeds) + hi_i - lo_i + 1 > MAX_SEEDS:
+                    raise UserError(
+                        f"--seeds {text!r} names more than {MAX_SEEDS} seeds (at most that in one run or sweep)"
+                    )
                 seeds.extend(range(lo_i, hi_i + 1))
             else:
                 seeds.append(int(part))

@@ -81,12 +81,15 @@ def cpu_list(cpus) -> str:
     return ",".join(parts)
 
 
+MAX_CPU = 1 << 16  # above any CPU number Linux gives (its NR_CPUS is at most 8192): a range is checked first
+
+
 def parse_cpus(text: str) -> set[int]:
-    """``0-2,5`` as ``{0, 1, 2, 5}``; the empty set for a malformed list."""
+    """``0-2,5`` as ``{0, 1, 2, 5}``; the empty set for a malformed list (or a CPU number past ``MAX_CPU``)."""
     cpus: set[int] = set()
     for part in text.strip().split(","):
         low, dash, high = part.strip().partition("-")
-        if not (low.isdigit() and (high.isdigit() or not dash)) or int(high or low) < int(low):
+        if not (low.isdigit() and (high.isdigit() or not dash)) or not int(low) <= int(high or low) < MAX_CPU:
             return set()
         cpus.update(range(int(low), int(high or low) + 1))
     return cpus
