@@ -525,6 +525,21 @@ def test_memory_estimate_grows_with_pairs_seeds_and_replay():
     vmap, loop = seeds.runner(lrn, "vmap"), seeds.runner(lrn, "loop")
     wide = estimate_memory(lrn, cfg, 5, 1000, vmap.concurrent(5))["temporaries"]
     assert wide == 5 * estimate_memory(lrn, cfg, 5, 1000, loop.concurrent(5))["temporaries"]
+    # a trained V (--value-net train, II): its value, two Adam moments, and its fit's activations on a minibatch
+    trained = Config(algo="td3", coop="II", env="HalfCheetah-v5", value_net="train", value_hidden=[10**6])
+    lrn_v = Learner(methods.get("td3"), variants.get("II"), trained, 17, 6, resolve("td3", "HalfCheetah-v5"))
+    with_v, without = estimate_memory(lrn_v, trained, 1, 1000), estimate_memory(lrn, cfg, 1, 1000)
+    assert with_v["parameters"] - without["parameters"] == 3 * 4 * (17 * 10**6 + 10**6 + 10**6 + 1)
+    assert with_v["temporaries"] - without["temporaries"] == 3 * 4 * 256 * (10**6 + 1)
+    # SD3's target: each of its 2 pairs evaluates its 2 critics on K sampled actions of every minibatch row
+    sd3 = {k: Config(algo="sd3", env="HalfCheetah-v5", method_args={"samples": k}) for k in (1, 50)}
+    width = 256 + 256 + 6 + 1  # the hidden layers, the action and Q of one evaluation per row
+    est_sd3 = {
+        k: estimate_memory(Learner(methods.get("sd3"), variants.get("none"), c, 17, 6,
+                                   resolve("sd3", "HalfCheetah-v5", c.method_args)), c, 1, 1000)["temporaries"]
+        for k, c in sd3.items()
+    }  # fmt: skip
+    assert est_sd3[50] - est_sd3[1] == 4 * 256 * 2 * width * 2 * 2 * 50  # 2 minibatches (one per pair), forward
 
 
 def test_a_refused_train_leaves_the_lock_files_as_they_were(tmp_path, capsys):

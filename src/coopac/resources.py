@@ -178,8 +178,11 @@ def estimate_memory(learner, cfg, seeds: int, capacity: int, concurrent: int = 1
     n, c = learner.n_actors, learner.n_critics
     weights = n * _mlp_weights(nets.actor_sizes(o, m, hid)) + c * _mlp_weights(nets.critic_sizes(o, m, hid))
     params = 4 * 4 * weights  # float32 value, target copy, two Adam moments
+    aux_temporaries = 0
     for net in learner.aux:  # coopac.value_net: value, two Adam moments and, with polyak, the target copy
-        params += (3 + net.polyak) * 4 * _mlp_weights(nets.value_sizes(o, list(getattr(cfg, net.hidden))))
+        v_hid = list(getattr(cfg, net.hidden))
+        params += (3 + net.polyak) * 4 * _mlp_weights(nets.value_sizes(o, v_hid))
+        aux_temporaries += 3 * 4 * cfg.batch_size * (sum(v_hid) + 1)  # its fit: one minibatch, forward and back
     width = sum(hid) + m + 1
     variant = learner.variant
     if variant.per_partner is None:
@@ -188,7 +191,10 @@ def estimate_memory(learner, cfg, seeds: int, capacity: int, concurrent: int = 1
         evaluated = n + c * (n if variant.cross else 1)
     else:
         evaluated = 2 * n + (n if variant.cross else 0)
-    temporaries = 3 * 4 * cfg.batch_size * learner.n_batches * width * evaluated
+    temporaries = 3 * 4 * cfg.batch_size * learner.n_batches * width * evaluated + aux_temporaries
+    samples = int(learner.consts.get("samples", 1))  # SD3, GD3, PC: every pair's target critics on K actions,
+    if samples > 1:  # forward only (no gradient flows through a target)
+        temporaries += 4 * cfg.batch_size * learner.n_batches * width * n * c * samples
     out = {
         "runtime": RUNTIME_BYTES,
         "parameters": seeds * params,
