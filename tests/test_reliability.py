@@ -341,6 +341,10 @@ BAD_TRAIN = [  # (extra train argv, text the one line must contain)
     (["--algo", "gd3", "--method-arg", "activation=nope"], "activation"),
     (["--algo", "mc", "--method-arg", "combiner=nope"], "mc's combiner must be one of min, mean, redq, triplet"),
     (["--algo", "darc", "--method-arg", "lambda=5"], "darc's lambda must be in [0.0, 1.0]"),
+    (["--algo", "sd3", "--method-arg", "samples=0"], "sd3's samples must be >= 1"),  # was a traceback
+    (["--algo", "pc", "--method-arg", "samples=-3"], "pc's samples must be >= 1"),
+    (["--algo", "nstep", "--method-arg", "n=0"], "nstep's n must be in [1, 100000]"),  # was a traceback
+    (["--algo", "nstep", "--method-arg", "lambda=1.5"], "nstep's lambda must be in [0.0, 1.0]"),
     (["--algo", "darc", "--method-arg", "nu=-1"], "darc's nu must be >= 0.0"),
     (["--method-arg", "noequals"], "NAME=VALUE"),
     (["--env", "HalfCheetah-v2"], "HalfCheetah-v5"),

@@ -58,5 +58,6 @@ METHOD = Method(
         "samples": "K target samples",
     },
     choices={"activation": ACTIVATIONS},
+    ranges={"samples": (1, None)},  # K >= 1 sampled target actions
     constants={"activation": "poly", "beta": 2.0, "alpha": 0.05, "bias": 0.0, "root": 2.718281828459045, "samples": 50},
 )

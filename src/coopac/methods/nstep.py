@@ -71,6 +71,8 @@ METHOD = Method(
         "alpha": "weight of the V_N regulariser",
         "lambda": "smoothing decay",
     },
+    # N beyond an episode acts as the episode (N_t = min(N, T - t)); lambda a decay
+    ranges={"n": (1, 100_000), "lambda": (0.0, 1.0), "alpha": (0.0, None)},
     constants={"n": 100, "alpha": 0.001, "lambda": 0.9},
     per_env=PER_ENV,
 )

@@ -56,6 +56,7 @@ METHOD = Method(
         "beta": "softmax beta, SD3's per-env values",
         "samples": "K samples",
     },
+    ranges={"samples": (1, None)},  # K >= 1 sampled target actions
     constants={"softmax_target": True, "discrepancy_weight": True, "beta": 0.001, "samples": 50},
     per_env={family: {"beta": row["beta"]} for family, row in SD3_PER_ENV.items()},  # spec 2.10
 )

@@ -44,6 +44,7 @@ METHOD = Method(
         "samples": "K target samples",
         "importance_sampling": "divide the weights by the noise density",
     },
+    ranges={"samples": (1, None)},  # K >= 1 sampled target actions
     constants={"beta": 0.001, "samples": 50, "importance_sampling": False},
     per_env=PER_ENV,
 )
