@@ -188,10 +188,19 @@ def test_paper_numbers_beside_ours_at_one_million(tmp_path):
 
 
 def test_report_on_nothing_is_a_clear_error(tmp_path, capsys):
+    """No run: said so. Only runs it leaves out (a non-finite return): the first one and why, not "no run"."""
     from coopac.cli import main
 
     assert main(["report", str(tmp_path)]) == 2
     assert "no run directories" in capsys.readouterr().err
+    for seed in (0, 1):
+        write_run(tmp_path / "runs", "Hopper-v5", "darc", "darc", "none", seed, 300, 100, [1.0, 2.0, float("nan")])
+    assert main(["report", str(tmp_path / "runs"), "--out", str(tmp_path / "rep")]) == 2
+    err = capsys.readouterr().err.strip()
+    seed0 = os.path.join(str(tmp_path / "runs"), "Hopper-v5", "darc", "seed0", "metrics.csv")
+    why = "non-finite return_mean at step 300; run left out"
+    assert err == f"coopac: error: no usable run below {str(tmp_path / 'runs')!r}: {seed0}: {why} (and 1 more)"
+    assert not (tmp_path / "rep").exists()
 
 
 # -- statistics a reviewer can trust --------------------------------------------------------------------------

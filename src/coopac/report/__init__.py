@@ -140,6 +140,10 @@ def make_report(
     plugins.load(list(imports))  # the plugins that register the runs' methods and envs, before reading them
     skipped: list = []
     runs = scan(root, skipped)
+    if not runs and skipped:  # there are runs, none usable: say why, as the report's Skipped section would
+        path, reason = skipped[0]
+        more = f" (and {len(skipped) - 1} more)" if len(skipped) > 1 else ""
+        raise UserError(f"no usable run below {root!r}: {path}: {reason}{more}")
     if not runs:
         raise UserError(f"no run directories (with config.json) below {root!r}")
     recorded = sorted({m for r in runs for m in r.imports} - set(imports))
