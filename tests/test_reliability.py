@@ -87,8 +87,8 @@ def test_resume_refuses_to_train_over_rows_it_cannot_continue(tmp_path, capsys):
 
 def test_no_run_sweep_campaign_or_video_is_written_inside_a_run_directory(tmp_path, capsys):
     """A run directory (config.json beside its rows) is written by its own trainer only: train, sweep and
-    reproduce roots and an eval's video inside one (any depth, or through a symlink) are one line, exit 2,
-    every file as it was."""
+    reproduce roots, a campaign's evidence and an eval's video inside one (any depth, or through a symlink)
+    are one line, exit 2, every file as it was."""
     seed = tmp_path / "evidence" / "HalfCheetah-v5" / "sw" / "seed0"  # as committed: rows, no checkpoint
     seed.mkdir(parents=True)
     (seed / "config.json").write_text(json.dumps({"config": {}, "seed": 0}))
@@ -101,6 +101,8 @@ def test_no_run_sweep_campaign_or_video_is_written_inside_a_run_directory(tmp_pa
         ["sweep", "--envs", "Pendulum-v1", "--algos", "td3", *SMALL, "--out", str(seed)],
         ["reproduce", "run", "paper", "--cells", "sw:HalfCheetah", "--coops", "none", "--seeds", "0", "--runs",
          str(seed / "runs"), "--results", str(tmp_path / "results")],
+        ["reproduce", "collect", "paper", "--cells", "sw:HalfCheetah", "--runs", str(tmp_path), "--results",
+         str(seed / "results")],
         ["eval", str(seed), "--video", str(seed / "videos" / "again.mp4")],
     ]  # fmt: skip
     for argv in commands:
