@@ -271,6 +271,20 @@ def test_a_job_another_process_locks_after_the_check_is_busy_not_failed(tmp_path
     assert "FAILED" not in printed and "0/1 jobs done, 0 failed, 1 busy elsewhere" in printed
 
 
+def test_a_failed_job_is_reported_with_its_one_line_error(tmp_path, capsys, monkeypatch):
+    """A sweep job whose train refuses to start (here a JAX_PLATFORMS its process cannot start) is FAILED with
+    train's own line beside the log's path, and the sweep exits 1."""
+    monkeypatch.setenv("JAX_PLATFORMS", "nosuch")  # read by the job's fresh process only: JAX runs here already
+    out = str(tmp_path / "runs")
+    grid = ["--envs", "Pendulum-v1", "--algos", "td3", "--seeds", "0", *SMALL, "--out", out, "--workers", "1"]
+    assert main(["sweep", *grid, "--no-progress"]) == 1
+    printed = capsys.readouterr().out
+    log = os.path.join(out, ".sweep", "logs", "Pendulum-v1__td3__s0.log")
+    (failed,) = [line for line in printed.splitlines() if line.startswith("FAILED")]
+    why = "coopac: error: JAX cannot start a backend for JAX_PLATFORMS='nosuch'"
+    assert failed.startswith(f"FAILED Pendulum-v1__td3__s0 (exit 2): {why}") and failed.endswith(f"; log: {log}")
+
+
 def test_a_job_started_again_never_overwrites_work_and_resolves_its_paths_on_the_driver(tmp_path, monkeypatch):
     """A job's command is decided where and when it runs (a Ray retry after a lost node): a finished job is
     not started, a checkpointed one resumes, --overwrite only clears a start killed before its first

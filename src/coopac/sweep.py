@@ -21,6 +21,7 @@ import json
 import os
 import posixpath
 import queue
+import re
 import shutil
 import signal
 import subprocess
@@ -458,7 +459,22 @@ def _report_job(job: Job, out: Outcome) -> None:
     elif out.state == "busy":  # another process locked it between the check and the start: it is theirs
         print(f"busy   {job.name}: another coopac process took its run directory first; left to it", flush=True)
     else:
-        print(f"FAILED {job.name} (exit {out.code}); log: {out.log}", flush=True)
+        why = _last_error(out.log)
+        print(f"FAILED {job.name} (exit {out.code}){': ' + why if why else ''}; log: {out.log}", flush=True)
+
+
+def _last_error(log: str) -> str:
+    """The last one-line error of a job's log (``coopac: error: ...``, ``coopac: storage error: ...``), where
+    the log is a local file."""
+    last = ""
+    try:
+        with open(log, errors="replace") as f:
+            for line in f:
+                if re.match(r"coopac: (\w+ )?error: ", line):
+                    last = line.strip()
+    except OSError:  # on storage, or gone
+        return ""
+    return last
 
 
 def failures(results: list[tuple[Job, Outcome]]) -> list:
