@@ -85,6 +85,32 @@ def test_resume_refuses_to_train_over_rows_it_cannot_continue(tmp_path, capsys):
     assert open(seed / "metrics.csv").read() == rows  # started again in place: the same rows
 
 
+def test_resume_refuses_a_run_whose_files_are_symbolic_links(tmp_path, capsys):
+    """A seed directory whose own file (metrics.csv) or checkpoint is a link to elsewhere (a hostile or careless
+    copy) is refused by --resume before anything is written: through the link its rows would be appended to,
+    and old checkpoints removed from, the target."""
+    out = tmp_path / "runs"
+    assert train(out, "--steps", "400") == 0
+    seed = out / "Pendulum-v1" / "td3" / "seed0"
+    os.unlink(seed / "done.json")  # a run to continue
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    for name in ("metrics.csv", os.path.join("checkpoint", "step-400")):
+        target = outside / os.path.basename(name)
+        shutil.move(str(seed / name), str(target))
+        os.symlink(target, seed / name)
+        before, outside_before = tree_digest(seed), tree_digest(outside)
+        rc = main(["train", "--resume", str(seed), "--steps", "600", "--no-progress", "--no-tensorboard"])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and err == f"coopac: error: {seed / name} is a symbolic link: a run writes only its own " + (
+            "files (copy the target in its place); nothing was changed"
+        )
+        assert tree_digest(seed) == before and tree_digest(outside) == outside_before
+        os.unlink(seed / name)
+        shutil.move(str(target), str(seed / name))  # put back: the next case
+    assert main(["train", "--resume", str(seed), "--steps", "600", "--no-progress", "--no-tensorboard"]) == 0
+
+
 def test_no_run_sweep_campaign_or_video_is_written_inside_a_run_directory(tmp_path, capsys):
     """A run directory (config.json beside its rows) is written by its own trainer only: train, sweep and
     reproduce roots, a campaign's evidence and an eval's video inside one (any depth, or through a symlink)

@@ -78,6 +78,13 @@ def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool,
             "of the run together; the other seeds' files are untouched. Put the directory back, "
             "or train the missing seed on its own"
         )
+    for d in existing if resume else []:  # a run's files are its own: through a link, rows or checkpoints
+        link = linked_file(d)  # would be written elsewhere (--overwrite removes links, not their targets)
+        if link is not None:
+            raise UserError(
+                f"{link} is a symbolic link: a run writes only its own files (copy the target in its place); "
+                "nothing was changed"
+            )
     if resume and existing:
         kept = work_without_checkpoint(existing)
         if kept:
@@ -133,6 +140,21 @@ def _extend_record(seed_dir: str, record: dict, steps: int) -> None:
 def earlier_budgets(record: dict) -> set[int]:
     """The budgets (``steps``) a run had before ``--resume --steps`` extended it (its config.json)."""
     return {int(e["from"]) for e in record.get("extended", [])}
+
+
+def linked_file(seed_dir: str) -> str | None:
+    """The first of a seed directory's own files and folders (and the entries of checkpoint/, replay/) that is
+    a symbolic link, or None."""
+    for sub in ("", "checkpoint", "replay"):
+        here = os.path.join(seed_dir, sub)
+        if sub and os.path.islink(here):
+            return here
+        if not os.path.isdir(here):
+            continue
+        for name in sorted(os.listdir(here)):
+            if os.path.islink(os.path.join(here, name)):
+                return os.path.join(here, name)
+    return None
 
 
 def work_without_checkpoint(dirs: list[str]) -> str | None:
