@@ -195,9 +195,7 @@ def cmd_eval(args) -> int:
     if args.video is not None and not args.video.lower().endswith(".mp4"):
         raise UserError(f"--video must name an .mp4 file, got {args.video!r}")
     if args.video is not None:
-        inside = rundir.enclosing_run(args.video)
-        if inside is not None:  # the run's own videos are there: only its writer writes them
-            raise UserError(f"--video {args.video!r} is inside the run directory {inside}; film elsewhere")
+        rundir.refuse_inside_run(args.video, "--video", "film elsewhere")  # a run films its own videos
         try:
             os.makedirs(os.path.dirname(os.path.abspath(args.video)), exist_ok=True)
         except OSError as exc:

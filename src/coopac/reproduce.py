@@ -716,9 +716,8 @@ def _reproduce(args, storage) -> int:
     for flag, path in (("--runs", runs), ("--results", args.results)):
         if path is not None and os.path.exists(path) and not os.path.isdir(path):
             raise UserError(f"{flag} {path!r} is a file, not a directory")
-        inside = rundir.enclosing_run(path) if path is not None else None
-        if inside is not None:  # evidence or runs among another run's files
-            raise UserError(f"{flag} {path!r} is inside the run directory {inside}; write elsewhere")
+        if path is not None:
+            rundir.refuse_inside_run(path, flag)
     from coopac.sweep import check_counts
 
     check_counts(workers=getattr(args, "workers", None), threads=getattr(args, "threads", None))

@@ -78,14 +78,14 @@ def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool,
             "of the run together; the other seeds' files are untouched. Put the directory back, "
             "or train the missing seed on its own"
         )
-    for d in existing if resume else []:  # a run's files are its own: through a link, rows or checkpoints
-        link = linked_file(d)  # would be written elsewhere (--overwrite removes links, not their targets)
-        if link is not None:
-            raise UserError(
-                f"{link} is a symbolic link: a run writes only its own files (copy the target in its place); "
-                "nothing was changed"
-            )
     if resume and existing:
+        for d in existing:  # a run's files are its own: through a link, rows or checkpoints would be written
+            link = linked_file(d)  # elsewhere (--overwrite removes links, not their targets)
+            if link is not None:
+                raise UserError(
+                    f"{link} is a symbolic link: a run writes only its own files (copy the target in its "
+                    "place); nothing was changed"
+                )
         kept = work_without_checkpoint(existing)
         if kept:
             raise UserError(

@@ -321,12 +321,17 @@ def enclosing_run(path: str) -> str | None:
         here = parent
 
 
-def check_out_dir(out: str, what: str = "--out") -> None:
-    """The output root must be a writable directory (created if missing), outside every run directory (only a
-    run's own writer writes there: a run, a sweep or a report inside another run would mix with its files)."""
-    inside = enclosing_run(out)
+def refuse_inside_run(path: str, what: str, instead: str = "write elsewhere") -> None:
+    """``path`` (what the flag ``what`` names) must lie outside every run directory: only a run's own writer
+    writes there (a run, a sweep, evidence or a report inside another run would mix with its files)."""
+    inside = enclosing_run(path)
     if inside is not None:
-        raise UserError(f"{what} {out!r} is inside the run directory {inside}; write elsewhere")
+        raise UserError(f"{what} {path!r} is inside the run directory {inside}; {instead}")
+
+
+def check_out_dir(out: str, what: str = "--out") -> None:
+    """The output root must be a writable directory (created if missing), outside every run directory."""
+    refuse_inside_run(out, what)
     if os.path.exists(out) and not os.path.isdir(out):
         raise UserError(f"--out {out!r} is a file, not a directory")
     try:
