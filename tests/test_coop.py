@@ -107,6 +107,24 @@ def test_unknown_variant():
         coop_loss("III", 0, A2[0], A2, Q2)
 
 
+def test_one_pair_is_refused_by_what_a_variant_does_not_its_name(monkeypatch):
+    """--pairs 1 is refused for a variant that cooperates (built in or registered), accepted for one that
+    does not, whatever its name."""
+    from coopac import coop
+    from coopac.config import Config
+    from coopac.errors import UserError
+
+    monkeypatch.setattr(coop, "_REGISTRY", dict(coop._REGISTRY))
+    monkeypatch.setattr(coop, "_MODULES", dict(coop._MODULES))
+    coop.register(coop.Variant("alone", None))  # no collaborative loss: the base method under another name
+    coop.register(coop.Variant("half", lambda t: 0.5 * t.gate * t.gap))
+    assert Config(coop="none", pairs=1).validate().pairs == 1
+    assert Config(coop="alone", pairs=1).validate().pairs == 1
+    for name in ("I", "II", "actor", "critic", "half"):
+        with pytest.raises(UserError, match=f"--coop {name} needs at least 2 pairs, got --pairs 1"):
+            Config(coop=name, pairs=1).validate()
+
+
 def test_public_api_on_stacked_networks_gradients_reach_actor_i_only():
     """The documented recipe (coopac.coop docstring) on real networks: only actor i gets a gradient."""
     key = jax.random.PRNGKey(0)

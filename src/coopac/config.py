@@ -163,7 +163,9 @@ class Config:
                 raise UserError(f"--{name.replace('_', '-')} must be a finite number >= 0, got {value}")
         if self.pairs is not None:
             _positive_int("pairs", self.pairs)
-            if self.coop != "none" and self.pairs < 2:
+            from coopac import coop
+
+            if coop.get(self.coop).cooperates and self.pairs < 2:  # registered: _check_names ran first
                 raise UserError(f"--coop {self.coop} needs at least 2 pairs, got --pairs {self.pairs}")
         if self.actor_delay is not None:
             _positive_int("actor_delay", self.actor_delay)
