@@ -147,7 +147,16 @@ def resolve(cfg: Config, options: RunOptions | None = None) -> RunPlan:
     options = RunOptions(max_memory=None) if options is None else options
     run_root, max_memory = options.run_root, options.memory_limit()
     origin = plugins.env_origin(cfg.env)  # None: no plugin registered or changed the env id
-    method, consts, layout = _method(cfg)
+    method = methods.get(cfg.algo)
+    try:  # a constant out of range, or a layout the constants cannot make: one line
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            consts = resolve_constants(method, cfg.env, cfg.method_args)
+        for w in caught:
+            print(f"coopac: warning: {w.message}", file=sys.stderr)
+        layout = method.resolved(consts)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
     variant = variants.get(cfg.coop)
     if cfg.pairs is not None and (  # --pairs equal to the default layout is the default run
         (variant.cooperates and cfg.pairs == layout.wrapped_pairs)
@@ -167,36 +176,7 @@ def resolve(cfg: Config, options: RunOptions | None = None) -> RunPlan:
         dirs = [rundir.run_path(cfg.out, cfg.env, cfg.algo, cfg.coop, cfg.pairs, s) for s in cfg.seeds]
     else:
         dirs = [os.path.join(run_root, f"seed{s}") for s in cfg.seeds]
-    record = _record(cfg, origin, method, consts, variant, learner)
-    records = [{**record, "seed": s} for s in cfg.seeds]
-    return RunPlan(
-        cfg, method, consts, variant, learner, obs_dim, act_dim, scaler, runner, memory, dirs, records, options
-    )  # fmt: skip
-
-
-def _method(cfg: Config) -> tuple[methods.Method, dict, methods.Method]:
-    """``cfg``'s method, its constants for ``cfg.env`` (their warnings printed once, here) and the method as
-    they configure it (its pair layout); a value out of range is one line."""
-    method = methods.get(cfg.algo)
-    try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            consts = resolve_constants(method, cfg.env, cfg.method_args)
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
-    for w in caught:
-        print(f"coopac: warning: {w.message}", file=sys.stderr)
-    try:
-        return method, consts, method.resolved(consts)
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
-
-
-def _record(
-    cfg: Config, origin: dict | None, method: methods.Method, consts: dict, variant: variants.Variant, learner: Learner
-) -> dict:
-    """config.json, less its seed: the config, versions and what the names resolved to."""
-    return {
+    record = {  # config.json, less its seed: the config, versions and what the names resolved to
         "config": cfg.to_dict(),
         "seed": None,
         "env_origin": origin,
@@ -213,6 +193,10 @@ def _record(
         },
         "variant": {"name": variant.name, "module": variants.module_of(variant.name)},
     }
+    records = [{**record, "seed": s} for s in cfg.seeds]
+    return RunPlan(
+        cfg, method, consts, variant, learner, obs_dim, act_dim, scaler, runner, memory, dirs, records, options
+    )  # fmt: skip
 
 
 def checkpoint_period(cfg: Config) -> int:
