@@ -85,6 +85,59 @@ def test_a_pull_replaces_the_local_copy_and_rows_leave_the_heavy_files(tmp_path)
     ]
 
 
+def test_a_mirror_holds_this_runs_copy_or_nothing(tmp_path, capsys):
+    """--mirror never takes another run's copy: a new run onto a copy is refused (nothing written, here or
+    there), --overwrite replaces it, a resume continues only its own (any budget, same seed and settings),
+    and a local mirror is a tree of its own (not in a run directory, not around or inside the run)."""
+    import dataclasses
+
+    from conftest import small_config, small_flags
+
+    from coopac import plan
+    from coopac.cli import main
+    from coopac.errors import UserError
+    from coopac.resume import check_mirror
+
+    def files(root):
+        return {str(p): p.read_bytes() for p in root.rglob("*") if p.is_file()}
+
+    other = tmp_path / "other" / "Pendulum-v1" / "td3"  # another run's copy on storage
+    _seed_dir(other / "seed0")
+    before = files(tmp_path / "other")
+    new = tmp_path / "new"
+    rc = main(["train", *small_flags(), "--env", "Pendulum-v1", "--out", str(new), "--mirror", str(other)])
+    assert rc == 2 and f"--mirror: {other / 'seed0'} already holds a run's files" in capsys.readouterr().err
+    assert not new.exists() and files(tmp_path / "other") == before
+
+    cfg = small_config(tmp_path)
+    p = plan.resolve(cfg)
+    check_mirror(str(other), cfg, p.dirs, resume=False, overwrite=True)  # --overwrite: its pushes replace it
+    with pytest.raises(UserError, match="holds files that are not this run's copy"):
+        check_mirror(str(other), cfg, p.dirs, resume=True, overwrite=False)  # config.json "{}": not this run
+    own = tmp_path / "own"
+    (own / "seed0").mkdir(parents=True)
+    (own / "seed0" / "config.json").write_text(json.dumps(p.records[0]))  # what a push of this run copied
+    check_mirror(str(own), cfg, p.dirs, resume=True, overwrite=False)
+    check_mirror(str(own), dataclasses.replace(cfg, steps=1200), p.dirs, resume=True, overwrite=False)  # --steps N
+    for changed in (dataclasses.replace(cfg, gamma=0.9), dataclasses.replace(cfg, seeds=[1])):
+        dirs = [d.replace("seed0", f"seed{changed.seeds[0]}") for d in p.dirs]
+        (own / f"seed{changed.seeds[0]}").mkdir(exist_ok=True)
+        (own / f"seed{changed.seeds[0]}" / "config.json").write_text(json.dumps(p.records[0]))  # seed 0's
+        with pytest.raises(UserError, match="not this run's copy"):
+            check_mirror(str(own), changed, dirs, resume=True, overwrite=False)
+
+    run_root = os.path.dirname(p.dirs[0])
+    for where, why in (
+        (run_root, "overlaps the run's directory"),  # the run's copy would be the run itself
+        (os.path.join(cfg.out, "mirror"), "overlaps the run's directory"),  # a report of --out: the run twice
+        (os.path.dirname(cfg.out), "overlaps the run's directory"),
+        (str(other / "seed0" / "copy"), "is inside the run directory"),
+    ):
+        with pytest.raises(UserError, match=why):
+            check_mirror(where, cfg, p.dirs, resume=False, overwrite=False)
+    assert files(tmp_path / "other") == before
+
+
 @pytest.mark.slow
 def test_a_push_stopped_inside_the_new_checkpoint_resumes_bit_exactly_after_the_buffer_wrapped(tmp_path):
     """The worst moment to lose a node: a push that copied the new undo log, replay file (overwritten rows

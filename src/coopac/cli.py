@@ -56,7 +56,9 @@ def _add_train(sub) -> None:
         default=None,
         help="JSON file of config fields (flags given on the command line override it)",
     )
-    train.add_argument("--overwrite", action="store_true", help="replace existing run directories")
+    train.add_argument(
+        "--overwrite", action="store_true", help="replace existing run directories (and their --mirror copies)"
+    )
     train.add_argument(
         "--no-progress", action="store_true", help="no progress bar (there is one only when stderr is a terminal)"
     )

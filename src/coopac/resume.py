@@ -50,6 +50,8 @@ def prepare(plan: RunPlan) -> RunDirs:
     same with a smaller ``steps``, which becomes ``cfg.steps``); ``overwrite`` removes what is there. A
     refusal leaves every lock file as it was."""
     cfg, dirs, options = plan.cfg, plan.dirs, plan.options
+    if options.mirror is not None:  # before anything is created, here or there
+        check_mirror(options.mirror, cfg, dirs, options.resume, options.overwrite)
     if options.run_root is None:
         rundir.check_out_dir(cfg.out)
     locks: list = []
@@ -64,6 +66,50 @@ def prepare(plan: RunPlan) -> RunDirs:
             lock.abandon()
         raise
     return RunDirs(dirs, locks, resuming, records)
+
+
+def check_mirror(uri: str, cfg: Config, dirs: list[str], resume: bool, overwrite: bool) -> None:
+    """``--mirror URI`` before anything is written: each seed's copy there (``URI/seed<k>``) is empty, or on
+    ``resume`` this run's own (its config.json the same run, whatever its budget); ``overwrite`` lets the
+    run's pushes replace what is there. A local ``URI`` is a tree of its own: not inside a run directory,
+    neither inside nor around the run's directories or its ``--out`` (a report would count the run twice)."""
+    import json
+
+    from coopac import mirror
+
+    storage = mirror.Storage(uri)
+    if storage.fs.type_name == "local":
+        rundir.refuse_inside_run(storage.base, "--mirror", "mirror the run to a place of its own")
+        base = os.path.realpath(storage.base)
+        for root in (os.path.dirname(os.path.abspath(dirs[0])), cfg.out):
+            root = os.path.realpath(root)
+            if os.path.commonpath([base, root]) in (base, root):
+                raise UserError(
+                    f"--mirror {uri!r} overlaps the run's directory {root}: the copy and the run must be separate "
+                    "trees; mirror the run to a place of its own"
+                )
+    key = {**cfg.run_key(), "steps": None}
+    for d in dirs:
+        name = os.path.basename(os.path.normpath(d))
+        if overwrite or not storage.files(name):
+            continue
+        where = storage.join(name)
+        if not resume:
+            raise UserError(
+                f"--mirror: {where} already holds a run's files; mirror this run to a place of its own, or pass "
+                "--overwrite to replace them"
+            )
+        try:
+            record = json.loads(storage.read_text(f"{name}/config.json"))
+            stored = Config.stored_run_key(dict(record["config"]))
+            same = f"seed{record['seed']}" == name and stored is not None and {**stored, "steps": None} == key
+        except (OSError, ValueError, KeyError, TypeError):
+            same = False
+        if not same:
+            raise UserError(
+                f"--mirror: {where} holds files that are not this run's copy (another run, or no config.json); "
+                "nothing was changed: mirror to a place of its own, or pass --overwrite to replace them"
+            )
 
 
 def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool, records, extend: bool) -> bool:
