@@ -8,6 +8,7 @@ import contextlib
 import filecmp
 import json
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -87,7 +88,11 @@ def test_a_killed_node_s_job_resumes_elsewhere_from_storage_with_the_same_rows(t
     ray_bin = os.path.join(os.path.dirname(sys.executable), "ray")
     storage, scratch = tmp_path / "storage", tmp_path / "scratch"
     scratch.mkdir()
-    env = dict(os.environ, COOPAC_SCRATCH=str(scratch), RAY_USAGE_STATS_ENABLED="0")
+    # Ray 2.61 starts a head only with a token (a machine's ~/.ray/auth_token exists only once some Ray ran
+    # there): the cluster's own, shared by its nodes and the driver, as docs/cluster.md tells a user.
+    env = dict(
+        os.environ, COOPAC_SCRATCH=str(scratch), RAY_USAGE_STATS_ENABLED="0", RAY_AUTH_TOKEN=secrets.token_hex(32)
+    )
     second, ns, sessions = None, None, []
     try:
         for attempt in range(3):  # a free port can be taken before the head binds it (other tests start Rays)
