@@ -447,6 +447,11 @@ BAD_OTHER = [  # (full argv with {out} and {runs}, text)
     (["sweep", "--envs", "Pendulum-v1", "--algos", "td3", "--storage", "{out}", "--out", "{out}"], "replaces --out"),
     (["sweep", "--envs", "Pendulum-v1", "--algos", "td3", "--storage", "nosuch://x/y"], "--storage 'nosuch://x/y'"),
     (["report", "{runs}", "--storage", "{out}", "--out", "{out}"], "the runs' root or --storage URI"),
+    (
+        ["sweep", "--envs", "Pendulum-v1", "--algos", "td3", "--storage", "{runs}/seed0/st"],
+        "is inside the run directory",
+    ),
+    (["reproduce", "run", "paper", "--smoke", "--storage", "{runs}/seed0/st"], "is inside the run directory"),
 ]
 
 

@@ -618,6 +618,9 @@ def with_storage(args, field: str, body) -> int:
 
     if getattr(args, field) is not None:
         raise UserError(f"--storage replaces --{field}: the runs live on storage; give one of them")
+    local = mirror.Storage(args.storage)
+    if local.fs.type_name == "local":  # a run directory is written by its own run only
+        rundir.refuse_inside_run(local.base, "--storage", "keep the runs on a storage of their own")
     with mirror.rows_view(args.storage) as (storage, rows):
         setattr(args, field, rows)
         return body(args, storage)
