@@ -452,6 +452,8 @@ BAD_OTHER = [  # (full argv with {out} and {runs}, text)
         "is inside the run directory",
     ),
     (["reproduce", "run", "paper", "--smoke", "--storage", "{runs}/seed0/st"], "is inside the run directory"),
+    (["reproduce", "status", "paper", "--runs", "{out}/paper", "--results", "{out}"], "overlap"),
+    (["reproduce", "run", "paper", "--smoke", "--runs", "{out}", "--results", "{out}/evidence"], "overlap"),
 ]
 
 

@@ -718,6 +718,12 @@ def _reproduce(args, storage) -> int:
             raise UserError(f"{flag} {path!r} is a file, not a directory")
         if path is not None:
             rundir.refuse_inside_run(path, flag)
+    real_runs, real_results = os.path.realpath(runs), os.path.realpath(results)
+    if os.path.commonpath([real_runs, real_results]) in (real_runs, real_results):
+        raise UserError(
+            f"--runs {runs!r} and the evidence {results!r} overlap: the evidence is a copy of the runs' rows kept "
+            "apart from them (a seed trained again from zero must not touch it); give them separate directories"
+        )
     from coopac.sweep import check_counts
 
     check_counts(workers=getattr(args, "workers", None), threads=getattr(args, "threads", None))
