@@ -108,6 +108,21 @@ def test_resume_refuses_a_run_whose_files_are_symbolic_links(tmp_path, capsys):
         assert tree_digest(seed) == before and tree_digest(outside) == outside_before
         os.unlink(seed / name)
         shutil.move(str(target), str(seed / name))  # put back: the next case
+    # the seed directory itself a link: its lock would lie beside the link, not beside the run it continues
+    linked = tmp_path / "elsewhere" / "Pendulum-v1" / "td3"
+    linked.mkdir(parents=True)
+    os.symlink(seed, linked / "seed0")
+    before = tree_digest(seed)
+    rc = main(["train", "--resume", str(linked / "seed0"), "--steps", "800", "--no-progress", "--no-tensorboard"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err == (
+        f"coopac: error: {linked / 'seed0'} is a symbolic link to {os.path.realpath(seed)}: resume the run where "
+        f"it is (coopac train --resume {os.path.realpath(seed)}); nothing was changed"
+    )
+    assert tree_digest(seed) == before
+    assert train(tmp_path / "elsewhere", "--overwrite") == 0  # --overwrite replaces the link, not its target
+    assert not os.path.islink(linked / "seed0") and (linked / "seed0" / "done.json").exists()
+    assert tree_digest(seed) == before
     assert main(["train", "--resume", str(seed), "--steps", "600", "--no-progress", "--no-tensorboard"]) == 0
 
 

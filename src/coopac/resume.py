@@ -127,6 +127,11 @@ def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool,
     if resume and existing:
         for d in existing:  # a run's files are its own: through a link, rows or checkpoints would be written
             link = linked_file(d)  # elsewhere (--overwrite removes links, not their targets)
+            if link == d:
+                raise UserError(
+                    f"{d} is a symbolic link to {os.path.realpath(d)}: resume the run where it is (coopac train "
+                    f"--resume {os.path.realpath(d)}); nothing was changed"
+                )
             if link is not None:
                 raise UserError(
                     f"{link} is a symbolic link: a run writes only its own files (copy the target in its "
@@ -157,7 +162,10 @@ def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool,
             _extend_record(d, stored, cfg.steps)
     if overwrite:
         for d in existing:
-            shutil.rmtree(d)
+            if os.path.islink(os.path.normpath(d)):  # the link goes, not the run it points to
+                os.unlink(os.path.normpath(d))
+            else:
+                shutil.rmtree(d)
     for d, record in zip(dirs, records):
         try:
             os.makedirs(d, exist_ok=True)
@@ -189,8 +197,11 @@ def earlier_budgets(record: dict) -> set[int]:
 
 
 def linked_file(seed_dir: str) -> str | None:
-    """The first of a seed directory's own files and folders (and the entries of checkpoint/, replay/) that is
-    a symbolic link, or None."""
+    """The seed directory itself if it is a symbolic link (its lock, beside the link, would not be the run's),
+    else the first of its own files and folders (and the entries of checkpoint/, replay/) that is one, or
+    None."""
+    if os.path.islink(os.path.normpath(seed_dir)):
+        return seed_dir
     for sub in ("", "checkpoint", "replay"):
         here = os.path.join(seed_dir, sub)
         if sub and os.path.islink(here):
