@@ -108,6 +108,14 @@ def test_resume_refuses_a_run_whose_files_are_symbolic_links(tmp_path, capsys):
         assert tree_digest(seed) == before and tree_digest(outside) == outside_before
         os.unlink(seed / name)
         shutil.move(str(target), str(seed / name))  # put back: the next case
+    metrics = (seed / "metrics.csv").read_bytes()  # rows that are not text: one line, nothing changed
+    (seed / "metrics.csv").write_bytes(b"\x00\xff\xfe rows\n")
+    before = tree_digest(seed)
+    rc = main(["train", "--resume", str(seed), "--steps", "600", "--no-progress", "--no-tensorboard"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err == f"coopac: error: cannot read {seed / 'metrics.csv'}: not UTF-8 text (byte 1)", err
+    assert tree_digest(seed) == before
+    (seed / "metrics.csv").write_bytes(metrics)
     # the seed directory itself a link: its lock would lie beside the link, not beside the run it continues
     linked = tmp_path / "elsewhere" / "Pendulum-v1" / "td3"
     linked.mkdir(parents=True)

@@ -201,6 +201,13 @@ def test_report_on_nothing_is_a_clear_error(tmp_path, capsys):
     why = "non-finite return_mean at step 300; run left out"
     assert err == f"coopac: error: no usable run below {str(tmp_path / 'runs')!r}: {seed0}: {why} (and 1 more)"
     assert not (tmp_path / "rep").exists()
+    for seed in (0, 1):  # bytes that are not text: damaged, or not coopac's rows
+        (tmp_path / "runs" / "Hopper-v5" / "darc" / f"seed{seed}" / "metrics.csv").write_bytes(b"\x00\xff\xfe rows\n")
+    assert main(["report", str(tmp_path / "runs"), "--out", str(tmp_path / "rep")]) == 2
+    err = capsys.readouterr().err.strip()
+    why = "unreadable (not UTF-8 text (byte 1)); run left out"
+    assert err == f"coopac: error: no usable run below {str(tmp_path / 'runs')!r}: {seed0}: {why} (and 1 more)"
+    assert not (tmp_path / "rep").exists()
 
 
 # -- statistics a reviewer can trust --------------------------------------------------------------------------

@@ -137,6 +137,7 @@ def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool,
                     f"{link} is a symbolic link: a run writes only its own files (copy the target in its "
                     "place); nothing was changed"
                 )
+            rundir.read_csv(os.path.join(d, "metrics.csv"))  # its rows are text: else one line, before any change
         kept = work_without_checkpoint(existing)
         if kept:
             raise UserError(

@@ -279,19 +279,29 @@ def read_csv(path: str) -> list[dict]:
     """Rows of a CSV log; a last line without its newline (cut by a crash mid-write) is left out."""
     if not os.path.exists(path):
         return []
-    with open(path, newline="") as f:
-        text = f.read()
+    text = _read_text(path)
     if text and not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]
-    return list(csv.DictReader(io.StringIO(text)))
+    try:
+        return list(csv.DictReader(io.StringIO(text)))
+    except csv.Error as exc:
+        raise UserError(f"cannot read {path}: not a CSV log ({exc})") from None
+
+
+def _read_text(path: str) -> str:
+    """A log's text; one that is not UTF-8 (damaged, or not coopac's) is a UserError naming it."""
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            return f.read()
+    except UnicodeDecodeError as exc:
+        raise UserError(f"cannot read {path}: not UTF-8 text (byte {exc.start})") from None
 
 
 def truncate_csv(path: str, max_step: int) -> None:
     """Keep the header and the rows with ``step <= max_step`` (resume after a crash)."""
     if not os.path.exists(path):
         return
-    with open(path, newline="") as f:
-        lines = f.read().splitlines(keepends=True)
+    lines = _read_text(path).splitlines(keepends=True)
     if not lines:
         return
     keep = [lines[0]]

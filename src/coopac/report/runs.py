@@ -267,7 +267,13 @@ def _read_evals(run: Run, skipped: list) -> bool:
             return False
         skipped.append((metrics_path, "missing: the run has no evaluations yet"))
     bad, non_finite = [], []
-    for line, row in enumerate(rundir.read_csv(metrics_path), start=2):
+    try:
+        rows = rundir.read_csv(metrics_path)
+    except UserError as exc:  # not text, or not a CSV log: damaged, or not coopac's
+        run.error = f"unreadable ({str(exc).removeprefix(f'cannot read {metrics_path}: ')}); run left out"
+        skipped.append((metrics_path, run.error))
+        return False
+    for line, row in enumerate(rows, start=2):
         try:
             step, ret = int(row["step"]), float(row["return_mean"])
         except (KeyError, TypeError, ValueError):
