@@ -125,19 +125,8 @@ def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool,
             "or train the missing seed on its own"
         )
     if resume and existing:
-        for d in existing:  # a run's files are its own: through a link, rows or checkpoints would be written
-            link = linked_file(d)  # elsewhere (--overwrite removes links, not their targets)
-            if link == d:
-                raise UserError(
-                    f"{d} is a symbolic link to {os.path.realpath(d)}: resume the run where it is (coopac train "
-                    f"--resume {os.path.realpath(d)}); nothing was changed"
-                )
-            if link is not None:
-                raise UserError(
-                    f"{link} is a symbolic link: a run writes only its own files (copy the target in its "
-                    "place); nothing was changed"
-                )
-            rundir.read_csv(os.path.join(d, "metrics.csv"))  # its rows are text: else one line, before any change
+        for d in existing:
+            _check_own_files(d)
         kept = work_without_checkpoint(existing)
         if kept:
             raise UserError(
@@ -175,6 +164,25 @@ def _check_and_make(cfg: Config, dirs: list[str], resume: bool, overwrite: bool,
         if not os.path.exists(os.path.join(d, "config.json")):
             rundir.write_json(os.path.join(d, "config.json"), record)
     return resume and len(existing) == len(dirs)
+
+
+def _check_own_files(seed_dir: str) -> None:
+    """A seed directory to resume holds its own files, readable: through a link, rows or checkpoints would be
+    written elsewhere (``--overwrite`` removes links, not their targets); rows that are not text are one line
+    here, before anything changes."""
+    link = linked_file(seed_dir)
+    if link == seed_dir:
+        real = os.path.realpath(seed_dir)
+        raise UserError(
+            f"{seed_dir} is a symbolic link to {real}: resume the run where it is (coopac train --resume {real}); "
+            "nothing was changed"
+        )
+    if link is not None:
+        raise UserError(
+            f"{link} is a symbolic link: a run writes only its own files (copy the target in its place); nothing "
+            "was changed"
+        )
+    rundir.read_csv(os.path.join(seed_dir, "metrics.csv"))
 
 
 def _extend_record(seed_dir: str, record: dict, steps: int) -> None:
