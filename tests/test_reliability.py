@@ -511,6 +511,31 @@ def test_bad_config_file(tmp_path, capsys, fields, message):
     _assert_one_line_and_nothing_written(capsys, rc, message, tmp_path, before)
 
 
+NOT_JSON_TEXT = [  # (bytes of a JSON file, text the one line must contain)
+    (b"\xff\xfe\x00{}", "can't decode byte 0xff"),  # not UTF-8
+    (b"[" * 100_000 + b"]" * 100_000, "JSON nested too deeply"),  # past the parser's recursion limit
+    (b'{"hidden": ' + b"[" * 100_000 + b"]" * 100_000 + b"}", "JSON nested too deeply"),
+]
+
+
+@pytest.mark.parametrize("data, message", NOT_JSON_TEXT)
+def test_a_json_file_that_is_not_json_text_is_one_line(tmp_path, capsys, a_run, data, message):
+    """As a --config file, and as a run's config.json for --resume, eval and report."""
+    path = tmp_path / "cfg.json"
+    path.write_bytes(data)
+    before = tree_digest(tmp_path)
+    rc = main(["train", "--config", str(path), "--out", str(tmp_path / "out"), "--no-progress"])
+    _assert_one_line_and_nothing_written(capsys, rc, message, tmp_path, before)
+    run = tmp_path / "run"
+    shutil.copytree(os.path.join(a_run, "seed0"), run / "Pendulum-v1" / "td3" / "seed0")
+    (run / "Pendulum-v1" / "td3" / "seed0" / "config.json").write_bytes(data)
+    before = tree_digest(tmp_path)
+    for argv in (["train", "--resume", str(run / "Pendulum-v1" / "td3" / "seed0")], ["eval", str(run)]):
+        _assert_one_line_and_nothing_written(capsys, main(argv), message, tmp_path, before)
+    rc = main(["report", str(run), "--out", str(tmp_path / "rep")])
+    _assert_one_line_and_nothing_written(capsys, rc, "unreadable config.json; run left out", tmp_path, before)
+
+
 @pytest.mark.parametrize("argv, message", BAD_OTHER)
 def test_bad_sweep_report_eval_input(tmp_path, capsys, a_run, argv, message):
     out = tmp_path / "out"

@@ -172,7 +172,7 @@ def oldest_buffer_added(root: str) -> int:
         try:
             with open(os.path.join(root, f"step-{step}", "meta.json")) as f:
                 return int(json.load(f)["buffer"].get("added", 0))
-        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        except (OSError, ValueError, KeyError, TypeError, AttributeError, RecursionError):
             continue  # a damaged one: keep the records, the next readable checkpoint decides
     return 0
 
@@ -217,7 +217,7 @@ def load_best(root: str) -> tuple[dict, dict]:
         with open(os.path.join(directory, "meta.json")) as f:
             meta = json.load(f)
         state = _load_npz(os.path.join(directory, "state.npz"))
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, RecursionError) as exc:
         raise UserError(f"checkpoint {directory} is missing or damaged ({type(exc).__name__}: {exc})") from None
     if not isinstance(meta, dict) or meta.get("format") not in READABLE_FORMATS:
         raise UserError(f"checkpoint {directory} has an unknown format")
@@ -240,7 +240,7 @@ def load(root: str, step: int) -> tuple[dict, dict, dict]:
             meta = json.load(f)
         state = _load_npz(os.path.join(directory, "state.npz"))
         host = _load_npz(os.path.join(directory, "host.npz"))
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, RecursionError) as exc:
         if "allow_pickle" in str(exc):  # NumPy's own text would advise loading it unsafely
             raise UserError(
                 f"checkpoint {directory} holds a Python object (a pickle); coopac never loads one"

@@ -141,7 +141,7 @@ def _read_manifest(seed_dir: str) -> dict:
     try:
         with open(os.path.join(seed_dir, MANIFEST)) as f:
             return {k: tuple(v) for k, v in json.load(f).items()}
-    except (OSError, ValueError):
+    except (OSError, ValueError, TypeError, AttributeError, RecursionError):  # damaged: push everything again
         return {}
 
 

@@ -303,7 +303,7 @@ def _load_export(path: str) -> Policy:
         with np.load(path, allow_pickle=False) as data:
             arrays = {name: data[name] for name in data.files}
         meta = json.loads(bytes(arrays.pop("meta")).decode())
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, RecursionError) as exc:
         raise UserError(f"{path!r} is not a coopac policy file ({type(exc).__name__}: {exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != EXPORT_FORMAT:
         raise UserError(f"{path!r} has an unknown policy format")

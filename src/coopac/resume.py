@@ -103,7 +103,7 @@ def check_mirror(uri: str, cfg: Config, dirs: list[str], resume: bool, overwrite
             record = json.loads(storage.read_text(f"{name}/config.json"))
             stored = Config.stored_run_key(dict(record["config"]))
             same = f"seed{record['seed']}" == name and stored is not None and {**stored, "steps": None} == key
-        except (OSError, ValueError, KeyError, TypeError):
+        except (OSError, ValueError, KeyError, TypeError, RecursionError):
             same = False
         if not same:
             raise UserError(

@@ -132,11 +132,11 @@ def read_segments(seed_dir: str) -> list[dict]:
     if not os.path.exists(path):
         return []
     out = []
-    with open(path) as f:
+    with open(path, encoding="utf-8", errors="replace") as f:  # bytes that are not text: a line left out
         for line in f:
             try:
                 record = json.loads(line)
-            except json.JSONDecodeError:
+            except (ValueError, RecursionError):
                 continue
             if isinstance(record, dict):
                 out.append(record)
@@ -233,10 +233,12 @@ def write_json(path: str, data: dict) -> None:
 
 def read_json(path: str) -> dict:
     try:
-        with open(path) as f:
+        with open(path, encoding="utf-8") as f:
             data = json.load(f)
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError) as exc:  # ValueError: not JSON, or not UTF-8 text
         raise UserError(f"cannot read {path}: {exc}") from None
+    except RecursionError:
+        raise UserError(f"cannot read {path}: JSON nested too deeply") from None
     if not isinstance(data, dict):
         raise UserError(f"{path} does not hold a JSON object")
     return data

@@ -70,7 +70,7 @@ def random_return(env_id: str) -> float:
         try:
             with open(path) as f:
                 cache = {k: float(v) for k, v in json.load(f).items()}
-        except (OSError, ValueError, TypeError, AttributeError):
+        except (OSError, ValueError, TypeError, AttributeError, RecursionError):
             cache = {}
     if env_id not in cache:
         try:
