@@ -208,6 +208,11 @@ def test_report_on_nothing_is_a_clear_error(tmp_path, capsys):
     why = "unreadable (not UTF-8 text (byte 1)); run left out"
     assert err == f"coopac: error: no usable run below {str(tmp_path / 'runs')!r}: {seed0}: {why} (and 1 more)"
     assert not (tmp_path / "rep").exists()
+    os.unlink(seed0)
+    os.mkdir(seed0)  # a directory in the file's place
+    assert main(["report", str(tmp_path / "runs"), "--out", str(tmp_path / "rep")]) == 2
+    assert f"{seed0}: unreadable (Is a directory); run left out (and 1 more)" in capsys.readouterr().err
+    assert not (tmp_path / "rep").exists()
 
 
 # -- statistics a reviewer can trust --------------------------------------------------------------------------

@@ -297,6 +297,8 @@ def _read_text(path: str) -> str:
             return f.read()
     except UnicodeDecodeError as exc:
         raise UserError(f"cannot read {path}: not UTF-8 text (byte {exc.start})") from None
+    except OSError as exc:  # a directory, or no permission, in a file's place
+        raise UserError(f"cannot read {path}: {exc.strerror}") from None
 
 
 def truncate_csv(path: str, max_step: int) -> None:
