@@ -91,7 +91,11 @@ def check_mirror(uri: str, cfg: Config, dirs: list[str], resume: bool, overwrite
     key = {**cfg.run_key(), "steps": None}
     for d in dirs:
         name = os.path.basename(os.path.normpath(d))
-        if overwrite or not storage.files(name):
+        try:
+            held = not overwrite and storage.files(name)
+        except OSError as exc:  # storage unreachable, no credentials: said before the run starts
+            raise UserError(f"--mirror {uri!r}: {exc}") from None
+        if not held:
             continue
         where = storage.join(name)
         if not resume:
