@@ -97,7 +97,9 @@ def test_collect_keeps_evidence_and_no_machine_path(tmp_path):
     runs, results = str(tmp_path / "runs"), str(tmp_path / "results")
     _seed(runs, "E/sw/seed0", [(10, 1.0), (20, 2.0), (30, 3.0)], done=True)
     _seed(runs, "E/sw/seed1", [(10, 5.0)])  # still running
+    _seed(runs, "E/sw/seed2", [])  # started, stopped before its first evaluation: nothing to keep
     assert reproduce.collect(runs, results) == [("E/sw/seed0", True), ("E/sw/seed1", False)]
+    assert not os.path.exists(os.path.join(results, "E", "sw", "seed2"))
     for seed, files in (
         ("seed0", {"config.json", "metrics.csv", "timing.csv", "done.json"}),
         ("seed1", {"config.json", "metrics.csv", "timing.csv"}),

@@ -313,6 +313,10 @@ def _collect_into(runs: str, results: str, notes: list | None, copied: list, exp
                 if notes is not None and job is not None:
                     notes.append(f"{rel}: not collected, another configuration than the campaign's: {diff}")
                 continue
+        if not rundir.read_csv(os.path.join(here, "metrics.csv")) and not os.path.exists(
+            os.path.join(here, "done.json")
+        ):
+            continue  # started, no evaluation yet: nothing to keep (a config.json alone is no evidence)
         behind, note = compare_rows(os.path.join(dest, "metrics.csv"), os.path.join(here, "metrics.csv"))
         if note and notes is not None:
             notes.append(f"{rel}: {note}")
