@@ -278,8 +278,9 @@ def seed_dirs(runs: str) -> list[str]:
 
 
 def collect(runs: str, results: str, notes: list | None = None, jobs: list | None = None) -> list[tuple[str, bool]]:
-    """Copy the kept files of every seed below ``runs`` (finished or not) into ``results`` in the same layout;
-    ``config.json``'s run root is written as ``"."`` (the results directory itself), never a machine's path.
+    """Copy the kept files of every seed below ``runs`` (finished or not; not yet evaluated: skipped) into ``results``
+    in the same layout; ``config.json``'s run root is written as ``"."`` (the results directory itself), never a
+    machine's path.
 
     Where the evidence holds more evaluations of a seed than the run root (the seed restarted from zero on
     another machine), the rows both have are compared (bit-exact resume: they are equal) and the evidence is
