@@ -291,6 +291,11 @@ def test_the_out_directory_of_one_run_names_it(finished_run, capsys, tmp_path):
     os.remove(os.path.join(finished_run, "done.json"))
     assert main(["train", "--resume", out, "--no-progress", "--no-tensorboard"]) == 0
     assert open(os.path.join(finished_run, "metrics.csv")).read() == metrics
+    nested = tmp_path / "nested"  # an env id with a namespace (gymnasium's "ns/Name-vN") is two levels
+    shutil.copytree(os.path.dirname(finished_run), nested / "myns" / "Pendulum-v1" / "td3")
+    for path in (nested, nested / "myns"):
+        assert main(["eval", str(path), "--episodes", "1"]) == 0
+        assert str(nested / "myns" / "Pendulum-v1" / "td3" / "seed0") in capsys.readouterr().out
     shutil.copytree(os.path.dirname(finished_run), os.path.join(out, "Pendulum-v1", "td3-copy"))
     capsys.readouterr()
     for argv in (["eval", out], ["export", out, "--out", str(tmp_path / "p.npz")]):

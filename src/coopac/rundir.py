@@ -44,9 +44,10 @@ SEED_DIR = re.compile(r"seed\d+")  # a seed directory's name (run_path writes it
 
 def run_roots(path: str) -> list[str]:
     """The run roots (``<out>/<env>/<method>``: directories with ``seed<k>/config.json``) at ``path`` or up to
-    two levels below it, so that the ``--out`` directory or ``<out>/<env>`` names the runs they hold."""
+    three levels below it, so that the ``--out`` directory or ``<out>/<env>`` names the runs they hold (an
+    env id with a namespace, gymnasium's ``ns/Name-vN``, is two levels)."""
     found = []
-    for depth in range(3):
+    for depth in range(4):
         pattern = os.path.join(glob.escape(path), *["*"] * depth, "seed*", "config.json")
         for config in sorted(glob.glob(pattern)):
             seed = os.path.dirname(config)
