@@ -1,11 +1,11 @@
 """A method and an environment of your own, in every coopac command: DDPG, registered as a plugin.
 
-As a plugin (the module registers both when imported; ``config.json`` records it, so ``eval``, ``export``,
-``--resume`` and ``load_policy`` find them again)::
+As a plugin (the module registers both when imported; ``config.json`` records it, so ``--resume`` imports
+it again, and ``eval``, ``export``, ``report`` and ``load_policy`` ask for it: a file never imports code)::
 
     PYTHONPATH=examples coopac train --import ddpg_plugin --algo ddpg --coop II \\
         --env coopac-examples/PendulumShort-v0 --steps 3000 --warmup 500 --eval-every 1000
-    PYTHONPATH=examples coopac eval runs/coopac-examples/PendulumShort-v0/ddpg-II/seed0
+    PYTHONPATH=examples coopac eval --import ddpg_plugin runs/coopac-examples/PendulumShort-v0/ddpg-II/seed0
 
 or from Python: ``python examples/ddpg_plugin.py`` (the same run, a shorter budget).
 """

@@ -68,12 +68,12 @@ def test_plugin_round_trip_in_fresh_processes(tmp_path):
     (tmp_path / "myplug.py").write_text(PLUGIN)
     env = dict(os.environ, PYTHONPATH=str(tmp_path) + os.pathsep + os.environ.get("PYTHONPATH", ""))
 
-    def coopac(*argv):
+    def coopac(*argv, rc=0):
         proc = subprocess.run(
             [sys.executable, "-m", "coopac", *argv], capture_output=True, text=True, cwd=tmp_path, env=env
         )
-        assert proc.returncode == 0, (argv, proc.stderr[-2000:])
-        return proc.stdout
+        assert proc.returncode == rc, (argv, proc.stderr[-2000:])
+        return proc.stdout if rc == 0 else proc.stderr
 
     coopac(
         "train",
@@ -94,9 +94,16 @@ def test_plugin_round_trip_in_fresh_processes(tmp_path):
     seed = tmp_path / "runs" / "MinePendulum-v0" / "mine-II" / "seed0"
     record = json.loads((seed / "config.json").read_text())
     assert record["config"]["imports"] == ["myplug"] and record["method"]["constants"] == {"scale": 0.5}
-    out = json.loads(coopac("eval", str(seed), "--episodes", "1", "--json"))  # no --import: the record has it
+    # what reads a run imports no module its record names: --import says the module is trusted
+    for argv in (["eval", str(seed)], ["export", str(seed), "--out", str(tmp_path / "p.npz")]):
+        err = coopac(*argv, rc=2)
+        assert err == (
+            f"coopac: error: {seed} was made with --import myplug: coopac imports no module a file names (importing "
+            "runs its code); if you trust it, pass --import myplug (in Python: import it first)\n"
+        )
+    out = json.loads(coopac("eval", str(seed), "--import", "myplug", "--episodes", "1", "--json"))
     assert len(out["returns"]) == 1
-    coopac("export", str(seed), "--out", str(tmp_path / "p.npz"))
+    coopac("export", str(seed), "--import", "myplug", "--out", str(tmp_path / "p.npz"))
     assert (tmp_path / "p.npz").exists()
     os.remove(seed / "done.json")  # pretend it stopped after its last checkpoint
     coopac("train", "--resume", str(seed), "--no-progress", "--no-tensorboard")
@@ -117,18 +124,21 @@ def test_plugin_round_trip_in_fresh_processes(tmp_path):
     )
     assert (tmp_path / "sweep" / "MinePendulum-v0" / "mine" / "seed0" / "done.json").exists()
     code = (
-        f"import numpy as np, coopac; p = coopac.load_policy({str(seed)!r}); "
+        f"import numpy as np, coopac, myplug; p = coopac.load_policy({str(seed)!r}); "
         "print(np.asarray(p(np.zeros(3, np.float32))).shape)"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env)
     assert proc.returncode == 0 and proc.stdout.strip() == "(1,)", proc.stderr[-2000:]
-    # the exported file carries the plugin imports: a fresh process makes the plugin's env from it alone
+    # the exported file names the plugin: loaded where it is imported, the plugin's env is made from it
     code = (
-        f"import gymnasium as gym, coopac; p = coopac.load_policy({str(tmp_path / 'p.npz')!r}); "
+        f"import gymnasium as gym, coopac, myplug; p = coopac.load_policy({str(tmp_path / 'p.npz')!r}); "
         "env = gym.make(p.env_id); obs, _ = env.reset(seed=0); print(p.info['imports'], p(obs).shape)"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env)
     assert proc.returncode == 0 and proc.stdout.strip() == "['myplug'] (1,)", proc.stderr[-2000:]
+    code = f"import coopac; coopac.load_policy({str(tmp_path / 'p.npz')!r})"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env)
+    assert proc.returncode == 1 and "was made with --import myplug: coopac imports no module" in proc.stderr
 
 
 def test_a_plugin_cannot_pass_for_a_built_in_method(tmp_path, monkeypatch):

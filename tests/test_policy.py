@@ -404,3 +404,47 @@ def test_keep_checkpoints(tmp_path, make_config):
     ]
     with pytest.raises(UserError, match="--keep-checkpoints must be a positive integer"):
         Trainer(make_config(steps=800, eval_every=200), keep_checkpoints=0)
+
+
+def test_a_run_or_policy_file_cannot_make_coopac_import_code(trained, tmp_path, monkeypatch, capsys):
+    """A config.json or an exported policy that names a module (a plugin, or the ``module:`` of an env id,
+    which gymnasium would import) makes eval, export, report and load_policy say which --import it needs
+    and import nothing: a module in the current directory that only the file names never runs."""
+    import shutil
+
+    marker = tmp_path / "ran"
+    (tmp_path / "payload.py").write_text(f"import pathlib\npathlib.Path({str(marker)!r}).touch()\n")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))  # where an import would find it
+    monkeypatch.delitem(sys.modules, "payload", raising=False)
+    run = tmp_path / "runs" / "Pendulum-v1" / "td3-I" / "seed0"
+    shutil.copytree(trained["td3"], run, ignore=shutil.ignore_patterns("replay"))
+    record = json.loads((run / "config.json").read_text())
+    record["config"]["imports"] = ["payload"]
+    (run / "config.json").write_text(json.dumps(record))
+    load_policy(trained["td3"]).save(str(tmp_path / "p.npz"))
+    with np.load(tmp_path / "p.npz") as data:
+        arrays = {k: data[k] for k in data.files}
+    files = {}
+    for name, change in (("imports", {"imports": ["payload"]}), ("env", {"env_id": "payload:Pendulum-v1"})):
+        meta = {**json.loads(bytes(arrays["meta"]).decode()), **change}
+        files[name] = str(tmp_path / f"{name}.npz")
+        np.savez(files[name], **{**arrays, "meta": np.frombuffer(json.dumps(meta).encode(), np.uint8)})
+    needs = "was made with --import payload: coopac imports no module a file names"
+    for argv in (
+        ["eval", str(run), "--episodes", "1"],
+        ["export", str(run), "--out", str(tmp_path / "out.npz")],
+        ["eval", files["imports"], "--episodes", "1"],
+        ["eval", files["env"], "--episodes", "1"],
+    ):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.startswith("coopac: error: ") and needs in err and err.count("\n") == 1, (argv, err)
+    for path in (str(run), *files.values()):
+        with pytest.raises(UserError, match=needs):
+            load_policy(path)
+    assert main(["report", str(tmp_path / "runs"), "--out", str(tmp_path / "rep"), "--reps", "10"]) == 2
+    assert needs in capsys.readouterr().err
+    assert not marker.exists() and "payload" not in sys.modules
+    assert main(["eval", str(run), "--import", "payload", "--episodes", "1"]) == 0  # trusted: imported, evaluated
+    assert marker.exists()

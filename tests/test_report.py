@@ -6,6 +6,7 @@ import json
 import math
 import os
 import shutil
+import sys
 
 import numpy as np
 import pytest
@@ -724,15 +725,19 @@ def test_a_report_that_fails_writes_none_of_its_files(runs, tmp_path, monkeypatc
     assert sorted(os.listdir(out)) == sorted(written) and "report.md" in written and "curves_darc.png" in written
 
 
-def test_report_imports_the_plugins_its_runs_recorded(tmp_path, monkeypatch):
-    """A run of a plugin's env records its module; the report imports it, so --normalise base can make the
-    env for its random-policy return (before: unknown env)."""
+def test_report_reads_a_plugins_runs_only_with_the_plugin_imported(tmp_path, monkeypatch):
+    """A run of a plugin's env records its module; the report imports no module a run names (importing runs
+    its code): such runs are left out, saying which --import they need; with it, --normalise base makes the
+    plugin's env for its random-policy return."""
+    marker = tmp_path / "imported"
     (tmp_path / "report_env_plugin.py").write_text(
-        "import gymnasium as gym\n"
+        "import pathlib, gymnasium as gym\n"
+        f"pathlib.Path({str(marker)!r}).touch()\n"
         "gym.register('coopac-test/ReportPendulum-v0', entry_point="
         "'gymnasium.envs.classic_control.pendulum:PendulumEnv', max_episode_steps=10)\n"
     )
     monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "report_env_plugin", raising=False)  # imported fresh below, forgotten after
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     root = str(tmp_path / "runs")
     env = "coopac-test/ReportPendulum-v0"
@@ -742,6 +747,20 @@ def test_report_imports_the_plugins_its_runs_recorded(tmp_path, monkeypatch):
             write_run(
                 root, env, label, "td3", coop, seed, 1000, 50, [0.0] * 18 + [final] * 2, imports=["report_env_plugin"]
             )
-    written = report.make_report(root, str(tmp_path / "out"), reps=50)
+    write_run(root, "Pendulum-v1", "td3", "td3", "none", 0, 1000, 50, [-150.0] * 20)  # needs no plugin
+    written = report.make_report(root, str(tmp_path / "plain"), reps=50)
+    assert not marker.exists()
+    skipped = open(written["report.md"]).read()
+    assert skipped.count("was made with --import report_env_plugin: coopac imports no module a file names") == 6
+    assert "Pendulum-v1" in open(written["seeds.csv"]).read() and env not in open(written["seeds.csv"]).read()
+    write_run(root, "Pendulum-v1", "td3", "td3", "none", 1, 1000, 50, [-150.0] * 20, imports=[["not", "a", "name"]])
+    written = report.make_report(os.path.join(root, "Pendulum-v1"), str(tmp_path / "bad"), reps=50)
+    assert (
+        "names its plugin modules as [['not', 'a', 'name']], not as a list of module names"
+        in open(written["report.md"]).read()
+    )
+    shutil.rmtree(os.path.join(root, "Pendulum-v1"))
+    written = report.make_report(root, str(tmp_path / "out"), reps=50, imports=["report_env_plugin"])
+    assert marker.exists()
     aggregates = open(written["aggregates.md"]).read()
     assert f"{env} td3: " in aggregates  # its reference: the plugin env's random return -> the base's mean

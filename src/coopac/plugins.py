@@ -2,8 +2,11 @@
 
 A plugin is an ordinary Python module that calls ``coopac.methods.register(Method(...))`` and/or
 ``gymnasium.register(id=..., entry_point=...)`` when imported. Name it with ``--import MODULE`` (any
-subcommand, repeatable); ``train`` records it in ``config.json`` (``imports``), so ``eval``, ``export``,
-``--resume``, ``sweep``, ``reproduce`` and ``coopac.load_policy`` import it again. Modules are looked up on
+subcommand, repeatable); ``train`` records it in ``config.json`` (``imports``). What trains imports the
+config's modules again (``--resume``, ``--config``, ``sweep``, ``reproduce``: the config is what you asked to
+run); what only reads a run or a policy file (``eval``, ``export``, ``report``, ``coopac.load_policy``)
+imports no module the file names, since importing runs the module's code: it asks for ``--import`` (in
+Python, ``import MODULE`` first) where the module is not imported yet (``require``). Modules are looked up on
 ``sys.path`` and in the current directory. An installed package can instead declare an entry point in the
 group ``coopac.plugins``; every such entry point is imported the first time a plugin is loaded.
 """
@@ -61,6 +64,26 @@ def load(modules=()) -> None:
         for env_id, spec in _env_specs().items():  # what this module registered or changed
             if before.get(env_id) != spec:
                 _ENV_MODULES[env_id] = (name, env_id in before)
+
+
+def require(modules, env_id: object, source: str) -> None:
+    """The plugin modules that a run's config.json or a policy file names (``modules``; and the module of
+    ``env_id``'s ``module:Name-vN`` form, which gymnasium would import) already imported in this process
+    (``--import``, the caller's own import, an entry point): coopac imports none itself for a file, so that
+    reading a file runs no code; else one line naming them."""
+    _load_entry_points()
+    if not isinstance(modules, (list, tuple)) or not all(isinstance(m, str) and m.strip() for m in modules):
+        raise UserError(f"{source} names its plugin modules as {modules!r}, not as a list of module names")
+    if not isinstance(env_id, str):
+        raise UserError(f"{source} names its env as {env_id!r}, not as an env id")
+    wanted = [*modules, *([env_id.split(":", 1)[0]] if ":" in env_id else [])]
+    missing = [m for m in dict.fromkeys(wanted) if m not in sys.modules]
+    if missing:
+        flags = " ".join(f"--import {m}" for m in missing)
+        raise UserError(
+            f"{source} was made with {flags}: coopac imports no module a file names (importing runs its code); "
+            f"if you trust it, pass {flags} (in Python: import it first)"
+        )
 
 
 def settle(cfg):

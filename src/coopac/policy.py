@@ -255,7 +255,7 @@ def load_policy(path: str, checkpoint: str = "latest", seed: int | None = None) 
         raise UserError(f"{directory}/config.json is not a coopac config ({exc})") from None
     from coopac import plugins
 
-    plugins.load(cfg.imports)  # the run's own methods and environments
+    plugins.require(cfg.imports, cfg.env, directory)  # the run's own methods and environments
     if cfg.algo not in methods.available():
         raise UserError(
             f"{directory} was trained with method {cfg.algo!r}, which is not registered here; "
@@ -293,7 +293,7 @@ def load_policy(path: str, checkpoint: str = "latest", seed: int | None = None) 
         "hidden": list(cfg.hidden),
         "source": directory,
         "eval_episodes": cfg.eval_episodes,
-        "imports": list(cfg.imports),  # an exported policy imports them again: its method's and env's plugins
+        "imports": list(cfg.imports),  # the plugins of its method and env, which a loader must have imported
     }
     return Policy(trees["actor"], critic, method.selection, cfg.env, low, high, info)
 
@@ -317,7 +317,7 @@ def _load_export(path: str) -> Policy:
     }
     from coopac import plugins
 
-    plugins.load(info.get("imports") or ())  # so that gym.make(policy.env_id) works for a plugin's env
+    plugins.require(info.get("imports", []), meta.get("env_id"), path)  # so that gym.make(policy.env_id) works
     return Policy(
         actor,
         critic,

@@ -61,7 +61,7 @@ def _cache_path() -> str:
 def random_return(env_id: str) -> float:
     """The random-policy return of ``env_id``: the table above, else computed once and cached on disk. An id
     a plugin replaced is reported as ``"Pendulum-v1 [module]"``: computed from the env as registered now
-    (the report imports the runs' plugins), cached under that name."""
+    (with the plugin imported), cached under that name."""
     if env_id in RANDOM_RETURNS:
         return RANDOM_RETURNS[env_id]
     path = _cache_path()

@@ -39,8 +39,9 @@ Definitions (written into every report):
     random) per (env, method) task, random = the env's uniform-random-policy return (``coopac.stats``), base
     = the mean final return of that task's base method, so the base scores 1 and a score depends on its
     own task's runs only; ``minmax`` (x - min) / (max - min) over the env's runs in the report; ``none``;
-  * plugins: the modules the runs recorded (``--import`` at train time) are imported, and ``--import`` adds
-    more, so a plugin's method and env are known (its env's random-policy return for ``--normalise base``);
+  * plugins: a run trained with ``--import MODULE`` is read only where MODULE is imported here (``--import``):
+    coopac imports no module a run directory names, so a report runs no code of the runs it reads; such a
+    run is left out, saying so, otherwise;
   * aggregates (IQM with 95% stratified-bootstrap intervals, probability of improvement of each coop
     variant over its base, performance profiles; rliable) use only cells with at least ``--min-seeds``
     seeds (default 3: the bootstrap resamples seeds), and are left out, saying why, where none has.
@@ -138,6 +139,8 @@ def make_report(
     from coopac import plugins
 
     plugins.load(list(imports))  # the plugins that register the runs' methods and envs, before reading them
+    if imports and not isinstance(imports, (list, tuple)):
+        raise UserError(f"imports must be a list of module names, got {imports!r}")
     skipped: list = []
     runs = scan(root, skipped)
     if not runs and skipped:  # there are runs, none usable: say why, as the report's Skipped section would
@@ -146,11 +149,6 @@ def make_report(
         raise UserError(f"no usable run below {root!r}: {path}: {reason}{more}")
     if not runs:
         raise UserError(f"no run directories (with config.json) below {root!r}")
-    recorded = sorted({m for r in runs for m in r.imports} - set(imports))
-    if recorded:  # what the runs recorded, then the runs read again with their methods known
-        plugins.load(recorded)
-        skipped = []
-        runs = scan(root, skipped)
     rundir.check_out_dir(out)
     os.makedirs(out, exist_ok=True)
     stage = tempfile.mkdtemp(dir=out, prefix=".tmp-report-")  # every file first here: all of them or none

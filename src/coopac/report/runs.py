@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from coopac import rundir
+from coopac import plugins, rundir
 from coopac.config import RECORDED_BEFORE_FIELD, Config
 from coopac.errors import UserError
 
@@ -66,7 +66,6 @@ class Run:
     settings: dict = field(default_factory=dict)  # the config keys that define the experiment (SETTING_KEYS)
     tag: str = ""  # what sets this run's experiment apart from the others of its method (label_settings)
     coop_tag: str = ""  # likewise among the collaborative-loss settings of its variant
-    imports: list = field(default_factory=list)  # the plugin modules the run recorded (config.json)
     segments: list[dict] = field(default_factory=list)  # segments.jsonl, else one derived from config.json
     replaced: list[dict] = field(default_factory=list)  # replaced.json: rows a rerun from zero replaced
 
@@ -238,12 +237,16 @@ def _read_run(dirpath: str, skipped: list) -> Run | None:
             int(cfg["steps"]),
             int(cfg["eval_every"]),
             settings=settings_of(cfg, record.get("method")),
-            imports=[m for m in cfg.get("imports") or [] if isinstance(m, str)],
         )
         if run.eval_every < 1 or run.steps < 1:
             raise ValueError
     except (UserError, KeyError, TypeError, ValueError):
         skipped.append((os.path.join(dirpath, "config.json"), "unreadable config.json; run left out"))
+        return None
+    try:  # its plugins imported here (--import), never by the report: reading runs no code
+        plugins.require(cfg.get("imports") or [], cfg["env"], dirpath)
+    except UserError as exc:
+        skipped.append((os.path.join(dirpath, "config.json"), f"{exc}; run left out"))
         return None
     run.done = os.path.exists(os.path.join(dirpath, "done.json"))
     run.segments = rundir.read_segments(dirpath) or [
