@@ -141,6 +141,22 @@ def test_plugin_round_trip_in_fresh_processes(tmp_path):
     assert proc.returncode == 1 and "was made with --import myplug: coopac imports no module" in proc.stderr
 
 
+def test_a_name_that_would_share_or_leave_a_run_directory_is_refused():
+    """Method and variant names are letters, digits and _: a method "td3-I" would train into Our TD3 (I)'s
+    directory, a variant "x-p4" into variant x's with 4 pairs, "../x" outside --out."""
+    import dataclasses
+
+    from coopac import coop, methods
+    from coopac.methods import td3
+
+    for bad in ("td3-I", "x-p4", "../x", "x/y", "a b", "", "<b>", 3):
+        with pytest.raises(ValueError, match="name is letters, digits and _"):
+            methods.register(dataclasses.replace(td3.METHOD, name=bad))
+        with pytest.raises(ValueError, match="name is letters, digits and _"):
+            coop.register(coop.Variant(bad, None))
+        assert bad not in methods.available() and bad not in coop.names()
+
+
 def test_a_plugin_cannot_pass_for_a_built_in_method(tmp_path, monkeypatch):
     """Registering a taken name (td3) is refused, saying so, unless asked for with replace=True; the method's
     runs then record the plugin's module, not coopac's TD3."""

@@ -384,6 +384,21 @@ def test_report_lists_what_it_skipped(tmp_path):
     assert "1 row(s) ignored (line 22: unreadable)" in skipped and "non-finite return_mean at step 1000" in skipped
     assert os.path.join(bad, "metrics.csv") in skipped and "missing" in skipped
     assert "nan" not in open(written["table1.md"]).read().lower()
+    # what the pages print of a run is names: markup in a config.json's env, method or variant leaves it out
+    for env, label, algo, coop in (
+        ("Hopper-v5", "x", "<img src=x onerror=alert(1)>", "none"),
+        ("Hopper-v5", "y", "td3", "I|II"),
+        ("Hopper<b>-v5", "z", "td3", "none"),
+    ):
+        d = write_run(root, "Hopper-v5", label, algo, coop, 0, 1000, 50, [5.0] * 20)
+        record = json.load(open(os.path.join(d, "config.json")))
+        record["config"]["env"] = env
+        json.dump(record, open(os.path.join(d, "config.json"), "w"))
+    written = report.make_report(root, str(tmp_path / "rep2"), reps=100)
+    pages = "".join(open(written[name]).read() for name in ("table1.md", "table1.tex", "seeds.md", "summary.md"))
+    assert "<" not in pages and "|II" not in pages
+    skipped = open(written["report.md"]).read().split("**Skipped**")[1]
+    assert skipped.count("is not a name; run left out") == 3
 
 
 @pytest.mark.parametrize(

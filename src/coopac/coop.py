@@ -137,6 +137,9 @@ _MODULES: dict[str, str] = {}  # the module that registered each variant (this o
 def register(variant: Variant, replace: bool = False) -> Variant:
     """Add a variant; afterwards ``--coop NAME`` trains every method with it. A taken name is refused unless
     ``replace=True``; the registering module is recorded with every run of it (``module_of``)."""
+    from coopac.rundir import check_name
+
+    check_name(variant.name, "coop variant")
     if not replace and variant.name in _REGISTRY:
         raise ValueError(
             f"a coop variant named {variant.name!r} is already registered ({module_of(variant.name) or 'built in'}); "

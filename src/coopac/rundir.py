@@ -30,6 +30,19 @@ def final_window(steps: int, eval_every: int) -> int:
     return max(steps // 10, eval_every)
 
 
+NAME = re.compile(r"[A-Za-z0-9_]+")  # a method's or variant's name: a part of <method>[-<coop>][-p<n>]
+ENV_ID = re.compile(r"[\w.:-]+(/[\w.:-]+)?")  # gymnasium's [namespace/]name[-vN] (the namespace a directory)
+
+
+def check_name(name, what: str) -> None:
+    """``name`` can name ``what`` (a method, a variant): letters, digits and ``_``, so that the run
+    directory's label (``td3-II-p4``) is one directory that no other method, variant and pair count make."""
+    if not isinstance(name, str) or not NAME.fullmatch(name):
+        raise ValueError(
+            f"a {what}'s name is letters, digits and _ (it names run directories, joined by '-'), got {name!r}"
+        )
+
+
 def method_label(algo: str, coop: str, pairs: int | None) -> str:
     label = algo if coop == "none" else f"{algo}-{coop}"
     return label if pairs is None else f"{label}-p{pairs}"

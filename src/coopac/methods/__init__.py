@@ -22,6 +22,9 @@ def register(method: Method, replace: bool = False) -> Method:
     that is taken (a built-in such as ``td3``, or another plugin's) is refused unless ``replace=True``; the
     same file registering it again (a script that its own run imports as a module) is the same definition.
     The registering module is recorded with every run of the method (``module_of``)."""
+    from coopac.rundir import check_name
+
+    check_name(method.name, "method")
     caller = sys._getframe(1).f_globals
     again = _FILES.get(method.name) is not None and _FILES.get(method.name) == caller.get("__file__")
     if not replace and not again and (method.name in ALGOS or method.name in _REGISTRY):

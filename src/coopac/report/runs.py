@@ -243,6 +243,12 @@ def _read_run(dirpath: str, skipped: list) -> Run | None:
     except (UserError, KeyError, TypeError, ValueError):
         skipped.append((os.path.join(dirpath, "config.json"), "unreadable config.json; run left out"))
         return None
+    if not all(isinstance(x, str) for x in (cfg["env"], run.algo, run.coop)) or not (
+        rundir.ENV_ID.fullmatch(cfg["env"]) and rundir.NAME.fullmatch(run.algo) and rundir.NAME.fullmatch(run.coop)
+    ):  # what the tables and pages print: names only, never markup
+        reason = f"env {cfg['env']!r}, method {run.algo!r} or variant {run.coop!r} is not a name; run left out"
+        skipped.append((os.path.join(dirpath, "config.json"), reason))
+        return None
     try:  # its plugins imported here (--import), never by the report: reading runs no code
         plugins.require(cfg.get("imports") or [], cfg["env"], dirpath)
     except UserError as exc:
