@@ -5,6 +5,7 @@ import io
 import json
 import math
 import os
+import re
 import shutil
 import sys
 
@@ -394,9 +395,15 @@ def test_report_lists_what_it_skipped(tmp_path):
         record = json.load(open(os.path.join(d, "config.json")))
         record["config"]["env"] = env
         json.dump(record, open(os.path.join(d, "config.json"), "w"))
+    # and a value it records is printed without its markup: a method argument, a segment's CPU kind
+    d = write_run(root, "Hopper-v5", "td3-hostile", "td3", "none", 0, 1000, 50, [5.0] * 20, method_args={"x": "<b>"})
+    with open(os.path.join(d, "segments.jsonl"), "w") as f:
+        f.write(json.dumps({"first_step": 0, "versions": {"cpu": "<i>k</i>"}}) + "\n")
     written = report.make_report(root, str(tmp_path / "rep2"), reps=100)
-    pages = "".join(open(written[name]).read() for name in ("table1.md", "table1.tex", "seeds.md", "summary.md"))
-    assert "<" not in pages and "|II" not in pages
+    names = ("table1.md", "table1.tex", "seeds.md", "summary.md", "provenance.md", "report.md")
+    pages = "".join(open(written[name]).read() for name in names)
+    assert "<" not in pages and not re.search(r"(?<!\\)\|II", pages)  # | escaped: no table cell broken
+    assert "TD3 [args x=?b?]" in pages and "&lt;i&gt;k&lt;/i&gt; (1)" in open(written["provenance.md"]).read()
     skipped = open(written["report.md"]).read().split("**Skipped**")[1]
     assert skipped.count("is not a name; run left out") == 3
 

@@ -71,6 +71,7 @@ from coopac.report.render import (
     BOLD_CAPTIONS,
     latex,
     markdown,
+    md_text,
     provenance_markdown,
     published_markdown,
     readings_markdown,
@@ -209,7 +210,8 @@ def _build(root, runs, skipped, stage, reps, min_seeds, normalise, bold, interva
             parts.append(f"![{algo} learning curves](curves_{algo}.png)\n")
             out.written.append(f"curves_{algo}.png")
     if skipped:
-        parts += ["**Skipped**:", ""] + [f"- `{path}`: {reason}" for path, reason in skipped] + [""]
+        parts += ["**Skipped**:", ""]
+        parts += [f"- `{path.replace('`', chr(39))}`: {md_text(reason)}" for path, reason in skipped] + [""]
     out.write("report.md", "\n".join(parts))
     return out.written
 

@@ -24,6 +24,13 @@ INTERVAL_TEXT = {
 }
 
 
+def md_text(text) -> str:
+    """Text from the runs' files as Markdown prints it, never as markup: on one line, HTML's ``& < >`` as
+    entities, a table's ``|`` escaped."""
+    text = " ".join(str(text).split())
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace("|", "\\|")
+
+
 def bold_caption(bold: str, interval: str = "welch") -> str:
     return BOLD_CAPTIONS[bold].format(interval="Welch" if interval == "welch" else "bootstrap")
 
@@ -89,7 +96,7 @@ def latex(rows, envs, title: str, runs: list[Run], bold: str = "interval", inter
     lines.append("% " + title + " -- " + budget_note(runs))
     lines.append("\\begin{tabular}{l" + "c" * len(envs) + "}")
     lines.append("\\toprule")
-    lines.append(" & ".join(["Method"] + envs) + " \\\\")
+    lines.append(" & ".join(["Method"] + [e.replace("_", "\\_") for e in envs]) + " \\\\")
     lines.append("\\midrule")
     for row in rows:
         cells, better, diffs = row.cells, row.better, row.diffs
@@ -291,7 +298,7 @@ def provenance_markdown(runs: list[Run]) -> str:
                 kinds.setdefault(v.get("cpu") or "unrecorded", set()).add(r.seed)
                 if v.get("git"):
                     commits.add(v["git"][:8])
-        kind_text = ", ".join(f"{k} ({len(v)})" for k, v in sorted(kinds.items()))
+        kind_text = ", ".join(f"{md_text(k)} ({len(v)})" for k, v in sorted(kinds.items(), key=lambda kv: str(kv[0])))
         lines.append(
             f"| {name} | {env} | {len(members)} | {count} | {kind_text} | {len(commits) or 'unrecorded'} | {derived} |"
         )

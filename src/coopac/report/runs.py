@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import warnings
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -166,7 +167,8 @@ def _setting_text(key: str, value) -> str:
         value = "-".join(map(str, value))
     elif isinstance(value, dict):
         value = ",".join(f"{k}={v}" for k, v in sorted(value.items())) or "default"
-    return f"{SETTING_NAMES.get(key, key)} {value}"
+    # a recorded value as the pages print it: no character of markup (a file's text), each such one as ?
+    return re.sub(r"[^\w.+:/=, -]", "?", f"{SETTING_NAMES.get(key, key)} {value}")
 
 
 def _differing(runs: list[Run], keys) -> list[str]:
