@@ -108,3 +108,19 @@ def small_flags(quiet: bool = True, **kw) -> list[str]:
 @pytest.fixture
 def make_config(tmp_path):
     return lambda **kw: small_config(tmp_path, **kw)
+
+
+def declare_huge(path: str, member: str | None = None) -> None:
+    """Rewrite one member of the .npz at ``path`` (default: the first) to declare 10**12 float32 (4 TB) over
+    64 bytes: a header that claims more than the file holds."""
+    import io
+    import zipfile
+
+    with zipfile.ZipFile(path) as z:
+        items = [(i.filename, z.read(i.filename)) for i in z.infolist()]
+    member = member or items[0][0]
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "<f4", "fortran_order": False, "shape": (10**12,)})
+    with zipfile.ZipFile(path, "w") as z:
+        for name, data in items:
+            z.writestr(name, header.getvalue() + b"\0" * 64 if name == member else data)

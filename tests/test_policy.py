@@ -9,7 +9,7 @@ import warnings
 
 import numpy as np
 import pytest
-from conftest import small_config, small_flags
+from conftest import declare_huge, small_config, small_flags
 
 from coopac import load_policy
 from coopac.cli import main
@@ -354,10 +354,16 @@ def test_export_never_replaces_a_run_and_writes_both_files_or_neither(trained, t
 def test_a_truncated_policy_file_is_one_line(trained, tmp_path, capsys):
     out = tmp_path / "p.npz"
     assert main(["export", trained["td3"], "--out", str(out)]) == 0
-    out.write_bytes(out.read_bytes()[:200])
+    whole = out.read_bytes()
+    out.write_bytes(whole[:200])
     assert main(["eval", str(out), "--env-seed", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "is not a coopac policy file" in err[0]
+    out.write_bytes(whole)
+    declare_huge(str(out))  # a header claiming 4 TB: refused before anything is allocated
+    assert main(["eval", str(out), "--env-seed", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is not a coopac policy file" in err[0] and "the file holds 64" in err[0]
 
 
 def test_export_on_a_full_disk_is_one_line_and_leaves_nothing(trained, tmp_path, capsys, monkeypatch):

@@ -13,7 +13,7 @@ import time
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import small_flags
+from conftest import declare_huge, small_flags
 
 from coopac import checkpoint as ckpt
 from coopac import rundir
@@ -171,6 +171,11 @@ def test_truncated_newest_checkpoint_falls_back_to_the_older_one(finished_run, c
     assert "seed 0: checkpoint" in err and "corrupted or truncated" in err and "falling back" in err
     assert open(os.path.join(finished_run, "metrics.csv")).read() == metrics
     ckpt.load(os.path.join(finished_run, "checkpoint"), 400)  # rewritten whole
+    # a header that declares more than the file holds is damage, never an allocation (was a MemoryError)
+    for step in (200, 400):
+        declare_huge(os.path.join(finished_run, "checkpoint", f"step-{step}", "state.npz"))
+    rc, err = _resume_error(capsys, finished_run)
+    assert rc == 2 and "declares (1000000000000,) float32 (4000000000000 bytes); the file holds 64" in err
     # both torn: refused, nothing changed
     for step in (200, 400):
         p = os.path.join(finished_run, "checkpoint", f"step-{step}", "state.npz")

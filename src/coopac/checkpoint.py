@@ -216,7 +216,7 @@ def load_best(root: str) -> tuple[dict, dict]:
     try:
         with open(os.path.join(directory, "meta.json")) as f:
             meta = json.load(f)
-        state = _load_npz(os.path.join(directory, "state.npz"))
+        state = load_npz(os.path.join(directory, "state.npz"))
     except (OSError, ValueError, zipfile.BadZipFile, EOFError, RecursionError) as exc:
         raise UserError(f"checkpoint {directory} is missing or damaged ({type(exc).__name__}: {exc})") from None
     if not isinstance(meta, dict) or meta.get("format") not in READABLE_FORMATS:
@@ -238,8 +238,8 @@ def load(root: str, step: int) -> tuple[dict, dict, dict]:
     try:
         with open(os.path.join(directory, "meta.json")) as f:
             meta = json.load(f)
-        state = _load_npz(os.path.join(directory, "state.npz"))
-        host = _load_npz(os.path.join(directory, "host.npz"))
+        state = load_npz(os.path.join(directory, "state.npz"))
+        host = load_npz(os.path.join(directory, "host.npz"))
     except (OSError, ValueError, zipfile.BadZipFile, EOFError, RecursionError) as exc:
         if "allow_pickle" in str(exc):  # NumPy's own text would advise loading it unsafely
             raise UserError(
@@ -251,7 +251,41 @@ def load(root: str, step: int) -> tuple[dict, dict, dict]:
     return migrate_state(state, meta["format"]), host, meta
 
 
-def _load_npz(path: str) -> dict[str, np.ndarray]:
-    # allow_pickle=False: an object array (the only way an .npz can carry a pickle) raises ValueError.
-    with np.load(path, allow_pickle=False) as data:
+def load_npz(path: str) -> dict[str, np.ndarray]:
+    """The arrays of an ``.npz`` that coopac wrote (``np.savez``: members stored, not compressed), each read
+    only after its header shows no more bytes than the file holds for it, so that a damaged or hostile header
+    cannot make coopac allocate what the file does not hold; ``allow_pickle=False``: an object array (the
+    only way an .npz can carry a pickle) raises ValueError. Damage raises ValueError or zipfile's errors."""
+    size = os.path.getsize(path)
+    if zipfile.is_zipfile(path):
+        with zipfile.ZipFile(path) as z:
+            for info in z.infolist():
+                if info.compress_type != zipfile.ZIP_STORED or info.compress_size != info.file_size:
+                    raise ValueError(f"{info.filename} is compressed; coopac stores its arrays")
+                if info.header_offset + info.file_size > size:
+                    raise ValueError(f"{info.filename} ends past the end of the file")
+                with z.open(info) as f:
+                    _check_npy_header(f, info.file_size, info.filename)
+    else:
+        with open(path, "rb") as f:
+            if f.read(6) == b"\x93NUMPY":  # a bare .npy in an .npz's place: np.load would read it
+                f.seek(0)
+                _check_npy_header(f, size, path)
+    data = np.load(path, allow_pickle=False)
+    if not isinstance(data, np.lib.npyio.NpzFile):
+        raise ValueError(f"{path} is a single array, not an .npz archive")
+    with data:
         return {name: data[name] for name in data.files}
+
+
+def _check_npy_header(f, size: int, name: str) -> None:
+    """The .npy header at ``f`` declares exactly the ``size`` bytes there are (an object array aside: its
+    pickle is refused by np.load)."""
+    version = np.lib.format.read_magic(f)
+    if version not in ((1, 0), (2, 0)):
+        raise ValueError(f"{name}: .npy format {version} is not one that numpy's savez writes")
+    read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+    shape, _, dtype = read(f)
+    declared = int(np.prod(shape, dtype=object)) * dtype.itemsize
+    if not dtype.hasobject and f.tell() + declared != size:
+        raise ValueError(f"{name} declares {shape} {dtype} ({declared} bytes); the file holds {size - f.tell()}")

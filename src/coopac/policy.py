@@ -300,8 +300,7 @@ def load_policy(path: str, checkpoint: str = "latest", seed: int | None = None) 
 
 def _load_export(path: str) -> Policy:
     try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {name: data[name] for name in data.files}
+        arrays = ckpt.load_npz(path)
         meta = json.loads(bytes(arrays.pop("meta")).decode())
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, RecursionError) as exc:
         raise UserError(f"{path!r} is not a coopac policy file ({type(exc).__name__}: {exc})") from None
