@@ -1,6 +1,7 @@
 """Crash safety: SIGKILL at several points (one inside a checkpoint write), resume in a new process, and
 the final metrics and parameters equal an uninterrupted run bit for bit. Safe loading of checkpoints."""
 
+import io
 import json
 import os
 import pickle
@@ -182,6 +183,26 @@ def test_truncated_newest_checkpoint_falls_back_to_the_older_one(finished_run, c
         open(p, "wb").write(open(p, "rb").read()[:100])
     rc, err = _resume_error(capsys, finished_run)
     assert rc == 2 and "no checkpoint that every seed has intact" in err
+
+
+def test_a_damaged_replay_file_is_one_line_and_leaves_the_run(finished_run, capsys):
+    """The replay file is part of what a resume continues: one that is not an .npy array (which numpy would
+    take for a pickle), or whose header declares more rows than it holds, is one line, the run unchanged."""
+    os.remove(os.path.join(finished_run, "done.json"))  # as if stopped after its last checkpoint
+    path = os.path.join(finished_run, "replay", "transitions.npy")
+    whole = open(path, "rb").read()
+    files = {n: open(os.path.join(finished_run, n), "rb").read() for n in ("metrics.csv", "segments.jsonl")}
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "<f4", "fortran_order": False, "shape": (10**9, 9)})
+    for damaged, why in ((b"garbage\n", "not an .npy array"), (header.getvalue(), "mmap length is greater")):
+        open(path, "wb").write(damaged)
+        rc, err = _resume_error(capsys, finished_run)
+        assert rc == 2 and len(err.splitlines()) == 1 and f"replay file {path} is damaged ({why}" in err, err
+        assert "pickle" not in err
+        assert all(open(os.path.join(finished_run, n), "rb").read() == b for n, b in files.items())
+    open(path, "wb").write(whole)
+    rc, err = _resume_error(capsys, finished_run)
+    assert rc == 0, err
 
 
 def test_checkpoint_of_another_config_is_refused(finished_run, capsys):

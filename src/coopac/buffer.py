@@ -78,12 +78,21 @@ class ReplayBuffer:
             path = os.path.join(directory, FILE)
             if not os.path.exists(path) and os.path.exists(os.path.join(directory, "obs.npy")):
                 _migrate_field_files(directory, self.layout, full)
-            if os.path.exists(path):
-                _grow(path, full, grown_from)
             mode = "r+" if os.path.exists(path) else "w+"
             if mode == "w+":
                 _check_space(directory, path, full)
-            self.rows = np.lib.format.open_memmap(path, mode=mode, dtype=np.float32, shape=full)
+            try:
+                if mode == "r+":
+                    with open(path, "rb") as f:
+                        if f.read(6) != b"\x93NUMPY":  # (numpy would take it for a pickle, and say so)
+                            raise ValueError("not an .npy array")
+                    _grow(path, full, grown_from)
+                self.rows = np.lib.format.open_memmap(path, mode=mode, dtype=np.float32, shape=full)
+            except ValueError as exc:  # not .npy, or a header that declares more rows than the file has
+                raise UserError(
+                    f"replay file {path} is damaged ({exc}); the run is left as it is: restore the file, or "
+                    "start again with --overwrite"
+                ) from None
             if self.rows.shape != full:
                 shape = self.rows.shape
                 del self.rows
