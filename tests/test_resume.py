@@ -205,6 +205,39 @@ def test_a_damaged_replay_file_is_one_line_and_leaves_the_run(finished_run, caps
     assert rc == 0, err
 
 
+def test_a_checkpoint_whose_counters_do_not_hold_is_damage(finished_run, capsys):
+    """meta.json's counters are what the resumed run samples with: a replay buffer that says more rows than
+    it holds (once sampled past its end, silently) or a step that is not the checkpoint's is damage, so the
+    older checkpoint is resumed and the run ends as it did."""
+    metrics = open(os.path.join(finished_run, "metrics.csv")).read()
+    os.remove(os.path.join(finished_run, "done.json"))
+    path = os.path.join(finished_run, "checkpoint", "step-400", "meta.json")
+    whole = json.load(open(path))
+    for change in ({"buffer": {**whole["buffer"], "size": 10**9}}, {"buffer": {**whole["buffer"], "pos": -1}},
+                   {"t": 200}, {"iteration": True}, {"buffer": None}):  # fmt: skip
+        json.dump({**whole, **change}, open(path, "w"))
+        rc, err = _resume_error(capsys, finished_run)
+        assert rc == 0 and "step-400 is damaged: its counters" in err and "falling back" in err, (change, err)
+        assert open(os.path.join(finished_run, "metrics.csv")).read() == metrics
+        assert json.load(open(path)) == whole  # the run re-reached step 400 and wrote it whole
+        os.remove(os.path.join(finished_run, "done.json"))
+    # the count of evaluations seeds the evaluation episodes: one the run did not make is refused
+    json.dump({**whole, "eval_index": 7}, open(path, "w"))
+    rc, err = _resume_error(capsys, finished_run)
+    assert rc == 2 and "is damaged: it counts 7 evaluations at step 400, where the run made 2" in err
+    assert open(os.path.join(finished_run, "metrics.csv")).read() == metrics
+    # an RNG or env state that does not restore (another MuJoCo attribute than its fields: refused) is one line
+    for change in ({"rng": {"bit_generator": "PCG64", "state": {"state": "x", "inc": 1}}}, {"env": {"state": 1}},
+                   {"env": {**whole["env"], "mujoco": {"__class__": 0}}}):  # fmt: skip
+        json.dump({**whole, **change}, open(path, "w"))
+        rc, err = _resume_error(capsys, finished_run)
+        assert rc == 2 and len(err.splitlines()) == 1 and "is damaged: its host state does not restore" in err, err
+        assert open(os.path.join(finished_run, "metrics.csv")).read() == metrics
+    json.dump(whole, open(path, "w"))
+    rc, err = _resume_error(capsys, finished_run)
+    assert rc == 0 and open(os.path.join(finished_run, "metrics.csv")).read() == metrics
+
+
 def test_checkpoint_of_another_config_is_refused(finished_run, capsys):
     import json
 

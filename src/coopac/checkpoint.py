@@ -248,7 +248,33 @@ def load(root: str, step: int) -> tuple[dict, dict, dict]:
         raise UserError(f"checkpoint {directory} is corrupted or truncated ({type(exc).__name__}: {exc})") from None
     if not isinstance(meta, dict) or meta.get("format") not in READABLE_FORMATS or meta.get("step") != step:
         raise UserError(f"checkpoint {directory} has an unknown format")
+    if not _counters_hold(meta, step):
+        raise UserError(
+            f"checkpoint {directory} is damaged: its counters (t, iteration, eval_index, buffer "
+            f"{meta.get('buffer')!r}) are not those of a run at step {step}"
+        )
     return migrate_state(state, meta["format"]), host, meta
+
+
+def _counters_hold(meta: dict, step: int) -> bool:
+    """What ``save`` writes of a run at ``step`` holds: counts >= 0, and the replay buffer's size and position
+    those of ``added`` rows in a ring of ``capacity`` (a buffer that says more rows than it holds would be
+    sampled past its end, silently)."""
+
+    def count(x) -> bool:
+        return isinstance(x, int) and not isinstance(x, bool) and x >= 0
+
+    buffer = meta.get("buffer")
+    if meta.get("t") != step or not (count(meta.get("iteration")) and count(meta.get("eval_index"))):
+        return False
+    if not isinstance(buffer, dict):
+        return False
+    capacity, size, pos = buffer.get("capacity"), buffer.get("size"), buffer.get("pos")
+    added = buffer.get("added", size)  # checkpoints from before the undo log: never wrapped
+    if not (count(capacity) and count(size) and count(pos) and count(added)):
+        return False
+    assert isinstance(capacity, int) and isinstance(size, int) and isinstance(added, int)
+    return capacity >= 1 and size == min(added, capacity) and pos == added % capacity
 
 
 def load_npz(path: str) -> dict[str, np.ndarray]:

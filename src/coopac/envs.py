@@ -190,6 +190,8 @@ def set_env_state(env: gym.Env, snap: dict) -> None:
     elif "mujoco" in snap:
         data = inner.data
         for name, value in snap["mujoco"].items():
+            if name not in MUJOCO_FIELDS:  # what get_env_state writes, never another attribute of mjData
+                raise ValueError(f"{name!r} is not a MuJoCo field a checkpoint holds")
             if name == "time":
                 data.time = float(value)
             else:

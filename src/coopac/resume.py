@@ -309,6 +309,15 @@ def check_written_by(meta: dict, run_key: dict, root: str, budgets: frozenset[in
             f"checkpoint in {root} was written by a different config ({', '.join(changed[:4])}): config.json was "
             "edited after the run started; put it back to resume. The run is left as it is"
         )
+    every, step = run_key.get("eval_every"), meta.get("t")
+    if isinstance(every, int) and every > 0 and isinstance(step, int):
+        ends = {b for b in {*budgets, run_key.get("steps")} if isinstance(b, int) and b <= step and b % every}
+        made = step // every + len(ends)  # an evaluation at every multiple and at the end of each budget
+        if meta.get("eval_index") != made:  # the count seeds the evaluation episodes: another count, other numbers
+            raise UserError(
+                f"checkpoint in {root} is damaged: it counts {meta.get('eval_index')!r} evaluations at step {step}, "
+                f"where the run made {made}; the run is left as it is"
+            )
     if meta.get("version") != coopac.__version__:
         raise UserError(
             f"checkpoint in {root} was written by coopac {meta.get('version')}, this is {coopac.__version__}: "

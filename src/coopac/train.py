@@ -241,7 +241,13 @@ class Trainer:
             arrays, host, meta = intact[s][step]
             resume_mod.check_written_by(meta, self.cfg.run_key(), r, budgets[s])
             per_seed.append(ckpt.unflatten_like(template, arrays, r))
-            self.collector.restore(s, host, meta)
+            try:
+                self.collector.restore(s, host, meta)
+            except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:  # a damaged meta.json
+                raise UserError(
+                    f"checkpoint in {r} is damaged: its host state does not restore ({type(exc).__name__}: {exc}); "
+                    "the run is left as it is"
+                ) from None
             self.t, self.iteration, self.evaluator.index = meta["t"], meta["iteration"], meta["eval_index"]
         self.saved_at = self.t
         self.states = self.seeds.from_trees(per_seed)
