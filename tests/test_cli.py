@@ -179,11 +179,14 @@ def test_no_progress_bar_is_drawn_into_a_file(capsys, tmp_path):
 
 def test_the_config_and_the_help_load_no_jax():
     """The plain configuration dataclass and `coopac --help` stay light: JAX (and matplotlib) load only
-    where a command computes."""
+    where a command computes, and a subcommand's module (sweep, report, reproduce; numpy with the report's
+    statistics) only where that command is run: not for `--help`, not for `coopac train`."""
+    heavy = ("jax", "matplotlib", "ray", "numpy", "coopac.sweep", "coopac.report", "coopac.reproduce")
     code = (
         "import sys; import coopac.config; light = 'jax' not in sys.modules; "
-        "from coopac.cli import build_parser; build_parser().format_help(); "
-        "print(light, sorted(m for m in ('jax', 'matplotlib', 'ray') if m in sys.modules))"
+        "from coopac.cli import build_parser; build_parser().format_help(); build_parser('train'); "
+        f"print(light, sorted(m for m in {heavy!r} if m in sys.modules)); "
+        "build_parser('report'); print(sorted(m for m in ('coopac.report', 'coopac.sweep') if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "True []"
+    assert out.split("\n")[:2] == ["True []", "['coopac.report']"]

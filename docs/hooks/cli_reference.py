@@ -15,9 +15,9 @@ def _subparsers(parser):
 
 def reference() -> str:
     os.environ["COLUMNS"] = "110"  # argparse wraps help to this width
-    from coopac.cli import build_parser
+    from coopac.cli import ALL, build_parser
 
-    parser = build_parser()
+    parser = build_parser(ALL)
     parts = ["### coopac", "", "```text", parser.format_help().rstrip(), "```", ""]
     for name, sub in _subparsers(parser):
         parts += [f"### coopac {name}", "", "```text", sub.format_help().rstrip(), "```", ""]

@@ -1,4 +1,4 @@
-"""Command line: ``coopac train | sweep | report | eval | export`` (also ``python -m coopac``).
+"""Command line: ``coopac train | eval | export | sweep | report | reproduce`` (also ``python -m coopac``).
 
 Every :class:`coopac.config.Config` field is a flag of ``train`` (``hidden`` -> ``--hidden 256,256``).
 Bad input prints one line ``coopac: error: ...`` and exits with status 2.
@@ -6,6 +6,8 @@ Bad input prints one line ``coopac: error: ...`` and exits with status 2.
 
 from __future__ import annotations
 
+import argparse
+import importlib
 import os
 import sys
 
@@ -13,8 +15,20 @@ from coopac import plugins
 from coopac.errors import BUSY, BusyError, NumericalError, StorageError, UserError
 from coopac.flags import Parser, add_config_flags, add_stop_by_flag, strict_int
 
+# The subcommands that live in modules of their own: name -> (module, one-line help). A module is imported, and
+# its flags added (its ``add_arguments(parser)``), only for the command being run, so that ``coopac --help``
+# and ``coopac train`` import none of them; ``build_parser(ALL)`` builds every one (the CLI reference).
+COMMANDS = {
+    "sweep": ("coopac.sweep", "run a grid of envs x algos x coop variants x seeds"),
+    "report": ("coopac.report", "tables (paper's Table 1/2 shape), rliable aggregates and curves"),
+    "reproduce": ("coopac.reproduce", "the seed paper's experiment: campaigns as data, run, status, collect"),
+}
+ALL = "*"
 
-def build_parser() -> Parser:
+
+def build_parser(command: str | None = None) -> Parser:
+    """coopac's parser, with the flags of ``command`` (a name of COMMANDS; ``ALL``: of every one; None: of the
+    commands defined here only, which is all ``coopac --help`` shows)."""
     parser = Parser(
         prog="coopac",
         description="Competitive-cooperative actor-critic reinforcement learning "
@@ -24,13 +38,12 @@ def build_parser() -> Parser:
     _add_train(sub)
     _add_eval(sub)
     _add_export(sub)
-    from coopac import report as report_mod
-    from coopac import reproduce as reproduce_mod
-    from coopac import sweep as sweep_mod
-
-    sweep_mod.add_parser(sub)
-    report_mod.add_parser(sub)
-    reproduce_mod.add_parser(sub)
+    for name, (module, text) in COMMANDS.items():
+        p = sub.add_parser(name, help=text, formatter_class=argparse.RawDescriptionHelpFormatter)
+        if command in (name, ALL):
+            mod = importlib.import_module(module)
+            p.description = mod.__doc__  # its --help shows the module's docstring as written
+            mod.add_arguments(p)
     return parser
 
 
@@ -273,7 +286,9 @@ def cmd_train(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     try:
-        args = build_parser().parse_args(argv)
+        argv = sys.argv[1:] if argv is None else argv
+        command = next((a for a in argv if not a.startswith("-")), None)  # coopac's own options are -h alone
+        args = build_parser(command).parse_args(argv)
         plugins.load(getattr(args, "imports", None) or [])
         handler = {"train": cmd_train}.get(args.command) or args.handler
         return handler(args)

@@ -26,11 +26,6 @@ class Parser(argparse.ArgumentParser):
         raise UserError(message)
 
 
-def add_command(sub, name: str, help: str, doc: str) -> argparse.ArgumentParser:
-    """A subcommand whose ``--help`` shows ``doc`` (its module's docstring) as written."""
-    return sub.add_parser(name, help=help, description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
-
-
 def add_stop_by_flag(p, what: str) -> None:
     """``--stop-by WHEN`` (a deadline, seconds since the epoch once parsed: ``coopac.stopping``)."""
     from coopac.stopping import parse_deadline

@@ -31,7 +31,7 @@ import shutil
 from coopac import paper, plugins, rundir
 from coopac.config import Config, parse_seeds
 from coopac.errors import StorageError, UserError, storage_error
-from coopac.flags import Parser, add_command, add_config_flags, add_stop_by_flag, config_from_args
+from coopac.flags import Parser, add_config_flags, add_stop_by_flag, config_from_args
 
 KEPT_FILES = ("config.json", "metrics.csv", "timing.csv", "done.json", rundir.SEGMENTS)
 REPLACED = "replaced.json"  # what collect replaced: the evidence's rows that a rerun from zero differed from
@@ -625,8 +625,8 @@ def status_text(
 
 
 # -- command ------------------------------------------------------------------------------------------------
-def add_parser(sub) -> None:
-    p = add_command(sub, "reproduce", "the seed paper's experiment: campaigns as data, run, status, collect", __doc__)
+def add_arguments(p) -> None:
+    """``coopac reproduce``'s flags, on the parser ``coopac.cli`` made for it."""
     cmds = p.add_subparsers(dest="reproduce_command", required=True, parser_class=Parser)
     cmds.add_parser("list", help="the campaigns and the paper's cells with their published numbers")
     for name, text in (

@@ -34,7 +34,7 @@ from typing import NamedTuple
 from coopac import plugins, rundir, stopping
 from coopac.config import Config
 from coopac.errors import BUSY, UserError
-from coopac.flags import add_command, add_config_flags, add_stop_by_flag, config_from_args, given_fields, strict_int
+from coopac.flags import add_config_flags, add_stop_by_flag, config_from_args, given_fields, strict_int
 
 SWEEP_DIR = ".sweep"
 
@@ -499,8 +499,8 @@ def parse_list(text: str) -> list[str]:
     return [x.strip() for x in text.split(",") if x.strip()]
 
 
-def add_parser(sub) -> None:
-    p = add_command(sub, "sweep", "run a grid of envs x algos x coop variants x seeds", __doc__)
+def add_arguments(p) -> None:
+    """``coopac sweep``'s flags, on the parser ``coopac.cli`` made for it."""
     p.add_argument("--envs", required=True, type=parse_list, help="comma-separated Gymnasium ids")
     p.add_argument("--algos", required=True, type=parse_list, help="comma-separated base methods")
     p.add_argument(

@@ -56,7 +56,6 @@ import warnings
 
 from coopac import paper, rundir, stats
 from coopac.errors import StorageError, UserError, storage_error
-from coopac.flags import add_command
 from coopac.report.aggregates import (
     aggregates,
     aggregates_markdown,
@@ -273,8 +272,8 @@ def _aggregates(out: _Stage, runs, reps, min_seeds, normalise) -> tuple[dict | N
     return agg, part
 
 
-def add_parser(sub) -> None:
-    p = add_command(sub, "report", "tables (paper's Table 1/2 shape), rliable aggregates and curves", __doc__)
+def add_arguments(p) -> None:
+    """``coopac report``'s flags, on the parser ``coopac.cli`` made for it."""
     p.add_argument("runs", nargs="?", default=None, help="root of the run directories (e.g. runs/)")
     p.add_argument(
         "--storage", default=None, metavar="URI", help="read the runs from storage instead (sweep --storage)"
