@@ -11,15 +11,15 @@ from coopac import learner as learner_mod
 from coopac import methods, nets, resources, seeds, value_net
 from coopac.config import Config
 from coopac.learner import Learner
-from coopac.methods.constants import resolve
+from coopac.methods.constants import resolve, resolve_method
 
 OBS, ACT, B = 3, 2, 16
 
 
 def make(algo="td3", coop="none", pairs=None, **kw):
     cfg = Config(algo=algo, env="Pendulum-v1", coop=coop, pairs=pairs, hidden=[16, 16], value_hidden=[16, 16], **kw)
-    consts = resolve(algo, "HalfCheetah-v5")
-    return Learner(methods.get(algo), coop_mod.get(coop), cfg, OBS, ACT, consts)
+    method, consts = resolve_method(algo, "HalfCheetah-v5")
+    return Learner(method, coop_mod.get(coop), cfg, OBS, ACT, consts)
 
 
 def batch_for(learner, seed=0):
@@ -411,3 +411,14 @@ def test_auto_seed_batching_follows_the_threads_a_process_may_use(monkeypatch):
     assert resources.seed_threads() == 2 and seeds.choose("auto") == "threads"
     assert seeds.choose("loop") == "loop"
     assert isinstance(seeds.runner(make(), "auto"), seeds.Threads)
+
+
+def test_a_learner_takes_the_method_resolved_for_its_constants():
+    """MC's num_critics sets its layout (``resolve_method``); a Learner given MC as registered with constants
+    that ask for another count would build the registered 3 critics: it refuses, saying what it takes."""
+    cfg = Config(algo="mc", env="Pendulum-v1", hidden=[16, 16])
+    consts = resolve("mc", "HalfCheetah-v5", {"num_critics": "5"})
+    with pytest.raises(ValueError, match="resolved for its constants once"):
+        Learner(methods.get("mc"), coop_mod.get("none"), cfg, OBS, ACT, consts)
+    method, consts = resolve_method("mc", "HalfCheetah-v5", {"num_critics": "5"})
+    assert Learner(method, coop_mod.get("none"), cfg, OBS, ACT, consts).n_critics == 5

@@ -406,6 +406,7 @@ BAD_TRAIN = [  # (extra train argv, text the one line must contain)
     (["--algo", "gd3", "--method-arg", "activation=nope"], "activation"),
     (["--algo", "mc", "--method-arg", "combiner=nope"], "mc's combiner must be one of min, mean, redq, triplet"),
     (["--algo", "darc", "--method-arg", "lambda=5"], "darc's lambda must be in [0.0, 1.0]"),
+    (["--algo", "mc", "--method-arg", "combiner=triplet", "--method-arg", "num_critics=2"], "needs num_critics=3"),
     (["--algo", "sd3", "--method-arg", "samples=0"], "sd3's samples must be >= 1"),  # was a traceback
     (["--algo", "pc", "--method-arg", "samples=-3"], "pc's samples must be >= 1"),
     (["--algo", "nstep", "--method-arg", "n=0"], "nstep's n must be in [1, 100000]"),  # was a traceback
@@ -446,6 +447,22 @@ BAD_OTHER = [  # (full argv with {out} and {runs}, text)
     (["sweep", "--envs", "Pendulum-v1", "--algos", ",", "--out", "{out}"], "--algos is empty"),
     (["sweep", "--envs", "Pendulum-v1", "--algos", "td3,nope", "--out", "{out}"], "--algo"),
     (["sweep", "--envs", "Pendulum-v1", "--algos", "darc", "--method-arg", "lambda=x", "--out", "{out}"], "lambda"),
+    (  # a layout the constants cannot make: refused before any job, as train refuses it
+        [
+            "sweep",
+            "--envs",
+            "Pendulum-v1",
+            "--algos",
+            "mc",
+            "--method-arg",
+            "combiner=triplet",
+            "--method-arg",
+            "num_critics=2",
+            "--out",
+            "{out}",
+        ],
+        "mc on Pendulum-v1: mc: the triplet combiner needs num_critics=3, got 2",
+    ),  # fmt: skip
     (["sweep", "--envs", "Pendulum-v1", "--algos", "td3", "--retries", "-1", "--out", "{out}"], "--retries"),
     (["report", "{runs}", "--reps", "0", "--out", "{out}"], "--reps"),
     (["report", "{runs}", "--min-seeds", "0", "--out", "{out}"], "--min-seeds"),

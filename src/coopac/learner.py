@@ -197,8 +197,9 @@ def act(st: TrainState, obs: jax.Array, explore: bool, noise_std: float, noise_b
 class Learner:
     """n actors x m critics for one method and one coop variant: ``init``, ``update``, ``act`` of one seed.
 
-    ``variant``: a registered ``coopac.coop.Variant`` (``coop.get(name)``), resolved by the caller as the method
-    is (``coopac.plan.resolve``); ``cfg.coop`` is not read. ``n_actors``/``n_critics``: the method's own
+    ``method``: the method as it runs, resolved once for its constants ``consts`` by the caller
+    (``coopac.methods.constants.resolve_method``, as ``coopac.plan.resolve`` does); ``variant``: a registered
+    ``coopac.coop.Variant`` (``coop.get(name)``); ``cfg.coop`` is not read. ``n_actors``/``n_critics``: the method's own
     layout for the base method (``"none"``) with ``pairs`` unset, else ``pairs`` (or the method's
     ``wrapped_pairs``) of each.
     """
@@ -206,7 +207,12 @@ class Learner:
     def __init__(self, method: Method, variant: Variant, cfg, obs_dim: int, act_dim: int, consts: dict):
         if not isinstance(variant, Variant):  # a name would fail later, far from here
             raise TypeError(f"Learner takes a registered coopac.coop.Variant (coop.get(name)), got {variant!r}")
-        self.method = m = method.resolved(consts)
+        if method.resolved(consts) != method:  # the layout a constant sets (MC's num_critics) would be lost
+            raise ValueError(
+                f"{method.name}: Learner takes the method as it runs, resolved for its constants once "
+                "(coopac.methods.constants.resolve_method)"
+            )
+        self.method = m = method
         self.variant = variant
         self.coop, self.cfg, self.consts = self.variant.name, cfg, consts
         self.coop_reduction = cfg.coop_reduction

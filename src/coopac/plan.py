@@ -23,7 +23,7 @@ from coopac import seeds as seeds_mod
 from coopac.config import Config
 from coopac.errors import UserError
 from coopac.learner import Learner
-from coopac.methods.constants import resolve as resolve_constants
+from coopac.methods.constants import resolve_method
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,20 +147,18 @@ def resolve(cfg: Config, options: RunOptions | None = None) -> RunPlan:
     options = RunOptions(max_memory=None) if options is None else options
     run_root, max_memory = options.run_root, options.memory_limit()
     origin = plugins.env_origin(cfg.env)  # None: no plugin registered or changed the env id
-    method = methods.get(cfg.algo)
     try:  # a constant out of range, or a layout the constants cannot make: one line
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            consts = resolve_constants(method, cfg.env, cfg.method_args)
+            method, consts = resolve_method(methods.get(cfg.algo), cfg.env, cfg.method_args)
         for w in caught:
             print(f"coopac: warning: {w.message}", file=sys.stderr)
-        layout = method.resolved(consts)
     except ValueError as exc:
         raise UserError(str(exc)) from None
     variant = variants.get(cfg.coop)
     if cfg.pairs is not None and (  # --pairs equal to the default layout is the default run
-        (variant.cooperates and cfg.pairs == layout.wrapped_pairs)
-        or (not variant.cooperates and cfg.pairs == layout.actors == layout.critics)
+        (variant.cooperates and cfg.pairs == method.wrapped_pairs)
+        or (not variant.cooperates and cfg.pairs == method.actors == method.critics)
     ):
         cfg = dataclasses.replace(cfg, pairs=None)
     probe = envs_mod.make_env(cfg.env)

@@ -124,18 +124,16 @@ def build_jobs(
 
 
 def check_constants(cfg: Config) -> None:
-    """The method constants a job will resolve (``--method-arg`` values, choices), checked before any job
-    runs; the per-env warnings are the job's to print."""
+    """The method a job will resolve (``--method-arg`` values, choices, the layout they set), checked before any
+    job runs; the per-env warnings are the job's to print."""
     import warnings
 
-    from coopac import methods
-    from coopac.methods.constants import resolve
+    from coopac.methods.constants import resolve_method
 
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            method = methods.get(cfg.algo)
-            resolve(method, cfg.env, cfg.method_args)
+            resolve_method(cfg.algo, cfg.env, cfg.method_args)
     except ValueError as exc:
         raise UserError(f"{cfg.algo} on {cfg.env}: {exc}") from None
 

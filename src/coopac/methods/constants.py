@@ -2,6 +2,7 @@
 updated by the row of the environment family (``Method.per_env``; ``HalfCheetah-v5`` -> ``HalfCheetah``),
 updated by the user's ``--method-arg NAME=VALUE``. An environment without a row uses the defaults, with a
 warning for methods that have per-environment values. Sources are in spec section 2 (``docs/algorithms.md``).
+``resolve_method`` is the one place a method is made what it runs as: its constants, then the layout they set.
 """
 
 from __future__ import annotations
@@ -9,6 +10,10 @@ from __future__ import annotations
 import math
 import re
 import warnings
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from coopac.methods.base import Method
 
 FAMILY = re.compile(r"^(?:[\w.]+/)?(?P<family>[A-Za-z0-9]+?)(?:-v\d+)?$")
 
@@ -90,3 +95,15 @@ def resolve(method, env_id: str, overrides: dict | None = None) -> dict:
             f"{algo}: no per-environment constants for {env_id!r}; using the defaults{text}: {consts}", stacklevel=2
         )
     return consts
+
+
+def resolve_method(method: Method | str, env_id: str, overrides: dict | None = None) -> tuple[Method, dict]:
+    """``(method as it runs, constants)`` on ``env_id``: the constants (``resolve``), then the layout they set
+    (``Method.resolved``: MC's ``num_critics``, and the triplet combiner's need of 3); ``ValueError`` for
+    either. What a ``Learner`` takes, and what a driver checks before any job starts."""
+    if isinstance(method, str):
+        from coopac import methods
+
+        method = methods.get(method)
+    consts = resolve(method, env_id, overrides)
+    return method.resolved(consts), consts

@@ -147,17 +147,15 @@ def settings_of(cfg: dict, method: dict | None = None) -> dict:
 def _method_defaults(cfg: dict) -> tuple[int, dict] | None:
     """The method's own actor delay and constants on the run's env, from its registration; None where this
     process does not know the method."""
-    from coopac import methods
-    from coopac.methods.constants import resolve
+    from coopac.methods.constants import resolve_method
 
     try:
-        method = methods.get(cfg["algo"])
         with warnings.catch_warnings():  # a missing per-env row was said when the run trained
             warnings.simplefilter("ignore")
-            consts = resolve(method, cfg["env"])
+            method, consts = resolve_method(cfg["algo"], cfg["env"])
     except (KeyError, ValueError, TypeError):
         return None
-    return method.resolved(consts).actor_delay, consts
+    return method.actor_delay, consts
 
 
 def _setting_text(key: str, value) -> str:
