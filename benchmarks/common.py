@@ -114,11 +114,12 @@ def learner(algo: str, coop: str = "none", env: str = "HalfCheetah-v5", obs_dim:
     method's constants for that environment and any other ``Config`` fields in ``config``: how every
     benchmark that times the compiled update builds one, without an environment."""
     from coopac import coop as variants
+    from coopac import methods
     from coopac.config import Config
     from coopac.learner import Learner
     from coopac.methods.constants import resolve_method
 
-    method, consts = resolve_method(algo, env)
+    method, consts = resolve_method(methods.get(algo), env)
     cfg = Config(algo=algo, coop=coop, env=env, **config)
     return Learner(method, variants.get(coop), cfg, obs_dim, act_dim, consts)
 

@@ -48,7 +48,7 @@ class Variant:
 
     def __init__(self, algo: str, variant: str, obs_dim: int = 17, act_dim: int = 6):
         coop, wrapped, value_net = VARIANTS[variant]
-        pairs = resolve_method(algo, "HalfCheetah-v5")[0].wrapped_pairs if wrapped else None
+        pairs = resolve_method(methods.get(algo), "HalfCheetah-v5")[0].wrapped_pairs if wrapped else None
         self.runner = runner(
             algo, coop, obs_dim=obs_dim, act_dim=act_dim, pairs=pairs, value_net=value_net, seed_batching="loop"
         )

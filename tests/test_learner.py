@@ -18,7 +18,7 @@ OBS, ACT, B = 3, 2, 16
 
 def make(algo="td3", coop="none", pairs=None, **kw):
     cfg = Config(algo=algo, env="Pendulum-v1", coop=coop, pairs=pairs, hidden=[16, 16], value_hidden=[16, 16], **kw)
-    method, consts = resolve_method(algo, "HalfCheetah-v5")
+    method, consts = resolve_method(methods.get(algo), "HalfCheetah-v5")
     return Learner(method, coop_mod.get(coop), cfg, OBS, ACT, consts)
 
 
@@ -166,7 +166,7 @@ def test_a_methods_auxiliary_net_must_be_fitted_before_the_pairs():
     method = dataclasses.replace(methods.get("nstep"), aux=(after,))
     cfg = Config(algo="nstep", env="Pendulum-v1", coop="I", hidden=[16, 16], value_hidden=[16, 16])
     with pytest.raises(ValueError, match="stage 'before'"):
-        Learner(method, coop_mod.get("I"), cfg, OBS, ACT, resolve("nstep", "HalfCheetah-v5"))
+        Learner(method, coop_mod.get("I"), cfg, OBS, ACT, resolve(methods.get("nstep"), "HalfCheetah-v5"))
 
 
 def test_value_net_skip_builds_no_value_network():
@@ -417,8 +417,8 @@ def test_a_learner_takes_the_method_resolved_for_its_constants():
     """MC's num_critics sets its layout (``resolve_method``); a Learner given MC as registered with constants
     that ask for another count would build the registered 3 critics: it refuses, saying what it takes."""
     cfg = Config(algo="mc", env="Pendulum-v1", hidden=[16, 16])
-    consts = resolve("mc", "HalfCheetah-v5", {"num_critics": "5"})
+    consts = resolve(methods.get("mc"), "HalfCheetah-v5", {"num_critics": "5"})
     with pytest.raises(ValueError, match="resolved for its constants once"):
         Learner(methods.get("mc"), coop_mod.get("none"), cfg, OBS, ACT, consts)
-    method, consts = resolve_method("mc", "HalfCheetah-v5", {"num_critics": "5"})
+    method, consts = resolve_method(methods.get("mc"), "HalfCheetah-v5", {"num_critics": "5"})
     assert Learner(method, coop_mod.get("none"), cfg, OBS, ACT, consts).n_critics == 5

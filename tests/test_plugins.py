@@ -60,7 +60,7 @@ def test_a_registered_method_declares_its_constants(tmp_path, monkeypatch):
     m = methods.get("mine")
     assert resolve(m, "Hopper-v5", {"scale": "2.5"}) == {"scale": 2.5}
     with pytest.raises(ValueError, match="has no constant 'lambda'"):
-        resolve("mine", "Hopper-v5", {"lambda": "1"})
+        resolve(m, "Hopper-v5", {"lambda": "1"})
 
 
 @pytest.mark.slow

@@ -594,10 +594,11 @@ def test_run_subdirectory_that_cannot_be_created(tmp_path, capsys):
 
 
 def test_method_arg_on_an_env_without_constants_warns_with_the_values_used(tmp_path, capsys):
+    from coopac import methods
     from coopac.methods.constants import resolve
 
     with pytest.warns(UserWarning, match=r"--method-arg sets lambda.*'lambda': 0\.3"):
-        assert resolve("darc", "Pendulum-v1", {"lambda": "0.3"})["lambda"] == 0.3
+        assert resolve(methods.get("darc"), "Pendulum-v1", {"lambda": "0.3"})["lambda"] == 0.3
 
 
 def test_at_least_forty_bad_inputs():
@@ -627,9 +628,12 @@ def test_memory_estimate_grows_with_pairs_seeds_and_replay():
     from coopac.methods.constants import resolve
     from coopac.resources import estimate_memory
 
+    td3 = methods.get("td3")
+    td3_consts = resolve(td3, "HalfCheetah-v5")
+
     def est(pairs, seeds=1, capacity=1000, coop="II"):
         cfg = Config(algo="td3", coop=coop, pairs=pairs, env="HalfCheetah-v5")
-        lrn = Learner(methods.get("td3"), variants.get(coop), cfg, 17, 6, resolve("td3", "HalfCheetah-v5"))
+        lrn = Learner(td3, variants.get(coop), cfg, 17, 6, td3_consts)
         return estimate_memory(lrn, cfg, seeds, capacity)
 
     small, big = est(2), est(64)
@@ -639,22 +643,23 @@ def test_memory_estimate_grows_with_pairs_seeds_and_replay():
     assert est(2, coop="I")["temporaries"] < small["temporaries"]
     # the seed runner says how many seeds' temporaries exist at once: vmap all, loop one
     cfg = Config(algo="td3", coop="II", env="HalfCheetah-v5")
-    lrn = Learner(methods.get("td3"), variants.get("II"), cfg, 17, 6, resolve("td3", "HalfCheetah-v5"))
+    lrn = Learner(td3, variants.get("II"), cfg, 17, 6, td3_consts)
     vmap, loop = seeds.runner(lrn, "vmap"), seeds.runner(lrn, "loop")
     wide = estimate_memory(lrn, cfg, 5, 1000, vmap.concurrent(5))["temporaries"]
     assert wide == 5 * estimate_memory(lrn, cfg, 5, 1000, loop.concurrent(5))["temporaries"]
     # a trained V (--value-net train, II): its value, two Adam moments, and its fit's activations on a minibatch
     trained = Config(algo="td3", coop="II", env="HalfCheetah-v5", value_net="train", value_hidden=[10**6])
-    lrn_v = Learner(methods.get("td3"), variants.get("II"), trained, 17, 6, resolve("td3", "HalfCheetah-v5"))
+    lrn_v = Learner(td3, variants.get("II"), trained, 17, 6, td3_consts)
     with_v, without = estimate_memory(lrn_v, trained, 1, 1000), estimate_memory(lrn, cfg, 1, 1000)
     assert with_v["parameters"] - without["parameters"] == 3 * 4 * (17 * 10**6 + 10**6 + 10**6 + 1)
     assert with_v["temporaries"] - without["temporaries"] == 3 * 4 * 256 * (10**6 + 1)
     # SD3's target: each of its 2 pairs evaluates its 2 critics on K sampled actions of every minibatch row
     sd3 = {k: Config(algo="sd3", env="HalfCheetah-v5", method_args={"samples": k}) for k in (1, 50)}
     width = 256 + 256 + 6 + 1  # the hidden layers, the action and Q of one evaluation per row
+    sd3_method = methods.get("sd3")
     est_sd3 = {
-        k: estimate_memory(Learner(methods.get("sd3"), variants.get("none"), c, 17, 6,
-                                   resolve("sd3", "HalfCheetah-v5", c.method_args)), c, 1, 1000)["temporaries"]
+        k: estimate_memory(Learner(sd3_method, variants.get("none"), c, 17, 6,
+                                   resolve(sd3_method, "HalfCheetah-v5", c.method_args)), c, 1, 1000)["temporaries"]
         for k, c in sd3.items()
     }  # fmt: skip
     assert est_sd3[50] - est_sd3[1] == 4 * 256 * 2 * width * 2 * 2 * 50  # 2 minibatches (one per pair), forward

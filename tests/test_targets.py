@@ -254,19 +254,19 @@ def test_mc_combiners():
 def test_every_method_resolves_for_the_paper_envs(algo, env_id):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        consts = resolve(algo, env_id)
+        consts = resolve(methods.get(algo), env_id)
     method = methods.get(algo)
     assert consts == {**method.constants, **method.per_env.get(env_family(env_id), {})}
     methods.get(algo).resolved(consts)
 
 
 def test_per_env_values_and_fallback():
-    assert resolve("darc", "Hopper-v5")["lambda"] == 0.15
-    assert resolve("sd3", "Walker2d-v5")["beta"] == 0.1
-    assert resolve("nstep", "HalfCheetah-v5") == {"n": 300, "alpha": 0.01, "lambda": 0.9}
-    assert resolve("pc", "Hopper-v5")["beta"] == 0.05
+    assert resolve(methods.get("darc"), "Hopper-v5")["lambda"] == 0.15
+    assert resolve(methods.get("sd3"), "Walker2d-v5")["beta"] == 0.1
+    assert resolve(methods.get("nstep"), "HalfCheetah-v5") == {"n": 300, "alpha": 0.01, "lambda": 0.9}
+    assert resolve(methods.get("pc"), "Hopper-v5")["beta"] == 0.05
     with pytest.warns(UserWarning, match="no per-environment constants"):
-        assert resolve("darc", "Pendulum-v1") == {"lambda": 0.1, "nu": 0.005}
-    assert resolve("darc", "Hopper-v5", {"lambda": "0.3"})["lambda"] == 0.3
+        assert resolve(methods.get("darc"), "Pendulum-v1") == {"lambda": 0.1, "nu": 0.005}
+    assert resolve(methods.get("darc"), "Hopper-v5", {"lambda": "0.3"})["lambda"] == 0.3
     with pytest.raises(ValueError, match="no constant"):
-        resolve("darc", "Hopper-v5", {"lamda": "0.3"})
+        resolve(methods.get("darc"), "Hopper-v5", {"lamda": "0.3"})

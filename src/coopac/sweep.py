@@ -128,12 +128,13 @@ def check_constants(cfg: Config) -> None:
     job runs; the per-env warnings are the job's to print."""
     import warnings
 
+    from coopac import methods
     from coopac.methods.constants import resolve_method
 
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            resolve_method(cfg.algo, cfg.env, cfg.method_args)
+            resolve_method(methods.get(cfg.algo), cfg.env, cfg.method_args)
     except ValueError as exc:
         raise UserError(f"{cfg.algo} on {cfg.env}: {exc}") from None
 

@@ -51,15 +51,10 @@ def _check_range(algo: str, name: str, value, bounds) -> None:
         raise ValueError(f"--method-arg {name}={value}: {algo}'s {name} must be {where}")
 
 
-def resolve(method, env_id: str, overrides: dict | None = None) -> dict:
-    """The constants of ``method`` (a :class:`Method` or a registered name) on ``env_id``: its defaults, the
-    env family's row, then ``overrides`` (strings are parsed to the default's type). A value outside the
-    method's ``choices`` or ``ranges`` is refused. Every error names the constant and the value
-    (``ValueError``; the trainer makes it a user error)."""
-    if isinstance(method, str):
-        from coopac import methods
-
-        method = methods.get(method)
+def resolve(method: Method, env_id: str, overrides: dict | None = None) -> dict:
+    """The constants of ``method`` on ``env_id``: its defaults, the env family's row, then ``overrides``
+    (strings are parsed to the default's type). A value outside the method's ``choices`` or ``ranges`` is
+    refused. Every error names the constant and the value (``ValueError``; the trainer makes it a user error)."""
     algo, choices, ranges = method.name, method.choices, method.ranges
     rows = {"default": dict(method.constants), **method.per_env}
     consts = dict(rows["default"])
@@ -97,13 +92,9 @@ def resolve(method, env_id: str, overrides: dict | None = None) -> dict:
     return consts
 
 
-def resolve_method(method: Method | str, env_id: str, overrides: dict | None = None) -> tuple[Method, dict]:
+def resolve_method(method: Method, env_id: str, overrides: dict | None = None) -> tuple[Method, dict]:
     """``(method as it runs, constants)`` on ``env_id``: the constants (``resolve``), then the layout they set
     (``Method.resolved``: MC's ``num_critics``, and the triplet combiner's need of 3); ``ValueError`` for
     either. What a ``Learner`` takes, and what a driver checks before any job starts."""
-    if isinstance(method, str):
-        from coopac import methods
-
-        method = methods.get(method)
     consts = resolve(method, env_id, overrides)
     return method.resolved(consts), consts

@@ -147,12 +147,13 @@ def settings_of(cfg: dict, method: dict | None = None) -> dict:
 def _method_defaults(cfg: dict) -> tuple[int, dict] | None:
     """The method's own actor delay and constants on the run's env, from its registration; None where this
     process does not know the method."""
+    from coopac import methods
     from coopac.methods.constants import resolve_method
 
     try:
         with warnings.catch_warnings():  # a missing per-env row was said when the run trained
             warnings.simplefilter("ignore")
-            method, consts = resolve_method(cfg["algo"], cfg["env"])
+            method, consts = resolve_method(methods.get(cfg["algo"]), cfg["env"])
     except (KeyError, ValueError, TypeError):
         return None
     return method.actor_delay, consts
