@@ -162,8 +162,9 @@ def train_setup(args: argparse.Namespace) -> tuple[Config, dict, dict]:
         base, file_keys = load_config_file(args.config) if args.config else (Config(), set())
         cfg = presets.apply(dataclasses.replace(base, **given), set(given) | file_keys)
         return cfg, dict(options, overwrite=args.overwrite), display
-    run_dir = resume_seed_dir(args.resume)
-    cfg = resume_config(run_dir)
+    from coopac.resume import resumed_config
+
+    cfg, run_root = resumed_config(args.resume)
     if set(given) - {"steps"}:
         raise UserError(
             "--resume takes the configuration from RUN_DIR/config.json; drop the other flags "
@@ -177,7 +178,6 @@ def train_setup(args: argparse.Namespace) -> tuple[Config, dict, dict]:
                 "stop earlier, resume with --stop-at"
             )
         extend_from, cfg = cfg.steps, dataclasses.replace(cfg, steps=args.steps)
-    run_root = os.path.dirname(os.path.abspath(run_dir))
     return cfg, dict(options, resume=True, run_root=run_root, extend_from=extend_from), display
 
 
@@ -197,45 +197,3 @@ def load_config_file(path: str) -> tuple[Config, set]:
     except (TypeError, UserError) as exc:
         raise UserError(f"--config {path!r}: {exc}") from None
     return cfg, set(data)
-
-
-def resume_seed_dir(path: str) -> str:
-    """``--resume``'s seed directory: ``path`` itself, or, for a run root ``<out>/<env>/<method>`` (or the
-    ``--out`` directory of one run) as ``eval`` takes, the first seed of the one run trained there (a root
-    holding seeds trained separately is ambiguous: the error lists them)."""
-    if os.path.isfile(os.path.join(path, "config.json")) or not os.path.isdir(path):
-        return path
-    path = rundir.one_run_root(path, "--resume")
-    runs: dict = {}
-    for name in sorted(os.listdir(path)):
-        seed_dir = os.path.join(path, name)
-        if name.startswith("seed") and os.path.isfile(os.path.join(seed_dir, "config.json")):
-            seeds = rundir.read_json(os.path.join(seed_dir, "config.json")).get("config", {}).get("seeds")
-            runs.setdefault(repr(seeds), []).append(seed_dir)
-    if len(runs) == 1:
-        return sorted(next(iter(runs.values())), key=lambda d: int(os.path.basename(d)[4:] or 0))[0]
-    if runs:
-        listed = ", ".join(dirs[0] for dirs in runs.values())
-        raise UserError(f"--resume {path!r} holds {len(runs)} separately trained runs; resume one of: {listed}")
-    return path
-
-
-def resume_config(run_dir: str) -> Config:
-    path = os.path.join(run_dir, "config.json")
-    if not os.path.isfile(path):
-        raise UserError(f"--resume {run_dir!r}: no config.json there (expected a seed directory)")
-    record = rundir.read_json(path)
-    try:
-        cfg = Config.from_record(record["config"])
-    except (KeyError, TypeError) as exc:
-        raise UserError(f"{path} is not a coopac config ({exc})") from None
-    # The run is resumed where it is now (its seeds are the siblings seed<k> of RUN_DIR), even if it was moved
-    # out of <out>/<env>/<method>/; out is where that would be, for the record.
-    name = os.path.basename(os.path.normpath(run_dir))
-    seed = record.get("seed")
-    if name != f"seed{seed}":  # a run keeps its seeds in sibling directories seed<k>
-        raise UserError(
-            f"--resume {run_dir!r}: config.json says seed {seed}, so the directory must be named "
-            f"seed{seed}; rename it back"
-        )
-    return dataclasses.replace(cfg, out=os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(run_dir)))))

@@ -1,6 +1,7 @@
-"""Preparing a run's directories and resuming a trainer: what ``--resume`` and ``--overwrite`` mean for the
-directories (``prepare``), which checkpoint step every seed continues from, and the host-side pieces of a seed's
-checkpoint that are not the learner's parameter tree (N-Step's staged episode, the env's state as JSON).
+"""Preparing a run's directories and resuming a trainer: the run ``--resume PATH`` continues (``resumed_config``),
+what ``--resume`` and ``--overwrite`` mean for the directories (``prepare``), which checkpoint step every seed
+continues from, and the host-side pieces of a seed's checkpoint that are not the learner's parameter tree
+(N-Step's staged episode, the env's state as JSON).
 
 A seed keeps its two newest checkpoints (``checkpoint.save``). A resume loads every intact one, says which
 it passed over, and continues all seeds from the newest step that each of them has intact; a seed whose own
@@ -14,6 +15,7 @@ checkpoints written under an earlier budget still load. Rewriting config.json is
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
 import sys
@@ -41,6 +43,56 @@ class RunDirs:
     locks: list
     resuming: bool
     records: list[dict]
+
+
+def resumed_config(path: str) -> tuple[Config, str]:
+    """What ``--resume PATH`` continues: the recorded config of its seed directory (``seed_dir``) and the run
+    root its seeds are in now (a moved run resumes in place)."""
+    run_dir = seed_dir(path)
+    return recorded_config(run_dir), os.path.dirname(os.path.abspath(run_dir))
+
+
+def seed_dir(path: str) -> str:
+    """``--resume``'s seed directory: ``path`` itself, or, for a run root ``<out>/<env>/<method>`` (or the
+    ``--out`` directory of one run) as ``eval`` takes, the first seed of the one run trained there (a root
+    holding seeds trained separately is ambiguous: the error lists them)."""
+    if os.path.isfile(os.path.join(path, "config.json")) or not os.path.isdir(path):
+        return path
+    path = rundir.one_run_root(path, "--resume")
+    runs: dict = {}
+    for name in sorted(os.listdir(path)):
+        found = os.path.join(path, name)
+        if name.startswith("seed") and os.path.isfile(os.path.join(found, "config.json")):
+            seeds = rundir.read_json(os.path.join(found, "config.json")).get("config", {}).get("seeds")
+            runs.setdefault(repr(seeds), []).append(found)
+    if len(runs) == 1:
+        return sorted(next(iter(runs.values())), key=lambda d: int(os.path.basename(d)[4:] or 0))[0]
+    if runs:
+        listed = ", ".join(dirs[0] for dirs in runs.values())
+        raise UserError(f"--resume {path!r} holds {len(runs)} separately trained runs; resume one of: {listed}")
+    return path
+
+
+def recorded_config(run_dir: str) -> Config:
+    """The config ``run_dir``'s config.json records, ``out`` set to where the run is now."""
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.isfile(path):
+        raise UserError(f"--resume {run_dir!r}: no config.json there (expected a seed directory)")
+    record = rundir.read_json(path)
+    try:
+        cfg = Config.from_record(record["config"])
+    except (KeyError, TypeError) as exc:
+        raise UserError(f"{path} is not a coopac config ({exc})") from None
+    # The run is resumed where it is now (its seeds are the siblings seed<k> of RUN_DIR), even if it was moved
+    # out of <out>/<env>/<method>/; out is where that would be, for the record.
+    name = os.path.basename(os.path.normpath(run_dir))
+    seed = record.get("seed")
+    if name != f"seed{seed}":  # a run keeps its seeds in sibling directories seed<k>
+        raise UserError(
+            f"--resume {run_dir!r}: config.json says seed {seed}, so the directory must be named "
+            f"seed{seed}; rename it back"
+        )
+    return dataclasses.replace(cfg, out=os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(run_dir)))))
 
 
 def prepare(plan: RunPlan) -> RunDirs:
