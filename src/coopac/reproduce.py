@@ -145,13 +145,13 @@ CAMPAIGNS = {
             "coop-td3-100k",
             "TD3 vs Our TD3 (I) vs Our TD3 (II), the paper's protocol networks (256-256, "
             "batch 256, 10k warm-up), eval every 5k steps, 100k steps.",
-            _grid(["HalfCheetah-v5", "Hopper-v5"], ["td3"], ["none", "I", "II"]),
+            _grid(["HalfCheetah-v5", "Hopper-v5"], ["td3"], paper.TABLE_VARIANTS[1]),
             flags=PROTOCOL_100K,
         ),
         Campaign(
             "coop-darc-100k",
             "DARC vs Our DARC (I) vs Our DARC (II), settings as coop-td3-100k.",
-            _grid(["HalfCheetah-v5", "Hopper-v5"], ["darc"], ["none", "I", "II"]),
+            _grid(["HalfCheetah-v5", "Hopper-v5"], ["darc"], paper.TABLE_VARIANTS[1]),
             flags=PROTOCOL_100K,
         ),
     )
