@@ -568,3 +568,20 @@ def test_a_method_whose_update_reads_the_budget_is_not_extended(tmp_path, capsys
         capsys.readouterr().err
     )
     assert _files(seed_dir) == before
+
+
+def test_a_run_root_s_seeds_are_its_seed_k_directories_in_seed_order(tmp_path):
+    """``seed<k>`` directories holding a config.json, by seed: a copy named otherwise (``seed_old``) or one
+    without its config.json is none; ``--resume`` takes the run's first seed, ``eval`` lists them by seed."""
+    from coopac import policy, resume
+    from coopac.errors import UserError
+
+    root = tmp_path / "run"
+    for name in ("seed10", "seed2", "seed_old", "seedling", "seed3"):
+        (root / name).mkdir(parents=True)
+        if name != "seed3":
+            (root / name / "config.json").write_text(json.dumps({"config": {"seeds": [2, 10]}, "seed": None}))
+    assert rundir.seed_dirs(str(root)) == ["seed2", "seed10"]
+    assert resume.seed_dir(str(root)) == str(root / "seed2")
+    with pytest.raises(UserError, match=r"holds 2 seeds \(seed2, seed10\); choose one with --seed"):
+        policy.seed_dir(str(root))

@@ -194,11 +194,7 @@ def seed_dir(run_dir: str, seed: int | None = None) -> str:
         if seed is not None and os.path.basename(os.path.normpath(run_dir)) != f"seed{seed}":
             raise UserError(f"{run_dir!r} is a seed directory of another seed than --seed {seed}")
         return run_dir
-    seeds = sorted(
-        d
-        for d in os.listdir(run_dir)
-        if rundir.SEED_DIR.fullmatch(d) and os.path.exists(os.path.join(run_dir, d, "config.json"))
-    )
+    seeds = rundir.seed_dirs(run_dir)
     if not seeds:
         raise UserError(f"{run_dir!r} holds no run (no config.json, no seed<k>/ directories)")
     if seed is None:

@@ -60,13 +60,12 @@ def seed_dir(path: str) -> str:
         return path
     path = rundir.one_run_root(path, "--resume")
     runs: dict = {}
-    for name in sorted(os.listdir(path)):
+    for name in rundir.seed_dirs(path):
         found = os.path.join(path, name)
-        if name.startswith("seed") and os.path.isfile(os.path.join(found, "config.json")):
-            seeds = rundir.read_json(os.path.join(found, "config.json")).get("config", {}).get("seeds")
-            runs.setdefault(repr(seeds), []).append(found)
+        seeds = rundir.read_json(os.path.join(found, "config.json")).get("config", {}).get("seeds")
+        runs.setdefault(repr(seeds), []).append(found)
     if len(runs) == 1:
-        return sorted(next(iter(runs.values())), key=lambda d: int(os.path.basename(d)[4:] or 0))[0]
+        return next(iter(runs.values()))[0]
     if runs:
         listed = ", ".join(dirs[0] for dirs in runs.values())
         raise UserError(f"--resume {path!r} holds {len(runs)} separately trained runs; resume one of: {listed}")

@@ -55,6 +55,14 @@ def run_path(out: str, env: str, algo: str, coop: str, pairs: int | None, seed: 
 SEED_DIR = re.compile(r"seed\d+")  # a seed directory's name (run_path writes it)
 
 
+def seed_dirs(root: str) -> list[str]:
+    """The names of the seed directories of run root ``root`` (``seed<k>`` holding a config.json), by seed."""
+    names = [
+        d for d in os.listdir(root) if SEED_DIR.fullmatch(d) and os.path.isfile(os.path.join(root, d, "config.json"))
+    ]
+    return sorted(names, key=lambda d: int(d[4:]))
+
+
 def run_roots(path: str) -> list[str]:
     """The run roots (``<out>/<env>/<method>``: directories with ``seed<k>/config.json``) at ``path`` or up to
     three levels below it, so that the ``--out`` directory or ``<out>/<env>`` names the runs they hold (an
