@@ -8,7 +8,9 @@ Public API:
   - :func:`coopac.load_policy` (:mod:`coopac.policy`): a trained run's greedy policy, NumPy in, NumPy out.
 """
 
-__version__ = "0.1.0"
+from coopac._version import __version__
+
+__all__ = ["__version__", "load_policy"]
 
 
 def __getattr__(name):  # load_policy imports JAX: only when it is asked for

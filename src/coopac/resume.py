@@ -24,9 +24,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-import coopac
 from coopac import checkpoint as ckpt
 from coopac import rundir
+from coopac._version import __version__
 from coopac.config import Config
 from coopac.errors import UserError
 
@@ -369,9 +369,9 @@ def check_written_by(meta: dict, run_key: dict, root: str, budgets: frozenset[in
                 f"checkpoint in {root} is damaged: it counts {meta.get('eval_index')!r} evaluations at step {step}, "
                 f"where the run made {made}; the run is left as it is"
             )
-    if meta.get("version") != coopac.__version__:
+    if meta.get("version") != __version__:
         raise UserError(
-            f"checkpoint in {root} was written by coopac {meta.get('version')}, this is {coopac.__version__}: "
+            f"checkpoint in {root} was written by coopac {meta.get('version')}, this is {__version__}: "
             "resume it with that version (pip install coopac==" + str(meta.get("version")) + "); the run is left "
             "as it is"
         )

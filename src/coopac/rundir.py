@@ -118,11 +118,11 @@ def versions() -> dict:
     import mujoco
     import numpy
 
-    import coopac
     from coopac import resources
+    from coopac._version import __version__
 
     return {
-        "coopac": coopac.__version__,
+        "coopac": __version__,
         "git": git_revision(),
         "jax": jax.__version__,
         "gymnasium": gymnasium.__version__,

@@ -17,11 +17,11 @@ import time
 import jax
 import numpy as np
 
-import coopac
 from coopac import checkpoint as ckpt
 from coopac import mirror as mirror_mod
 from coopac import resources, rundir, stopping, tracking
 from coopac import resume as resume_mod
+from coopac._version import __version__
 from coopac.collect import Collector, Evaluator
 from coopac.config import Config
 from coopac.errors import NumericalError, UserError
@@ -220,7 +220,7 @@ class Trainer:
         run = {"t": self.t, "iteration": self.iteration, "eval_index": self.evaluator.index}
         for s, d in enumerate(self.dirs):
             host = self.collector.host(s)
-            meta = {**run, **self.collector.meta(s), "config": self.cfg.run_key(), "version": coopac.__version__}
+            meta = {**run, **self.collector.meta(s), "config": self.cfg.run_key(), "version": __version__}
             root = os.path.join(d, "checkpoint")
             ckpt.save(root, self.t, ckpt.flatten(trees[s]), host, meta, keep=self.options.keep_checkpoints)
             self.collector.buffers[s].prune_undo(ckpt.oldest_buffer_added(root))
