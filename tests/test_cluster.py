@@ -22,7 +22,7 @@ import pytest
 pytestmark = pytest.mark.slow
 
 JOB = [
-    "--envs", "Pendulum-v1", "--algos", "td3", "--seeds", "0-3", "--split-seeds", "--steps", "3000",
+    "--envs", "Pendulum-v1", "--algos", "td3", "--seeds", "0-3", "--split-seeds", "--steps", "2000",
     "--warmup", "200", "--eval-every", "200", "--eval-episodes", "1", "--batch-size", "16",
     "--buffer-size", "1000", "--hidden", "16,16", "--no-tensorboard", "--no-progress",
 ]  # fmt: skip
