@@ -8,9 +8,7 @@ Public API:
   - :func:`coopac.load_policy` (:mod:`coopac.policy`): a trained run's greedy policy, NumPy in, NumPy out.
 """
 
-from coopac._version import __version__
-
-__all__ = ["__version__", "load_policy"]
+from coopac._version import __version__ as __version__  # re-exported
 
 
 def __getattr__(name):  # load_policy imports JAX: only when it is asked for
